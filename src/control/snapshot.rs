@@ -1,0 +1,259 @@
+//! What the control loop publishes (an immutable [`Snapshot`] per tick, read by the console
+//! through a watch channel) and what it accepts ([`Command`]). This file is the whole contract
+//! between the loop and any front end.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use crate::camera::Frame;
+use crate::robot::{JointLimit, Joints, MotorHealth, NUM_JOINTS};
+
+/// What the arm is being used for while armed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum ArmedMode {
+    Teleop,
+    Record,
+    Replay,
+    Policy,
+}
+
+/// The safety state machine's state (see `control::safety`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum SafetyState {
+    /// Torque off or holding, nothing commanded.
+    Disarmed,
+    /// Pre-flight checks running for the mode.
+    Arming(ArmedMode),
+    /// Moving under the mode's commands.
+    Armed(ArmedMode),
+    /// Ramping to the rest pose, then torque off (controlled stop).
+    Parking,
+    /// Torque cut at once and latched (uncontrolled stop). `acknowledged` after the first
+    /// of the two reset steps.
+    EStopped { reason: String, acknowledged: bool },
+}
+
+impl SafetyState {
+    pub fn is_estopped(&self) -> bool {
+        matches!(self, SafetyState::EStopped { .. })
+    }
+    pub fn is_armed(&self) -> bool {
+        matches!(self, SafetyState::Armed(_))
+    }
+}
+
+/// Recording phases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum RecordPhase {
+    Episode,
+    Reset,
+}
+
+/// Outcome of one scored trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, Hash)]
+#[serde(rename_all = "lowercase")]
+pub enum TrialOutcome {
+    Success,
+    Partial,
+    Fail,
+}
+
+/// Joint panel data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointsView {
+    pub follower: Joints,
+    pub leader: Option<Joints>,
+    pub goal: Option<Joints>,
+    pub limits: [JointLimit; NUM_JOINTS],
+    pub health: [MotorHealth; NUM_JOINTS],
+}
+
+/// Phase clock data.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PhaseView {
+    /// Frame index within the episode.
+    pub frame: usize,
+    /// Maximum episode length in frames.
+    pub max_frames: usize,
+    /// PACT phase value actually fed to the model (frame / max, clamped).
+    pub phase: f32,
+    /// Sim sub-task stages and the current one.
+    pub stages: Vec<String>,
+    pub stage_index: Option<usize>,
+}
+
+/// One sample of the action traces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceSample {
+    /// Bench time, seconds.
+    pub t: f64,
+    /// Raw policy action for this tick (first action of the newest chunk).
+    pub raw: Option<Joints>,
+    /// The action executed (TE-smoothed or chunk element).
+    pub smoothed: Option<Joints>,
+    /// Measured follower position.
+    pub measured: Joints,
+    /// A new chunk started at this tick (chunked execution).
+    pub seam: bool,
+}
+
+/// Session counters.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct EpisodeView {
+    /// Current episode index (0-based) and the planned total.
+    pub index: usize,
+    pub total: usize,
+    pub frame: usize,
+    pub elapsed_s: f64,
+    pub record_phase: Option<RecordPhase>,
+    /// Seconds left in the current phase.
+    pub remaining_s: f64,
+    pub successes: usize,
+    pub failures: usize,
+    pub partials: usize,
+    pub dataset_episodes: usize,
+    pub dataset_frames: usize,
+}
+
+/// Loop health for the status line.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LoopStats {
+    pub nominal_hz: f64,
+    pub achieved_hz: f64,
+    pub inference_p50_ms: Option<f64>,
+    pub inference_p99_ms: Option<f64>,
+    pub inference_overruns: u64,
+    pub bus_errors: u64,
+    pub per_motor_errors: [u64; NUM_JOINTS],
+    pub missed_deadlines: u64,
+    /// Time from the e-stop command to the torque-off write, last e-stop.
+    pub estop_latency_ms: Option<f64>,
+}
+
+/// The loaded policy, as the UI shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyView {
+    pub name: String,
+    pub arch: String,
+    pub dim: usize,
+    pub temporal_ensemble: bool,
+    pub te_coeff: Option<f32>,
+    pub chunk_size: usize,
+    pub n_action_steps: usize,
+    pub queue_depth: usize,
+}
+
+/// A finished trial waiting for the operator's score.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PendingTrial {
+    pub trial: usize,
+    /// The sim's success detector (None on hardware).
+    pub auto_outcome: Option<TrialOutcome>,
+    pub stages_reached: Vec<String>,
+}
+
+/// Severity of a log line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    Info,
+    Warn,
+    Error,
+}
+
+/// A line in the console's event log (watchdog trips, saves, errors).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogEvent {
+    pub t: f64,
+    pub level: Level,
+    pub message: String,
+}
+
+/// A checkpoint found on disk, for the models screen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelEntry {
+    pub dir: std::path::PathBuf,
+    pub name: String,
+    pub arch: String,
+    pub dim: usize,
+    pub num_parameters: usize,
+    pub dataset: String,
+    pub task: String,
+    pub val_loss: Option<f64>,
+    /// (successes, trials) scored so far with this checkpoint.
+    pub trial_score: Option<(usize, usize)>,
+}
+
+/// One cell of the accuracy table (the paper's layout: dims × {ACT, ACT+TE, PACT, PACT+TE}).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ResultCell {
+    pub task: String,
+    pub arch: String,
+    pub dim: usize,
+    pub te: bool,
+    pub trials: usize,
+    pub successes: usize,
+    pub partials: usize,
+}
+
+/// Everything the console draws, published by the control loop.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    pub seq: u64,
+    /// Bench time, seconds.
+    pub t: f64,
+    pub backend: String,
+    pub session_name: String,
+    pub task: Option<String>,
+    pub safety: SafetyState,
+    pub joints: JointsView,
+    pub phase: PhaseView,
+    /// Recent samples, oldest first (a few seconds).
+    pub traces: Arc<VecDeque<TraceSample>>,
+    pub episode: EpisodeView,
+    pub cameras: Vec<Frame>,
+    pub stats: LoopStats,
+    pub policy: Option<PolicyView>,
+    pub events: Arc<VecDeque<LogEvent>>,
+    pub pending_trial: Option<PendingTrial>,
+    /// Pre-flight diff lines when arming was refused.
+    pub preflight_failures: Vec<String>,
+    /// Episodes available for replay (index, frames).
+    pub replay_episodes: Vec<(usize, usize)>,
+    /// Checkpoints found in the session's search paths; index of the loaded one.
+    pub models: Arc<Vec<ModelEntry>>,
+    pub selected_model: Option<usize>,
+    /// This session's scored trials as accuracy-table cells.
+    pub results: Arc<Vec<ResultCell>>,
+}
+
+/// Requests a front end sends to the control loop.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Cut torque now and latch. Never confirmed, always first.
+    EStop,
+    /// First step of leaving an e-stop: acknowledge the cause.
+    AcknowledgeEStop,
+    /// Second step: back to Disarmed (never straight into motion).
+    ResetEStop,
+    /// Arm in a mode (runs pre-flight).
+    Arm(ArmedMode),
+    /// Controlled stop: park at rest, then torque off.
+    Park,
+    /// Recording controls.
+    NextEpisode,
+    ReRecord,
+    StopRecording,
+    MarkFailed,
+    DiscardEpisode,
+    /// Pick the episode replay will play.
+    SelectReplayEpisode(usize),
+    /// Load a policy checkpoint directory.
+    LoadPolicy(std::path::PathBuf),
+    SetTemporalEnsemble(bool),
+    /// Score the pending trial.
+    ScoreTrial { outcome: TrialOutcome, note: String },
+    /// Rescan the checkpoint search paths.
+    RefreshModels,
+    /// Stop the loop (parks first if armed).
+    Shutdown,
+}

@@ -1,0 +1,12 @@
+//! pact: an operator console for low-cost imitation-learning robot arms.
+//!
+//! Layers, with dependencies pointing one way: `ui` → `control` → `robot` / `policy` /
+//! `dataset` / `camera`. Nothing below `ui` knows it exists.
+
+pub mod camera;
+pub mod control;
+pub mod dataset;
+pub mod policy;
+pub mod robot;
+pub mod session;
+pub mod ui;

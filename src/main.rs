@@ -1,0 +1,83 @@
+//! The `pact` binary: the console by default, and headless subcommands. Errors are reported
+//! here (anyhow) with the file and the fix, and a non-zero exit.
+
+mod cli;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use mimalloc::MiMalloc;
+
+#[global_allocator]
+static GLOBAL: MiMalloc = MiMalloc;
+
+/// Operator console for low-cost imitation-learning robot arms.
+#[derive(Parser, Debug)]
+#[command(name = "pact", version, about, long_about = None)]
+struct Cli {
+    /// Session profile for the console (default: sessions/sim-feeding.toml, or the built-in
+    /// simulated feeding bench when that file is absent).
+    #[arg(long, global = true)]
+    session: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Option<Cmd>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Run scripted episodes on the simulated bench, headless.
+    Sim(cli::sim::Args),
+    /// Record demonstrations into a LeRobotDataset v3.0.
+    Record(cli::record::Args),
+    /// Replay a recorded episode on the follower.
+    Replay(cli::replay::Args),
+    /// Inspect and validate datasets.
+    Dataset(cli::dataset::Args),
+    /// Train an ACT or PACT policy on a dataset.
+    Train(cli::train::Args),
+    /// Policy inference and speed benchmarks.
+    Policy(cli::policy::Args),
+    /// List trained checkpoints.
+    Models(cli::models::Args),
+    /// Evaluate a policy on the simulated bench.
+    Eval(cli::eval::Args),
+    /// Calibrate a real arm (LeRobot calibration files).
+    Calibrate(cli::calibrate::Args),
+    /// List serial ports and the arms on them.
+    Ports(cli::ports::Args),
+    /// Emulate a servo bus on a pseudo-terminal.
+    Emulate(cli::emulate::Args),
+    /// List cameras and measure their frame rate.
+    Cameras(cli::cameras::Args),
+}
+
+fn main() -> ExitCode {
+    // One candle barrier-pool worker: gemm still uses both cores, with far less contention.
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
+    let args = Cli::parse();
+    let result = match args.command {
+        None => cli::console::run(args.session),
+        Some(Cmd::Sim(a)) => cli::sim::run(a),
+        Some(Cmd::Record(a)) => cli::record::run(a, args.session),
+        Some(Cmd::Replay(a)) => cli::replay::run(a, args.session),
+        Some(Cmd::Dataset(a)) => cli::dataset::run(a),
+        Some(Cmd::Train(a)) => cli::train::run(a),
+        Some(Cmd::Policy(a)) => cli::policy::run(a),
+        Some(Cmd::Models(a)) => cli::models::run(a),
+        Some(Cmd::Eval(a)) => cli::eval::run(a),
+        Some(Cmd::Calibrate(a)) => cli::calibrate::run(a),
+        Some(Cmd::Ports(a)) => cli::ports::run(a),
+        Some(Cmd::Emulate(a)) => cli::emulate::run(a),
+        Some(Cmd::Cameras(a)) => cli::cameras::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,53 @@
+//! Policies: LeRobot's ACT and the phase-token PACT in candle, the temporal ensembler, the
+//! trainer and the checkpoint registry. The control loop sees only [`Policy`].
+
+pub mod ensemble;
+
+use crate::camera::Frame;
+
+/// What a policy needs at one control tick.
+#[derive(Debug, Clone)]
+pub struct PolicyInput {
+    /// `observation.state`: follower joint positions in dataset units.
+    pub state: Vec<f32>,
+    /// Camera frames by feature name (`top`, `side`), in the order of the model's input features.
+    pub images: Vec<(String, Frame)>,
+    /// PACT phase: frame index / maximum episode length, clamped to [0, 1]. Ignored by ACT.
+    pub phase: f32,
+}
+
+/// Static facts about a loaded policy (for pre-flight checks and the UI).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PolicySpec {
+    /// "act" or "pact".
+    pub arch: String,
+    pub dim: usize,
+    pub chunk_size: usize,
+    pub n_action_steps: usize,
+    /// Temporal-ensemble coefficient; None = chunked execution.
+    pub temporal_ensemble_coeff: Option<f32>,
+    pub state_dim: usize,
+    pub action_dim: usize,
+    /// Camera feature names with (channels, height, width), in input order.
+    pub cameras: Vec<(String, [usize; 3])>,
+    pub fps: Option<u32>,
+    pub num_parameters: usize,
+}
+
+/// Policy failures.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error("{0}")]
+    Checkpoint(String),
+    #[error("input does not match the model: {0}")]
+    Input(String),
+    #[error("tensor error: {0}")]
+    Tensor(String),
+}
+
+/// A policy predicts a chunk of future actions (unnormalised, dataset units) from one input.
+pub trait Policy: Send {
+    fn spec(&self) -> &PolicySpec;
+    /// Predict `chunk_size` actions starting at the current tick.
+    fn predict_chunk(&mut self, input: &PolicyInput) -> Result<Vec<Vec<f32>>, PolicyError>;
+}
