@@ -5,7 +5,8 @@ For every case directory under the fixture root (see ``make_act_fixtures.py``), 
 ``ACTPolicy.from_pretrained`` and the processors with ``PolicyProcessorPipeline.from_pretrained``, runs
 preprocessor -> predict_action_chunk -> postprocessor on each ``inputs_<k>.safetensors`` and compares with
 ``expected_<k>.safetensors["action"]``; for ``te_trace.safetensors`` it replays ``select_action`` from
-``reset()``. Prints max |delta| per file; exit code 1 if any exceeds ``--tol``.
+``reset()``; for ``train_0.safetensors`` it reruns the deterministic VAE training forward. Prints max |delta|;
+exit code 1 if any exceeds ``--tol``.
 
 Use it after upgrading torch/LeRobot, or to verify a checkout (symlinks resolved, files intact):
 
@@ -28,6 +29,9 @@ from lerobot.processor.converters import (
     transition_to_policy_action,
 )
 from safetensors.torch import load_file
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from make_act_fixtures import lerobot_training_forward  # noqa: E402
 
 
 def check_case(case_dir: Path, tol: float) -> list[str]:
@@ -69,6 +73,17 @@ def check_case(case_dir: Path, tol: float) -> list[str]:
         print(f"{case_dir.name}/te_trace.safetensors: max |delta| = {worst:.3g}")
         if worst > tol:
             failures.append(f"{case_dir.name}/te_trace.safetensors: max |delta| {worst:.3g} > {tol}")
+    train_file = case_dir / "train_0.safetensors"
+    if train_file.is_file():
+        stored = load_file(str(train_file))
+        raw = {k: v for k, v in stored.items() if not k.startswith("expected.")}
+        raw["action_is_pad"] = raw["action_is_pad"].bool()
+        got = lerobot_training_forward(policy, pre, raw)
+        for key, value in got.items():
+            delta = (value - stored[key]).abs().max().item()
+            print(f"{case_dir.name}/train_0.safetensors {key}: max |delta| = {delta:.3g}")
+            if delta > tol * max(1.0, stored[key].abs().max().item()):
+                failures.append(f"{case_dir.name}/train_0.safetensors {key}: max |delta| {delta:.3g}")
     return failures
 
 

@@ -11,13 +11,14 @@ The weights are random but seeded, and every parameter LeRobot initialises to a 
 FrozenBatchNorm affine parameters and statistics) is perturbed so that a port that forgets one of them fails.
 
 Size budget: ResNet18 alone is ~45 MB in float32 (its conv weights are rounded to 16 levels per tensor so that git
-compresses the file to ~9 MB, see ``quantize_backbone_convs``) and LeRobot only accepts torchvision ResNets as ACT backbones, so
-exactly one ResNet18 weight file is written. The image cases share it: LeRobot's ACT has the same state dict for
-any number and size of cameras (the backbone and the 1x1 projection are shared by all cameras), so the image cases
-differ only in ``config.json`` and the processor statistics, and their ``model.safetensors`` is a relative symlink to
-the first image case's file (checked byte-for-byte before it is replaced by the link). Transformer variations
-(pre-norm, gelu, two decoder layers, MIN_MAX normalisation, temporal ensembling) use image-less checkpoints whose
-only extra token is ``observation.environment_state``; LeRobot builds no backbone for those, so they are tiny.
+compresses the file to ~9 MB, see ``quantize_backbone_convs``) and LeRobot only accepts torchvision ResNets as ACT
+backbones, so exactly one ResNet18 weight file is written. The image cases share it: LeRobot's ACT has the same
+state dict for any number and size of cameras (the backbone and the 1x1 projection are shared by all cameras), so
+the image cases differ only in ``config.json`` and the processor statistics, and their ``model.safetensors`` is a
+relative symlink to the first image case's file (checked byte-for-byte before it is replaced by the link).
+Transformer variations (pre-norm, gelu, two decoder layers, MIN_MAX normalisation, temporal ensembling) use image-
+less checkpoints whose only extra token is ``observation.environment_state``; LeRobot builds no backbone for those,
+so they are tiny.
 
 Files written per case directory (``tests/fixtures/act/<case>/``):
 
@@ -33,6 +34,12 @@ Files written per case directory (``tests/fixtures/act/<case>/``):
 * ``te_trace.safetensors`` (cases whose config enables temporal ensembling): a sequence of T observations stacked
   on a leading time axis (same keys as the inputs, shapes [T, ...]) and ``action`` [T, A] = what LeRobot's
   ``select_action`` returned at each step after the postprocessor, starting from ``policy.reset()``.
+* ``train_0.safetensors`` (cases with ``train_batch``): LeRobot's training forward with the VAE encoder, made
+  deterministic (latent = mu, dropout off): the raw batch (``observation.*`` [B, ...], ``action`` [B, C, A]
+  unnormalised, ``action_is_pad`` u8 [B, C]) and ``expected.*``: ``action_normalized``, ``actions_hat`` [B,C,A]
+  (normalised), ``mu`` / ``log_sigma_x2`` [B, latent], scalar ``l1_loss_v044`` (LeRobot 0.4.4: mean over all
+  elements), ``l1_loss_v06`` (LeRobot >= 0.6: divided by the valid elements), ``kld_loss`` and
+  ``loss = l1_loss_v044 + kl_weight * kld_loss``.
 * ``normalization.json``: the normalisation mode per feature type and the exact statistics given to LeRobot.
 
 Usage (regenerates everything; deterministic for a given seed and LeRobot/torch version):
@@ -95,6 +102,8 @@ class Case:
     )
     n_inputs: int = 2
     te_steps: int = 0
+    # Batch size of the training-path fixture (train_0.safetensors); 0 = none.
+    train_batch: int = 0
 
 
 # Shared transformer settings of the image (ResNet18) group; all cases of a group must agree on them.
@@ -131,6 +140,7 @@ CASES: list[Case] = [
         group="r18",
         cameras=[("front", (64, 80)), ("wrist", (64, 80))],
         config=dict(R18_CONFIG),
+        train_batch=2,
     ),
     Case(
         name="r18_post_1cam",
@@ -169,6 +179,7 @@ CASES: list[Case] = [
         env_dim=4,
         config=dict(ENV_BASE, pre_norm=True),
         norm_map=dict(ENV_NORM),
+        train_batch=3,
     ),
     Case(
         name="env_post_gelu",
@@ -405,6 +416,68 @@ def run_chunk(policy: ACTPolicy, pre, post, obs: dict, cams: list[str]) -> dict[
     return out
 
 
+def make_train_batch(case: Case, stats: dict, gen: torch.Generator) -> dict[str, torch.Tensor]:
+    """A raw training batch: observations [B, ...], unnormalised ``action`` [B,C,A], ``action_is_pad`` [B,C]."""
+    b, chunk = case.train_batch, case.config["chunk_size"]
+    samples = [make_observation(case, stats, gen) for _ in range(b)]
+    raw = {key: torch.stack([o[key] for o in samples]) for key in samples[0]}
+    a = stats[ACTION_KEY]
+    raw[ACTION_KEY] = a["mean"] + a["std"] * torch.randn(b, chunk, case.action_dim, generator=gen)
+    pad = torch.zeros(b, chunk, dtype=torch.bool)
+    for i in range(b):
+        pad[i, chunk - 3 * i :] = True  # sample i has its last 3*i steps padded (sample 0 none)
+    raw["action_is_pad"] = pad
+    return raw
+
+
+def lerobot_training_forward(policy: ACTPolicy, pre, raw: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """LeRobot's training forward (VAE encoder on) made deterministic, with its loss terms.
+
+    ``ACTPolicy.forward`` in train mode samples the latent as ``mu + exp(log_sigma_x2 / 2) * randn``; here
+    ``torch.randn_like`` is patched to return zeros, so the latent is exactly ``mu``, and every dropout is put
+    in eval mode (only ``policy.model`` stays in training mode, which is what selects the VAE branch).
+    Returns the ``expected.*`` tensors (see the module docstring).
+    """
+    captured = {}
+
+    def hook(_m, _i, out):
+        captured["actions_hat"] = out[0].detach()
+        captured["mu"] = out[1][0].detach()
+        captured["log_sigma_x2"] = out[1][1].detach()
+
+    policy.train()
+    for name, module in policy.named_modules():
+        if name not in ("", "model"):
+            module.eval()
+    handle = policy.model.register_forward_hook(hook)
+    real_randn_like = torch.randn_like
+    torch.randn_like = torch.zeros_like  # latent = mu
+    try:
+        with torch.no_grad():
+            batch = pre({k: v.clone() for k, v in raw.items()})
+            loss, loss_dict = policy.forward(batch)
+    finally:
+        torch.randn_like = real_randn_like
+        handle.remove()
+        policy.eval()
+
+    # LeRobot >= 0.6 divides the masked L1 by the number of valid elements instead of all elements.
+    action_dim = batch[ACTION_KEY].shape[-1]
+    valid = (~batch["action_is_pad"]).unsqueeze(-1).float()
+    err = (batch[ACTION_KEY] - captured["actions_hat"]).abs() * valid
+    l1_v06 = err.sum() / torch.clamp(valid.sum() * action_dim, min=1.0)
+    return {
+        "expected.action_normalized": batch[ACTION_KEY].contiguous(),
+        "expected.actions_hat": captured["actions_hat"].contiguous(),
+        "expected.mu": captured["mu"].contiguous(),
+        "expected.log_sigma_x2": captured["log_sigma_x2"].contiguous(),
+        "expected.l1_loss_v044": torch.tensor(loss_dict["l1_loss"], dtype=torch.float32),
+        "expected.l1_loss_v06": l1_v06.to(torch.float32),
+        "expected.kld_loss": torch.tensor(loss_dict["kld_loss"], dtype=torch.float32),
+        "expected.loss": loss.detach().to(torch.float32),
+    }
+
+
 def link_shared_weights(case_dir: Path, primary: Path) -> None:
     """Replace case_dir/model.safetensors by a relative symlink to primary when the bytes are identical."""
     mine = case_dir / "model.safetensors"
@@ -477,6 +550,14 @@ def build_case(case: Case, out_root: Path, seed: int, groups: dict) -> dict:
         trace["action"] = torch.stack(actions).contiguous()
         save_file(trace, str(case_dir / "te_trace.safetensors"))
 
+    if case.train_batch:
+        tgen = torch.Generator().manual_seed(seed + seed_offset + 1)
+        raw = make_train_batch(case, stats, tgen)
+        record = {k: v.contiguous() for k, v in raw.items() if k != "action_is_pad"}
+        record["action_is_pad"] = raw["action_is_pad"].to(torch.uint8)
+        record.update(lerobot_training_forward(loaded, pre_l, raw))
+        save_file(record, str(case_dir / "train_0.safetensors"))
+
     norm = {
         "normalization_mapping": case.norm_map,
         "eps": 1e-8,
@@ -498,6 +579,7 @@ def build_case(case: Case, out_root: Path, seed: int, groups: dict) -> dict:
         "normalization_mapping": case.norm_map,
         "n_inputs": case.n_inputs,
         "te_steps": case.te_steps,
+        "train_batch": case.train_batch,
         "parameters": n_params,
         "action_range": [min(r[0] for r in ranges), max(r[1] for r in ranges)],
     }
