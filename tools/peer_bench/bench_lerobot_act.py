@@ -21,6 +21,9 @@ Transformer size per dim (the paper gives only the embedding size): ``n_heads = 
 ``dim_feedforward = 6.25 * dim`` (LeRobot's 3200 at 512), 4 encoder layers, 1 decoder layer, 4 VAE encoder
 layers, latent 32, chunk 100; all overridable. Weights are random (no download); timings do not depend on them.
 
+``--save-checkpoints DIR`` writes the same models as LeRobot checkpoints (``DIR/sim_d<dim>``, ``DIR/default_d512``)
+so that pact's ``policy bench --checkpoint`` can time exactly the same architectures.
+
 Output: JSON lines on stdout (one ``machine`` line first, then one line per measurement), progress on stderr.
 
     nice /work/venv/bin/python tools/peer_bench/bench_lerobot_act.py > tools/peer_bench/results-$(date -u +%F).jsonl
@@ -36,6 +39,7 @@ import statistics
 import sys
 import time
 from datetime import UTC, datetime
+from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
@@ -119,6 +123,26 @@ def make_policy(dim: int, h: int, w: int, args, *, te: bool) -> tuple[ACTPolicy,
     policy = ACTPolicy(cfg)
     pre, post = make_act_pre_post_processors(cfg, dataset_stats=stats)
     return policy, pre, post, cfg
+
+
+def save_checkpoints(out_dir: Path, args) -> None:
+    """Write the benchmarked models as LeRobot checkpoints, for ``pact policy bench --checkpoint DIR``.
+
+    One directory per configuration (``sim_d<dim>`` and ``default_d512``), TE settings included, written by
+    LeRobot's ``save_pretrained`` plus its processors, so pact times exactly the architecture timed here.
+    Not committed: each holds a ResNet18 (45 MB) and up to 200 MB in total for dim 512.
+    """
+    sh, sw = (int(v) for v in args.sim_size.split("x"))
+    dh, dw = (int(v) for v in args.default_size.split("x"))
+    configs = [(f"sim_d{dim}", dim, sh, sw) for dim in args.dims] + [("default_d512", 512, dh, dw)]
+    for name, dim, h, w in configs:
+        torch.manual_seed(0)
+        policy, pre, post, _cfg = make_policy(dim, h, w, args, te=True)
+        target = out_dir / name
+        policy.save_pretrained(target)
+        pre.save_pretrained(target)
+        post.save_pretrained(target)
+        log(f"saved {target}")
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -264,7 +288,17 @@ def main() -> None:
     parser.add_argument("--enc-layers", type=int, default=4, help="encoder layers")
     parser.add_argument("--chunk", type=int, default=100, help="chunk size")
     parser.add_argument("--skip", nargs="*", default=[], choices=["sim", "default", "train"], help="parts to skip")
+    parser.add_argument(
+        "--save-checkpoints",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="only write the benchmarked models as LeRobot checkpoints under DIR (for pact policy bench), then exit",
+    )
     args = parser.parse_args()
+    if args.save_checkpoints is not None:
+        save_checkpoints(args.save_checkpoints, args)
+        return
 
     sh, sw = (int(v) for v in args.sim_size.split("x"))
     dh, dw = (int(v) for v in args.default_size.split("x"))
