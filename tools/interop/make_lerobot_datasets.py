@@ -1,10 +1,13 @@
 #!/usr/bin/env python3
-"""Write two tiny LeRobotDataset v3.0 fixtures with LeRobot's own recording API.
+"""Write tiny LeRobotDataset v3.0 fixtures with LeRobot's own recording API.
 
 Both datasets have the same content, an SO-101 follower at 30 fps: 6-dim ``observation.state`` and ``action`` with
 the SO-101 joint names, two cameras (``front`` 48x64 and ``wrist`` 36x48), three episodes (12, 15 and 10 frames)
-and two tasks (episodes 0 and 2 share one). One stores the cameras as ``image`` features (PNG inside the parquet
-files), the other as ``video`` features (AV1 mp4 encoded by LeRobot through PyAV, its default ``libsvtav1``).
+and two tasks (episodes 0 and 2 share one). ``image`` stores the cameras as ``image`` features (PNG inside the
+parquet files), ``video`` as ``video`` features (AV1 mp4 encoded by LeRobot through PyAV, its default
+``libsvtav1``), all episodes in one file per camera; ``video_multifile`` is the video dataset with LeRobot's file
+limits set so that every episode gets its own data, episodes-metadata and video files spread over chunk
+directories.
 
 The data is deterministic and easy to check by eye: joint ``j`` of frame ``f`` in episode ``e`` is
 ``10*e + j + 0.5*f`` (state) and the same plus 0.25 (action); camera images are a colour gradient plus a white
@@ -38,6 +41,8 @@ JOINTS = ["shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_ro
 FPS = 30
 ROBOT_TYPE = "so101_follower"
 CAMERAS = {"front": (48, 64), "wrist": (36, 48)}  # (height, width); even sizes for yuv420p video
+# Dataset kinds: directory name -> (camera dtype, one file per episode across several chunk directories).
+KINDS = {"image": ("image", False), "video": ("video", False), "video_multifile": ("video", True)}
 EPISODES = [
     (12, "bring the spoon to the mouth"),
     (15, "wipe the spill on the table"),
@@ -74,8 +79,13 @@ def camera_image(cam_index: int, episode: int, frame: int, h: int, w: int) -> np
     return img
 
 
-def write_dataset(root: Path, repo_id: str, camera_dtype: str) -> None:
-    """Record the fixture episodes with LeRobotDataset.create/add_frame/save_episode/finalize."""
+def write_dataset(root: Path, repo_id: str, camera_dtype: str, split_files: bool = False) -> None:
+    """Record the fixture episodes with LeRobotDataset.create/add_frame/save_episode/finalize.
+
+    With ``split_files`` the file-size limits are set tiny and ``chunks_size`` to 2 (LeRobot's
+    ``update_chunk_settings``), so every episode starts a new data/video/episodes file and the files spread over
+    several chunk directories, exercising the chunk/file indices a reader must follow.
+    """
     if root.exists():
         shutil.rmtree(root)
     ds = LeRobotDataset.create(
@@ -86,6 +96,8 @@ def write_dataset(root: Path, repo_id: str, camera_dtype: str) -> None:
         robot_type=ROBOT_TYPE,
         use_videos=camera_dtype == "video",
     )
+    if split_files:
+        ds.meta.update_chunk_settings(chunks_size=2, data_files_size_in_mb=1e-6, video_files_size_in_mb=1e-6)
     for ep, (length, task) in enumerate(EPISODES):
         for f in range(length):
             state = np.array([10 * ep + j + 0.5 * f for j in range(len(JOINTS))], dtype=np.float32)
@@ -108,15 +120,21 @@ def lerobot_view(root: Path, repo_id: str) -> dict:
     episodes = []
     for i in range(ds.meta.total_episodes):
         ep = ds.meta.episodes[i]
-        episodes.append(
-            {
-                "episode_index": int(ep["episode_index"]),
-                "length": int(ep["length"]),
-                "tasks": list(ep["tasks"]),
-                "dataset_from_index": int(ep["dataset_from_index"]),
-                "dataset_to_index": int(ep["dataset_to_index"]),
-            }
-        )
+        entry = {
+            "episode_index": int(ep["episode_index"]),
+            "length": int(ep["length"]),
+            "tasks": list(ep["tasks"]),
+            "dataset_from_index": int(ep["dataset_from_index"]),
+            "dataset_to_index": int(ep["dataset_to_index"]),
+            "data/chunk_index": int(ep["data/chunk_index"]),
+            "data/file_index": int(ep["data/file_index"]),
+        }
+        for key in ds.meta.video_keys:
+            for col in ("chunk_index", "file_index"):
+                entry[f"videos/{key}/{col}"] = int(ep[f"videos/{key}/{col}"])
+            for col in ("from_timestamp", "to_timestamp"):
+                entry[f"videos/{key}/{col}"] = float(ep[f"videos/{key}/{col}"])
+        episodes.append(entry)
     feats = {
         name: {"dtype": spec["dtype"], "shape": list(spec["shape"]), "names": spec.get("names")}
         for name, spec in ds.features.items()
@@ -165,14 +183,19 @@ def main() -> None:
         "--out", type=Path, default=Path("tests/fixtures/lerobot_datasets"), help="directory for image/ and video/"
     )
     parser.add_argument(
-        "--kinds", nargs="+", choices=["image", "video"], default=["image", "video"], help="which datasets to write"
+        "--kinds",
+        nargs="+",
+        choices=list(KINDS),
+        default=list(KINDS),
+        help="which datasets to write",
     )
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     for kind in args.kinds:
         root = args.out / kind
         repo_id = f"pact/fixture_{kind}"
-        write_dataset(root, repo_id, kind)
+        camera_dtype, split_files = KINDS[kind]
+        write_dataset(root, repo_id, camera_dtype, split_files)
         view = lerobot_view(root, repo_id)
         (args.out / f"{kind}.lerobot.json").write_text(json.dumps(view, indent=2) + "\n")
         print(f"{kind}: {view['num_episodes']} episodes, {view['num_frames']} frames -> {root}")
