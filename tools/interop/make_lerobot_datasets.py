@@ -16,7 +16,8 @@ square that moves one pixel per frame.
 After writing, each dataset is loaded back with ``LeRobotDataset(repo_id, root=DIR)`` and LeRobot's own view of it
 (episodes, frames, fps, features with shapes, tasks, per-episode lengths, and a few decoded items with per-channel
 image means) is written to ``<DIR>.lerobot.json`` beside the dataset directory, so a reader written in another
-language can be compared with LeRobot's counts.
+language can be compared with LeRobot's counts; the decoded pixels of those items go to
+``<DIR>.frames.safetensors`` (``"<index>/<camera key>"`` -> uint8 [3,H,W]).
 
 Usage:
 
@@ -36,6 +37,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")  # never reach the Hub: everything 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+from safetensors.torch import save_file  # noqa: E402
 
 JOINTS = ["shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll", "gripper"]
 FPS = 30
@@ -177,6 +179,21 @@ def lerobot_view(root: Path, repo_id: str) -> dict:
     }
 
 
+def decoded_frames(root: Path, repo_id: str, view: dict) -> dict[str, torch.Tensor]:
+    """LeRobot's decoded camera frames for the items of ``view``: ``"<index>/<camera key>"`` -> uint8 [3,H,W].
+
+    LeRobot returns float32 in [0,1] made from 8-bit pixels (PNG decode, or torchcodec's RGB24 for video), so
+    ``round(x * 255)`` recovers the exact bytes; a reader can compare its own decode with these pixel by pixel.
+    """
+    ds = LeRobotDataset(repo_id, root=root)
+    frames = {}
+    for entry in view["items"]:
+        item = ds[entry["index"]]
+        for key in view["camera_keys"]:
+            frames[f"{entry['index']}/{key}"] = (item[key] * 255.0).round().to(torch.uint8).contiguous()
+    return frames
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -198,6 +215,7 @@ def main() -> None:
         write_dataset(root, repo_id, camera_dtype, split_files)
         view = lerobot_view(root, repo_id)
         (args.out / f"{kind}.lerobot.json").write_text(json.dumps(view, indent=2) + "\n")
+        save_file(decoded_frames(root, repo_id, view), str(args.out / f"{kind}.frames.safetensors"))
         print(f"{kind}: {view['num_episodes']} episodes, {view['num_frames']} frames -> {root}")
 
 
