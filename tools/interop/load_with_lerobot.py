@@ -8,6 +8,9 @@ a float32 CHW tensor in [0, 1] whose size is the one declared in ``meta/info.jso
 It also checks that ``index``, ``episode_index``, ``frame_index`` and ``timestamp = frame_index / fps`` are
 consistent with the episode table.
 
+With ``--train-steps N`` it then trains a tiny ACT for N steps with LeRobot's own training setup (features from
+the dataset, action chunks via delta timestamps, stats.json), which must produce finite losses.
+
 Prints one summary per camera (size and number of frames decoded) and one line per failure; the exit code is
 0 when everything passed, 1 when a check failed, 2 when the dataset could not be loaded at all.
 
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import traceback
@@ -39,6 +43,69 @@ def parse_size(text: str) -> tuple[str, tuple[int, int]]:
         raise argparse.ArgumentTypeError(f"expected KEY=HxW, got {text!r}") from err
 
 
+def train_tiny_act(root: Path, repo_id: str, ds, steps: int, video_backend: str | None) -> list[float]:
+    """Train a tiny LeRobot ACT on the dataset for a few steps, the way ``lerobot-train`` sets it up.
+
+    Policy features come from ``dataset_to_policy_features`` (outputs = ACTION-typed features, inputs = the
+    rest), action chunks from ``resolve_delta_timestamps`` (padding past episode ends), statistics from
+    ``meta/stats.json`` with LeRobot's ImageNet override for cameras. Returns the loss of every step.
+    """
+    import torch
+    from lerobot.configs.types import FeatureType
+    from lerobot.datasets.factory import IMAGENET_STATS, resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.datasets.utils import dataset_to_policy_features
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+    from lerobot.policies.act.processor_act import make_act_pre_post_processors
+
+    features = dataset_to_policy_features(ds.meta.features)
+    outputs = {k: f for k, f in features.items() if f.type is FeatureType.ACTION}
+    inputs = {k: f for k, f in features.items() if k not in outputs}
+    shortest = min(int(ds.meta.episodes[i]["length"]) for i in range(ds.meta.total_episodes))
+    chunk = max(1, min(10, shortest))
+    cfg = ACTConfig(
+        input_features=inputs,
+        output_features=outputs,
+        dim_model=32,
+        n_heads=4,
+        dim_feedforward=64,
+        n_encoder_layers=1,
+        n_vae_encoder_layers=1,
+        latent_dim=8,
+        chunk_size=chunk,
+        n_action_steps=chunk,
+        pretrained_backbone_weights=None,
+        device="cpu",
+        push_to_hub=False,
+    )
+    stats = {k: dict(v) for k, v in ds.meta.stats.items()}
+    for key in ds.meta.camera_keys:
+        for stat, values in IMAGENET_STATS.items():
+            stats.setdefault(key, {})[stat] = torch.tensor(values, dtype=torch.float32)
+    torch.manual_seed(0)
+    policy = ACTPolicy(cfg)
+    policy.train()
+    pre, _post = make_act_pre_post_processors(cfg, dataset_stats=stats)
+    train_ds = LeRobotDataset(
+        repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, ds.meta), video_backend=video_backend
+    )
+    loader = torch.utils.data.DataLoader(train_ds, batch_size=min(4, len(train_ds)), shuffle=True, drop_last=True)
+    optimizer = cfg.get_optimizer_preset().build(policy.get_optim_params())
+    losses: list[float] = []
+    while len(losses) < steps:
+        for batch in loader:
+            loss, _ = policy.forward(pre(batch))
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), 10.0)
+            optimizer.step()
+            losses.append(loss.item())
+            if len(losses) >= steps:
+                break
+    return losses
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("root", type=Path, help="dataset directory (the one holding meta/, data/, videos/)")
@@ -55,6 +122,13 @@ def main() -> int:
         help="expected decoded size of a camera (repeatable); default: the shape in meta/info.json",
     )
     parser.add_argument("--video-backend", default=None, help="LeRobot video backend (default: LeRobot's choice)")
+    parser.add_argument(
+        "--train-steps",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also train a tiny LeRobot ACT for N optimizer steps on the dataset (proves LeRobot can train on it)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     args = parser.parse_args()
 
@@ -140,6 +214,16 @@ def main() -> int:
                 failures.append(f"item {i} {key}: dtype {img.dtype}, range [{float(img.min())}, {float(img.max())}]")
             decoded[key] += 1
 
+    train_losses: list[float] = []
+    if args.train_steps > 0 and not failures:
+        try:
+            train_losses = train_tiny_act(args.root, repo_id, ds, args.train_steps, args.video_backend)
+        except Exception as err:  # noqa: BLE001 - report and fail
+            traceback.print_exc(file=sys.stdout)
+            failures.append(f"training a tiny ACT failed: {type(err).__name__}: {err}")
+        if train_losses and not all(math.isfinite(v) for v in train_losses):
+            failures.append(f"training produced non-finite losses: {train_losses}")
+
     summary = {
         "root": str(args.root),
         "episodes": ds.num_episodes,
@@ -154,6 +238,7 @@ def main() -> int:
             }
             for key in ds.meta.camera_keys
         },
+        "train_losses": [round(v, 5) for v in train_losses],
         "failures": len(failures),
     }
     if args.json:
@@ -163,6 +248,8 @@ def main() -> int:
         for key, cam in summary["cameras"].items():
             kind = "video" if cam["video"] else "image"
             print(f"  {key} ({kind}): {', '.join(cam['sizes']) or '-'}, {cam['decoded']} frames decoded")
+        if train_losses:
+            print(f"  trained a tiny ACT for {len(train_losses)} steps, losses {[round(v, 4) for v in train_losses]}")
     for line in failures:
         print(f"FAIL {line}")
     if not failures and not args.json:
