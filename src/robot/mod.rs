@@ -5,6 +5,9 @@
 //! the five arm joints and 0–100 for the gripper (`RANGE_0_100`).
 
 pub mod bench;
+pub mod dynamixel;
+pub mod feetech;
+pub mod frame;
 pub mod sim;
 
 use std::fmt;
