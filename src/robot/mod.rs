@@ -5,9 +5,12 @@
 //! the five arm joints and 0–100 for the gripper (`RANGE_0_100`).
 
 pub mod bench;
+pub mod bus;
 pub mod dynamixel;
+pub mod emulator;
 pub mod feetech;
 pub mod frame;
+pub mod protocol;
 pub mod sim;
 
 use std::fmt;

@@ -1,0 +1,168 @@
+//! The serial bus against the in-process emulator through a real pty: ping, read, write,
+//! sync read/write for both protocols, and the fault flags (drop, corrupt, error bits, unplug).
+
+use std::time::Duration;
+
+use pact::robot::bus::{Bus, BusConfig};
+use pact::robot::emulator::{Emulator, EmulatorConfig, EmulatorHandle};
+use pact::robot::protocol::Protocol;
+use pact::robot::RobotError;
+
+const IDS: [u8; 6] = [1, 2, 3, 4, 5, 6];
+
+fn start(protocol: Protocol, tweak: impl FnOnce(&mut EmulatorConfig)) -> (EmulatorHandle, Bus) {
+    let mut cfg = EmulatorConfig::new(protocol, IDS.to_vec());
+    tweak(&mut cfg);
+    let emu = Emulator::spawn(cfg).expect("emulator");
+    let bus = Bus::open(
+        &emu.port(),
+        1_000_000,
+        protocol,
+        BusConfig {
+            timeout: Duration::from_millis(20),
+            retries: 2,
+        },
+    )
+    .expect("open pty");
+    (emu, bus)
+}
+
+#[test]
+fn feetech_ping_read_write_sync() {
+    let (emu, mut bus) = start(Protocol::Feetech, |_| {});
+    for id in IDS {
+        assert_eq!(bus.ping(id).unwrap().error, 0);
+    }
+    assert!(matches!(
+        bus.ping(9),
+        Err(RobotError::Timeout { id: 9, .. })
+    ));
+    let model = bus.read(1, 3, 2).unwrap();
+    assert_eq!(u16::from_le_bytes([model.data[0], model.data[1]]), 777);
+    bus.write(3, 40, &[1]).unwrap();
+    assert_eq!(emu.servo(3).unwrap().get("Torque_Enable"), 1);
+    let goals: [u16; 6] = [2048, 1024, 3072, 2047, 100, 4000];
+    let data: Vec<[u8; 2]> = goals.iter().map(|g| g.to_le_bytes()).collect();
+    let items: Vec<(u8, &[u8])> = IDS
+        .iter()
+        .copied()
+        .zip(data.iter().map(|d| &d[..]))
+        .collect();
+    bus.sync_write(42, 2, &items).unwrap();
+    let back = bus.sync_read(&IDS, 42, 2).unwrap();
+    let got: Vec<u16> = back
+        .iter()
+        .map(|s| u16::from_le_bytes([s.data[0], s.data[1]]))
+        .collect();
+    assert_eq!(got, goals);
+    // Servo 3 has torque on and moves toward its goal; the others stay at 2048.
+    std::thread::sleep(Duration::from_millis(700));
+    let pos = bus.sync_read(&IDS, 56, 2).unwrap();
+    let p: Vec<u16> = pos
+        .iter()
+        .map(|s| u16::from_le_bytes([s.data[0], s.data[1]]))
+        .collect();
+    assert!((p[2] as i32 - 3072).abs() < 30, "servo 3 at {}", p[2]);
+    assert_eq!(p[0], 2048);
+    assert_eq!(p[4], 2048, "torque off: goal ignored");
+    assert_eq!(bus.counters(9).timeouts, 3);
+}
+
+#[test]
+fn dynamixel_ping_read_write_sync() {
+    let (emu, mut bus) = start(Protocol::Dynamixel, |_| {});
+    let ping = bus.ping(2).unwrap();
+    assert_eq!(u16::from_le_bytes([ping.data[0], ping.data[1]]), 1200);
+    bus.write(1, 64, &[1]).unwrap();
+    // EEPROM with torque on: access error.
+    assert_eq!(
+        bus.write(1, 11, &[4]),
+        Err(RobotError::ServoStatus { id: 1, bits: 0x07 })
+    );
+    let items: Vec<(u8, Vec<u8>)> = IDS
+        .iter()
+        .map(|&id| (id, (1000 + id as i32 * 100).to_le_bytes().to_vec()))
+        .collect();
+    let refs: Vec<(u8, &[u8])> = items.iter().map(|(i, d)| (*i, d.as_slice())).collect();
+    bus.sync_write(116, 4, &refs).unwrap();
+    let back = bus.sync_read(&IDS, 116, 4).unwrap();
+    for (id, st) in IDS.iter().zip(&back) {
+        assert_eq!(
+            i32::from_le_bytes(st.data[..4].try_into().unwrap()),
+            1000 + *id as i32 * 100
+        );
+    }
+    std::thread::sleep(Duration::from_millis(700));
+    let p = bus.read(1, 132, 4).unwrap();
+    assert!((i32::from_le_bytes(p.data[..4].try_into().unwrap()) - 1100).abs() < 30);
+    assert_eq!(
+        emu.torque_records()[&1].last_torque_write.map(|t| t.0),
+        Some(1)
+    );
+}
+
+#[test]
+fn dropped_and_corrupted_replies_are_retried_and_counted() {
+    let (emu, mut bus) = start(Protocol::Feetech, |c| {
+        c.drop_rate = 0.2;
+        c.corrupt_rate = 0.2;
+        c.seed = 7;
+    });
+    let mut ok = 0;
+    for _ in 0..40 {
+        if bus.sync_read(&IDS, 56, 2).is_ok() {
+            ok += 1;
+        }
+    }
+    let stats = emu.stats();
+    assert!(stats.dropped > 0 && stats.corrupted > 0, "{stats:?}");
+    let errors: u64 = IDS.iter().map(|&id| bus.counters(id).total()).sum();
+    assert!(errors > 0);
+    assert!(ok > 0, "retries recover some reads");
+}
+
+#[test]
+fn total_drop_is_a_typed_timeout() {
+    let (_emu, mut bus) = start(Protocol::Dynamixel, |c| c.drop_rate = 1.0);
+    assert!(matches!(
+        bus.sync_read(&IDS, 132, 4),
+        Err(RobotError::Timeout { id: 1, .. })
+    ));
+    assert!(matches!(
+        bus.read(4, 132, 4),
+        Err(RobotError::Timeout { id: 4, .. })
+    ));
+    assert_eq!(bus.counters(4).timeouts, 3 + 3);
+}
+
+#[test]
+fn error_bits_reach_the_host() {
+    let (_emu, mut bus) = start(Protocol::Feetech, |c| c.error_bits = 0x20);
+    let st = bus.sync_read(&IDS, 56, 2).unwrap();
+    assert!(st.iter().all(|s| s.error == 0x20));
+    assert_eq!(
+        bus.write(1, 40, &[1]),
+        Err(RobotError::ServoStatus { id: 1, bits: 0x20 })
+    );
+    assert_eq!(bus.counters(1).last_error_bits, 0x20);
+    assert!(bus.counters(1).status >= 2);
+}
+
+#[test]
+fn unplug_is_a_disconnect() {
+    let (emu, mut bus) = start(Protocol::Feetech, |c| {
+        c.unplug_after = Some(Duration::from_millis(150))
+    });
+    assert!(bus.sync_read(&IDS, 56, 2).is_ok());
+    std::thread::sleep(Duration::from_millis(250));
+    assert!(emu.stats().unplugged);
+    let mut saw_disconnect = false;
+    for _ in 0..3 {
+        if let Err(RobotError::Disconnected(_)) = bus.sync_read(&IDS, 56, 2) {
+            saw_disconnect = true;
+            break;
+        }
+    }
+    assert!(saw_disconnect);
+    assert!(matches!(bus.ping(1), Err(RobotError::Disconnected(_))));
+}
