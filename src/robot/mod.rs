@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod bus;
+pub mod calibration;
 pub mod dynamixel;
 pub mod emulator;
 pub mod feetech;
