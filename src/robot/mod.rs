@@ -11,8 +11,11 @@ pub mod dynamixel;
 pub mod emulator;
 pub mod feetech;
 pub mod frame;
+pub mod koch;
 pub mod protocol;
+pub mod serial_arm;
 pub mod sim;
+pub mod so_arm;
 
 use std::fmt;
 use std::time::Duration;

@@ -52,6 +52,8 @@ pub struct EmulatorConfig {
     /// Close the pty ("pull the cable") this long after start.
     pub unplug_after: Option<Duration>,
     pub dynamics: ServoDynamics,
+    /// Model number every servo reports (default: STS3215 777 / XL330-M288 1200).
+    pub model_number: Option<u16>,
     pub seed: u64,
 }
 
@@ -66,6 +68,7 @@ impl EmulatorConfig {
             error_bits: 0,
             unplug_after: None,
             dynamics: ServoDynamics::default(),
+            model_number: None,
             seed: 0,
         }
     }
@@ -199,6 +202,9 @@ impl Emulator {
             .map(|&id| {
                 let mut s = EmulatedServo::new(config.protocol, id, config.dynamics);
                 s.forced_error = config.error_bits;
+                if let Some(m) = config.model_number {
+                    s.set("Model_Number", m as i32);
+                }
                 s.refresh();
                 (id, s)
             })

@@ -1,0 +1,714 @@
+//! A real 6-servo arm on a serial bus, driven the way LeRobot drives it: handshake (ping, model
+//! number, firmware), calibration check (refuse to arm on a mismatch, naming the motor), the
+//! arm's configure step, normalised reads and goals, and disconnect = torque off then unlock,
+//! retried. The arm-specific parts (ids, models, registers, configure values) come from an
+//! [`ArmSpec`] defined in `so_arm.rs` and `koch.rs`.
+
+// Joint loops index several parallel per-joint arrays at once.
+#![allow(clippy::needless_range_loop)]
+
+use std::time::Duration;
+
+use super::bus::{Bus, BusConfig};
+use super::calibration::{self, Calibration, DeviceKind, MotorCalibration, NormMode};
+use super::feetech::table::{ByteOrder, Register};
+use super::protocol::Protocol;
+use super::{
+    Follower, JointLimit, Joints, Leader, MotorHealth, Observation, RobotError, ServoErrorBits,
+    JOINT_NAMES, NUM_JOINTS,
+};
+
+/// Whether the arm is driven (follower) or read by hand (leader).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Follower,
+    Leader,
+}
+
+/// One register write of a configure step: `(joint index or None for all, register, value)`.
+pub type ConfigWrite = (Option<usize>, &'static Register, i32);
+
+/// Everything that differs between the SO-100/101 and Koch arms.
+#[derive(Debug, Clone)]
+pub struct ArmSpec {
+    /// LeRobot type ("so101_follower", "koch_leader").
+    pub kind: &'static str,
+    /// Calibration folder names, newest LeRobot layout first.
+    pub calibration_classes: &'static [&'static str],
+    pub device: DeviceKind,
+    pub role: Role,
+    pub protocol: Protocol,
+    pub ids: [u8; NUM_JOINTS],
+    /// Accepted model numbers per joint.
+    pub models: [&'static [u16]; NUM_JOINTS],
+    pub norm: [NormMode; NUM_JOINTS],
+    /// Feetech applies drive_mode in normalisation; Dynamixel inverts in the servo.
+    pub apply_drive_mode: bool,
+    pub regs: ArmRegisters,
+    /// Writes done with torque off during connect, in order.
+    pub configure: Vec<ConfigWrite>,
+    /// Clear Phase bit 4 (multi-turn feedback) as LeRobot ≥ 0.6 does on the STS3215.
+    pub clear_phase_bit4: bool,
+    /// Joints whose torque is enabled after configure (followers: all; leaders: none or the
+    /// Koch gripper trigger).
+    pub torque_joints: Vec<usize>,
+}
+
+/// Registers the driver needs, from the servo's control table.
+#[derive(Debug, Clone, Copy)]
+pub struct ArmRegisters {
+    pub model: &'static Register,
+    pub firmware: &'static [&'static Register],
+    pub torque_enable: &'static Register,
+    /// Feetech's Lock register (EPROM write protection); none on Dynamixel.
+    pub lock: Option<&'static Register>,
+    pub homing_offset: &'static Register,
+    pub min_limit: &'static Register,
+    pub max_limit: &'static Register,
+    pub goal_position: &'static Register,
+    /// One block read per tick starting at this address covering position, velocity, load,
+    /// voltage, temperature.
+    pub status_block: StatusBlock,
+}
+
+/// Layout of the per-tick status read.
+#[derive(Debug, Clone, Copy)]
+pub struct StatusBlock {
+    pub addr: u16,
+    pub len: u16,
+    pub position: &'static Register,
+    pub velocity: &'static Register,
+    pub load: &'static Register,
+    pub voltage: &'static Register,
+    pub temperature: &'static Register,
+    /// Velocity register unit in degrees per second.
+    pub velocity_deg_s: f32,
+    /// Load register unit in percent of maximum.
+    pub load_pct: f32,
+    /// Voltage register unit in volts.
+    pub voltage_v: f32,
+}
+
+/// Consecutive failed transactions after which a follower turns its torque off.
+pub const FAILURES_TO_TORQUE_OFF: u32 = 6;
+/// Attempts of each disconnect write (LeRobot's `num_retry=5`).
+pub const DISCONNECT_RETRIES: u32 = 5;
+
+/// A serial arm.
+pub struct SerialArm {
+    spec: ArmSpec,
+    port: String,
+    baud: u32,
+    bus_config: BusConfig,
+    calibration: Calibration,
+    bus: Option<Bus>,
+    torque: bool,
+    failures: u32,
+    cal: [MotorCalibration; NUM_JOINTS],
+}
+
+impl SerialArm {
+    /// An arm on `port` with its calibration (checked against the spec's motors here, against
+    /// the servos on connect).
+    pub fn new(
+        spec: ArmSpec,
+        port: &str,
+        baud: u32,
+        calibration: Calibration,
+    ) -> Result<SerialArm, RobotError> {
+        let motors: Vec<(&str, u8)> = JOINT_NAMES.iter().copied().zip(spec.ids).collect();
+        calibration
+            .check_motors(&motors)
+            .map_err(|e| RobotError::Config(e.to_string()))?;
+        let mut cal = [MotorCalibration {
+            id: 0,
+            drive_mode: 0,
+            homing_offset: 0,
+            range_min: 0,
+            range_max: 4095,
+        }; NUM_JOINTS];
+        for (i, name) in JOINT_NAMES.iter().enumerate() {
+            if let Some(m) = calibration.get(name) {
+                cal[i] = *m;
+            }
+        }
+        Ok(SerialArm {
+            spec,
+            port: port.to_string(),
+            baud,
+            bus_config: BusConfig::default(),
+            calibration,
+            bus: None,
+            torque: false,
+            failures: 0,
+            cal,
+        })
+    }
+
+    /// Find the calibration file `id` in LeRobot's folders (or `dir`) and build the arm.
+    pub fn from_calibration_id(
+        spec: ArmSpec,
+        port: &str,
+        baud: u32,
+        id: &str,
+        dir: Option<&std::path::Path>,
+    ) -> Result<SerialArm, RobotError> {
+        let path = calibration::find(dir, spec.device, spec.calibration_classes, id)
+            .map_err(|e| RobotError::Config(e.to_string()))?;
+        let cal = Calibration::load(&path).map_err(|e| RobotError::Config(e.to_string()))?;
+        SerialArm::new(spec, port, baud, cal)
+    }
+
+    pub fn spec(&self) -> &ArmSpec {
+        &self.spec
+    }
+    pub fn calibration(&self) -> &Calibration {
+        &self.calibration
+    }
+    /// Change the bus timeout / retries (before or after connect).
+    pub fn set_bus_config(&mut self, config: BusConfig) {
+        self.bus_config = config;
+        if let Some(b) = &mut self.bus {
+            b.set_config(config);
+        }
+    }
+    /// The open bus (for calibration procedures and diagnostics).
+    pub fn bus_mut(&mut self) -> Option<&mut Bus> {
+        self.bus.as_mut()
+    }
+
+    fn bus(&mut self) -> Result<&mut Bus, RobotError> {
+        self.bus
+            .as_mut()
+            .ok_or_else(|| RobotError::Disconnected("not connected; call connect first".into()))
+    }
+
+    fn encode(&self, reg: &Register, v: i32) -> Result<Vec<u8>, RobotError> {
+        let bytes = match self.spec.protocol {
+            Protocol::Feetech => reg.encode(v, ByteOrder::Little),
+            Protocol::Dynamixel => super::dynamixel::table::encode(reg, v),
+        };
+        bytes.ok_or_else(|| {
+            RobotError::Config(format!("value {v} does not fit register {}", reg.name))
+        })
+    }
+
+    fn decode(&self, reg: &Register, bytes: &[u8]) -> Result<i32, RobotError> {
+        let v = match self.spec.protocol {
+            Protocol::Feetech => reg.decode(bytes, ByteOrder::Little),
+            Protocol::Dynamixel => super::dynamixel::table::decode(reg, bytes),
+        };
+        v.ok_or_else(|| RobotError::Protocol(format!("short reply for register {}", reg.name)))
+    }
+
+    fn write_reg(&mut self, joint: usize, reg: &Register, v: i32) -> Result<(), RobotError> {
+        let data = self.encode(reg, v)?;
+        let id = self.spec.ids[joint];
+        self.bus()?.write(id, reg.addr, &data)
+    }
+
+    fn read_reg(&mut self, joint: usize, reg: &Register) -> Result<i32, RobotError> {
+        let id = self.spec.ids[joint];
+        let st = self.bus()?.read(id, reg.addr, reg.size as u16)?;
+        self.decode(reg, &st.data)
+    }
+
+    /// Torque off then unlock on one joint (LeRobot `disable_torque`).
+    fn torque_off_joint(&mut self, joint: usize) -> Result<(), RobotError> {
+        let regs = self.spec.regs;
+        self.write_reg(joint, regs.torque_enable, 0)?;
+        if let Some(lock) = regs.lock {
+            self.write_reg(joint, lock, 0)?;
+        }
+        Ok(())
+    }
+
+    /// Torque on then lock on one joint (LeRobot `enable_torque`).
+    fn torque_on_joint(&mut self, joint: usize) -> Result<(), RobotError> {
+        let regs = self.spec.regs;
+        self.write_reg(joint, regs.torque_enable, 1)?;
+        if let Some(lock) = regs.lock {
+            self.write_reg(joint, lock, 1)?;
+        }
+        Ok(())
+    }
+
+    /// Ping every motor, check model numbers and (Feetech) equal firmware.
+    fn handshake(&mut self) -> Result<(), RobotError> {
+        let regs = self.spec.regs;
+        let mut firmware: Option<(Vec<i32>, usize)> = None;
+        for j in 0..NUM_JOINTS {
+            let id = self.spec.ids[j];
+            self.bus()?.ping(id).map_err(|e| match e {
+                RobotError::Timeout { .. } => RobotError::Config(format!(
+                    "motor `{}` (id {id}) does not answer on {}: check power, cabling and that the id was set up",
+                    JOINT_NAMES[j], self.port
+                )),
+                other => other,
+            })?;
+            let model = self.read_reg(j, regs.model)? as u16;
+            if !self.spec.models[j].contains(&model) {
+                return Err(RobotError::Config(format!(
+                    "motor `{}` (id {id}) reports model {model}, expected {:?} for {}",
+                    JOINT_NAMES[j], self.spec.models[j], self.spec.kind
+                )));
+            }
+            let mut fw = Vec::new();
+            for r in regs.firmware {
+                fw.push(self.read_reg(j, r)?);
+            }
+            match &firmware {
+                None => firmware = Some((fw, j)),
+                Some((first, k)) if self.spec.protocol == Protocol::Feetech && *first != fw => {
+                    return Err(RobotError::Config(format!(
+                        "motor `{}` runs firmware {fw:?} but `{}` runs {first:?}; LeRobot requires the same firmware on every motor",
+                        JOINT_NAMES[j], JOINT_NAMES[*k]
+                    )))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Compare the motors' homing offsets and limits with the calibration file.
+    pub fn check_calibration(&mut self) -> Result<(), RobotError> {
+        let regs = self.spec.regs;
+        for j in 0..NUM_JOINTS {
+            let c = self.cal[j];
+            let off = self.read_reg(j, regs.homing_offset)? as i64;
+            let min = self.read_reg(j, regs.min_limit)? as i64;
+            let max = self.read_reg(j, regs.max_limit)? as i64;
+            let mut why = Vec::new();
+            if off != c.homing_offset {
+                why.push(format!(
+                    "Homing_Offset is {off}, file says {}",
+                    c.homing_offset
+                ));
+            }
+            if min != c.range_min {
+                why.push(format!(
+                    "Min_Position_Limit is {min}, file says range_min {}",
+                    c.range_min
+                ));
+            }
+            if max != c.range_max {
+                why.push(format!(
+                    "Max_Position_Limit is {max}, file says range_max {}",
+                    c.range_max
+                ));
+            }
+            if !why.is_empty() {
+                return Err(RobotError::Config(format!(
+                    "calibration does not match the arm: motor `{}` (id {}): {}; write the calibration (`pact calibrate`) or pick the right --id",
+                    JOINT_NAMES[j],
+                    self.spec.ids[j],
+                    why.join("; ")
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Push the calibration into the motors' EEPROM (Homing_Offset, Min/Max_Position_Limit),
+    /// with torque off and unlocked.
+    pub fn write_calibration(&mut self) -> Result<(), RobotError> {
+        let regs = self.spec.regs;
+        for j in 0..NUM_JOINTS {
+            self.torque_off_joint(j)?;
+            let c = self.cal[j];
+            self.write_reg(j, regs.homing_offset, c.homing_offset as i32)?;
+            self.write_reg(j, regs.min_limit, c.range_min as i32)?;
+            self.write_reg(j, regs.max_limit, c.range_max as i32)?;
+        }
+        self.torque = false;
+        Ok(())
+    }
+
+    /// Replace the calibration (after a calibration procedure).
+    pub fn set_calibration(&mut self, calibration: Calibration) -> Result<(), RobotError> {
+        let spec = self.spec.clone();
+        let fresh = SerialArm::new(spec, &self.port, self.baud, calibration)?;
+        self.cal = fresh.cal;
+        self.calibration = fresh.calibration;
+        Ok(())
+    }
+
+    /// Open the port and run the handshake only (calibration procedures).
+    pub fn open(&mut self) -> Result<(), RobotError> {
+        if self.bus.is_none() {
+            self.bus = Some(Bus::open(
+                &self.port,
+                self.baud,
+                self.spec.protocol,
+                self.bus_config,
+            )?);
+        }
+        self.handshake()
+    }
+
+    /// Raw Present_Position of every joint (after the homing offset).
+    pub fn read_raw_positions(&mut self) -> Result<[i32; NUM_JOINTS], RobotError> {
+        let r = self.spec.regs.status_block.position;
+        let ids = self.spec.ids;
+        let st = self.bus()?.sync_read(&ids, r.addr, r.size as u16)?;
+        let mut out = [0; NUM_JOINTS];
+        for (o, s) in out.iter_mut().zip(&st) {
+            *o = self.decode(r, &s.data)?;
+        }
+        Ok(out)
+    }
+
+    fn do_connect(&mut self) -> Result<(), RobotError> {
+        self.open()?;
+        self.check_calibration()?;
+        for j in 0..NUM_JOINTS {
+            self.torque_off_joint(j)?;
+        }
+        self.torque = false;
+        for (joint, reg, v) in self.spec.configure.clone() {
+            match joint {
+                Some(j) => self.write_reg(j, reg, v)?,
+                None => {
+                    for j in 0..NUM_JOINTS {
+                        self.write_reg(j, reg, v)?;
+                    }
+                }
+            }
+        }
+        if self.spec.clear_phase_bit4 {
+            let phase = super::feetech::table::regs::PHASE;
+            for j in 0..NUM_JOINTS {
+                let v = self.read_reg(j, phase)?;
+                if v & 0x10 != 0 {
+                    self.write_reg(j, phase, v & !0x10)?;
+                }
+            }
+        }
+        if !self.spec.torque_joints.is_empty() {
+            // Hold the present pose: goal = present before torque comes on.
+            let present = self.read_raw_positions()?;
+            let goal = self.spec.regs.goal_position;
+            self.sync_write_raw(goal, &present)?;
+        }
+        for j in self.spec.torque_joints.clone() {
+            self.torque_on_joint(j)?;
+        }
+        self.torque = !self.spec.torque_joints.is_empty();
+        self.failures = 0;
+        Ok(())
+    }
+
+    fn sync_write_raw(
+        &mut self,
+        reg: &Register,
+        values: &[i32; NUM_JOINTS],
+    ) -> Result<(), RobotError> {
+        let mut data = Vec::with_capacity(NUM_JOINTS);
+        for v in values {
+            data.push(self.encode(reg, *v)?);
+        }
+        let items: Vec<(u8, &[u8])> = self
+            .spec
+            .ids
+            .iter()
+            .copied()
+            .zip(data.iter().map(Vec::as_slice))
+            .collect();
+        let (addr, size) = (reg.addr, reg.size as u16);
+        self.bus()?.sync_write(addr, size, &items)
+    }
+
+    fn do_read(&mut self) -> Result<Observation, RobotError> {
+        let b = self.spec.regs.status_block;
+        let ids = self.spec.ids;
+        let replies = self.bus()?.sync_read(&ids, b.addr, b.len)?;
+        let mut obs = Observation {
+            position: [0.0; NUM_JOINTS],
+            velocity: [0.0; NUM_JOINTS],
+            health: [MotorHealth::default(); NUM_JOINTS],
+            timestamp: 0.0,
+        };
+        for (j, st) in replies.iter().enumerate() {
+            let field = |r: &Register| {
+                let at = (r.addr - b.addr) as usize;
+                st.data.get(at..at + r.size as usize).unwrap_or(&[])
+            };
+            let raw = self.decode(b.position, field(b.position))?;
+            obs.position[j] = calibration::normalize(
+                raw as i64,
+                &self.cal[j],
+                self.spec.norm[j],
+                self.spec.apply_drive_mode,
+            ) as f32;
+            obs.velocity[j] = self.decode(b.velocity, field(b.velocity))? as f32 * b.velocity_deg_s;
+            obs.health[j] = MotorHealth {
+                load_pct: self.decode(b.load, field(b.load))? as f32 * b.load_pct,
+                voltage_v: self.decode(b.voltage, field(b.voltage))? as f32 * b.voltage_v,
+                temperature_c: self.decode(b.temperature, field(b.temperature))? as f32,
+                error_bits: unified_error_bits(self.spec.protocol, st.error),
+            };
+        }
+        // A Dynamixel alert only says "hardware error": fetch the cause from the servo.
+        if self.spec.protocol == Protocol::Dynamixel {
+            for j in 0..NUM_JOINTS {
+                if replies[j].error & 0x80 != 0 {
+                    let reg = super::dynamixel::table::regs::HARDWARE_ERROR_STATUS;
+                    if let Ok(hw) = self.read_reg(j, reg) {
+                        obs.health[j].error_bits = dynamixel_hardware_bits(hw as u8);
+                    }
+                }
+            }
+        }
+        Ok(obs)
+    }
+
+    fn do_send(&mut self, goal: &Joints) -> Result<Joints, RobotError> {
+        let limits = self.limits_now();
+        let mut raw = [0i32; NUM_JOINTS];
+        let mut sent = *goal;
+        for j in 0..NUM_JOINTS {
+            let v = if goal[j].is_finite() {
+                limits[j].clamp(goal[j])
+            } else {
+                return Err(RobotError::Config(format!(
+                    "goal for `{}` is not a number",
+                    JOINT_NAMES[j]
+                )));
+            };
+            sent[j] = v;
+            raw[j] = calibration::unnormalize(
+                v as f64,
+                &self.cal[j],
+                self.spec.norm[j],
+                self.spec.apply_drive_mode,
+            ) as i32;
+        }
+        let reg = self.spec.regs.goal_position;
+        self.sync_write_raw(reg, &raw)?;
+        Ok(sent)
+    }
+
+    fn limits_now(&self) -> [JointLimit; NUM_JOINTS] {
+        let mut out = [JointLimit { min: 0.0, max: 0.0 }; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
+            let (lo, hi) = calibration::normalized_range(&self.cal[j], self.spec.norm[j]);
+            out[j] = JointLimit {
+                min: lo as f32,
+                max: hi as f32,
+            };
+        }
+        out
+    }
+
+    /// Count a bus failure; a follower that keeps failing is left with torque off.
+    fn track<T>(&mut self, r: Result<T, RobotError>) -> Result<T, RobotError> {
+        match &r {
+            Ok(_) => self.failures = 0,
+            Err(_) => {
+                self.failures += 1;
+                if self.spec.role == Role::Follower
+                    && self.failures >= FAILURES_TO_TORQUE_OFF
+                    && self.torque
+                {
+                    let _ = self.broadcast_torque_off();
+                }
+            }
+        }
+        r
+    }
+
+    /// Best-effort torque off on every joint in one packet, then per joint.
+    fn broadcast_torque_off(&mut self) -> Result<(), RobotError> {
+        self.torque = false;
+        let reg = self.spec.regs.torque_enable;
+        let _ = self.sync_write_raw(reg, &[0; NUM_JOINTS]);
+        let mut last = Ok(());
+        for j in 0..NUM_JOINTS {
+            if let Err(e) = self.torque_off_joint(j) {
+                last = Err(e);
+            }
+        }
+        last
+    }
+
+    fn do_disconnect(&mut self) -> Result<(), RobotError> {
+        if self.bus.is_none() {
+            return Ok(());
+        }
+        let mut failed = Vec::new();
+        for j in 0..NUM_JOINTS {
+            let mut ok = false;
+            let mut last = None;
+            for _ in 0..DISCONNECT_RETRIES {
+                match self.torque_off_joint(j) {
+                    Ok(()) => {
+                        ok = true;
+                        break;
+                    }
+                    Err(e @ RobotError::Disconnected(_)) => {
+                        last = Some(e);
+                        break;
+                    }
+                    Err(e) => last = Some(e),
+                }
+            }
+            if !ok {
+                failed.push(format!(
+                    "`{}`: {}",
+                    JOINT_NAMES[j],
+                    last.map(|e| e.to_string()).unwrap_or_default()
+                ));
+            }
+        }
+        self.torque = false;
+        self.bus = None;
+        if failed.is_empty() {
+            Ok(())
+        } else {
+            Err(RobotError::Io(format!(
+                "torque off failed on {}",
+                failed.join(", ")
+            )))
+        }
+    }
+
+    /// Per-joint error counters of the bus.
+    pub fn counters(&self) -> [u64; NUM_JOINTS] {
+        let mut out = [0; NUM_JOINTS];
+        if let Some(b) = &self.bus {
+            for (o, id) in out.iter_mut().zip(self.spec.ids) {
+                *o = b.counters(id).total();
+            }
+        }
+        out
+    }
+}
+
+/// Map a status error byte onto [`ServoErrorBits`].
+pub fn unified_error_bits(protocol: Protocol, error: u8) -> u8 {
+    match protocol {
+        // Feetech: voltage 0x01, angle 0x02, overheat 0x04, over-current 0x08, overload 0x20.
+        Protocol::Feetech => {
+            let mut b = error
+                & (ServoErrorBits::VOLTAGE
+                    | ServoErrorBits::ANGLE
+                    | ServoErrorBits::OVERHEAT
+                    | ServoErrorBits::OVERLOAD);
+            if error & 0x08 != 0 {
+                b |= ServoErrorBits::OVERLOAD;
+            }
+            b
+        }
+        Protocol::Dynamixel => match error & 0x7F {
+            0 => 0,
+            2 => ServoErrorBits::INSTRUCTION,
+            3 => ServoErrorBits::CHECKSUM,
+            4 | 6 => ServoErrorBits::RANGE,
+            _ => ServoErrorBits::INSTRUCTION,
+        },
+    }
+}
+
+/// Map Dynamixel Hardware_Error_Status bits onto [`ServoErrorBits`].
+pub fn dynamixel_hardware_bits(hw: u8) -> u8 {
+    let mut b = 0;
+    if hw & 0x01 != 0 {
+        b |= ServoErrorBits::VOLTAGE;
+    }
+    if hw & 0x04 != 0 {
+        b |= ServoErrorBits::OVERHEAT;
+    }
+    if hw & 0x08 != 0 {
+        b |= ServoErrorBits::ANGLE;
+    }
+    if hw & 0x30 != 0 {
+        b |= ServoErrorBits::OVERLOAD;
+    }
+    b
+}
+
+impl Follower for SerialArm {
+    fn describe(&self) -> String {
+        format!("{} {}", self.spec.kind, self.port)
+    }
+    fn connect(&mut self) -> Result<(), RobotError> {
+        let r = self.do_connect();
+        if r.is_err() {
+            // Never leave a half-configured arm powered.
+            if self.bus.is_some() {
+                let _ = self.broadcast_torque_off();
+            }
+        }
+        r
+    }
+    fn read(&mut self) -> Result<Observation, RobotError> {
+        let r = self.do_read();
+        self.track(r)
+    }
+    fn send_action(&mut self, goal: &Joints) -> Result<Joints, RobotError> {
+        if self.spec.role != Role::Follower {
+            return Err(RobotError::Config(format!(
+                "{} is a leader arm and cannot be driven",
+                self.spec.kind
+            )));
+        }
+        let r = self.do_send(goal);
+        self.track(r)
+    }
+    fn set_torque(&mut self, enabled: bool) -> Result<(), RobotError> {
+        if enabled {
+            let present = self.read_raw_positions()?;
+            let goal = self.spec.regs.goal_position;
+            self.sync_write_raw(goal, &present)?;
+            for j in 0..NUM_JOINTS {
+                self.torque_on_joint(j)?;
+            }
+            self.torque = true;
+            Ok(())
+        } else {
+            self.broadcast_torque_off()
+        }
+    }
+    fn torque_enabled(&self) -> bool {
+        self.torque
+    }
+    fn limits(&self) -> [JointLimit; NUM_JOINTS] {
+        self.limits_now()
+    }
+    fn disconnect(&mut self) -> Result<(), RobotError> {
+        self.do_disconnect()
+    }
+    fn error_counters(&self) -> [u64; NUM_JOINTS] {
+        self.counters()
+    }
+}
+
+impl Leader for SerialArm {
+    fn describe(&self) -> String {
+        format!("{} {}", self.spec.kind, self.port)
+    }
+    fn connect(&mut self) -> Result<(), RobotError> {
+        Follower::connect(self)
+    }
+    fn read(&mut self) -> Result<Joints, RobotError> {
+        let r = self.read_raw_positions();
+        let raw = self.track(r)?;
+        let mut out = [0.0; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
+            out[j] = calibration::normalize(
+                raw[j] as i64,
+                &self.cal[j],
+                self.spec.norm[j],
+                self.spec.apply_drive_mode,
+            ) as f32;
+        }
+        Ok(out)
+    }
+    fn disconnect(&mut self) -> Result<(), RobotError> {
+        self.do_disconnect()
+    }
+}
+
+/// Default reply deadline of the arms (LeRobot's 50 ms budget).
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_millis(50);

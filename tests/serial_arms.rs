@@ -1,0 +1,331 @@
+//! SO-101 and Koch follower/leader drivers end-to-end through a pty against the emulator:
+//! configure step, calibration write and mismatch refusal, normalised goals and reads, leader
+//! reads, disconnect = torque off + unlock on every servo, and the fault flags.
+
+#![allow(clippy::needless_range_loop)]
+
+use std::path::Path;
+use std::time::Duration;
+
+use pact::robot::bus::BusConfig;
+use pact::robot::calibration::{self, Calibration, MotorCalibration, NormMode};
+use pact::robot::emulator::{Emulator, EmulatorConfig, EmulatorHandle};
+use pact::robot::protocol::Protocol;
+use pact::robot::serial_arm::SerialArm;
+use pact::robot::{koch, so_arm, Follower, Leader, RobotError, ServoErrorBits, JOINT_NAMES};
+
+const SO_CAL: [(i64, i64, i64); 6] = [
+    (-1399, 874, 2979),
+    (-766, 970, 3048),
+    (1011, 1005, 3219),
+    (-877, 908, 3076),
+    (1512, 0, 4095),
+    (1316, 2021, 3469),
+];
+
+fn calibration(values: [(i64, i64, i64); 6]) -> Calibration {
+    Calibration {
+        motors: JOINT_NAMES
+            .iter()
+            .zip(values)
+            .enumerate()
+            .map(|(i, (n, (off, lo, hi)))| {
+                (
+                    n.to_string(),
+                    MotorCalibration {
+                        id: i as i64 + 1,
+                        drive_mode: 0,
+                        homing_offset: off,
+                        range_min: lo,
+                        range_max: hi,
+                    },
+                )
+            })
+            .collect(),
+        trailing_newline: false,
+    }
+}
+
+fn emulator(protocol: Protocol, tweak: impl FnOnce(&mut EmulatorConfig)) -> EmulatorHandle {
+    let mut cfg = EmulatorConfig::new(protocol, vec![1, 2, 3, 4, 5, 6]);
+    tweak(&mut cfg);
+    Emulator::spawn(cfg).expect("emulator")
+}
+
+fn fast(arm: &mut SerialArm) {
+    arm.set_bus_config(BusConfig {
+        timeout: Duration::from_millis(20),
+        retries: 2,
+    });
+}
+
+/// An SO-101 follower whose calibration has been written into the emulated servos.
+fn calibrated_so101(emu: &EmulatorHandle) -> SerialArm {
+    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(SO_CAL)).unwrap();
+    fast(&mut arm);
+    arm.open().unwrap();
+    arm.write_calibration().unwrap();
+    Follower::connect(&mut arm).unwrap();
+    arm
+}
+
+#[test]
+fn so101_follower_configures_moves_and_reads() {
+    let emu = emulator(Protocol::Feetech, |_| {});
+    // Phase bit 4 set on one servo: configure clears it.
+    emu.with_servo(4, |s| s.set("Phase", 12 | 0x10));
+    let mut arm = calibrated_so101(&emu);
+    for id in 1..=6 {
+        let s = emu.servo(id).unwrap();
+        assert_eq!(s.get("Return_Delay_Time"), 0);
+        assert_eq!(s.get("Acceleration"), 254);
+        assert_eq!(s.get("Maximum_Acceleration"), 254);
+        assert_eq!(s.get("P_Coefficient"), 16);
+        assert_eq!(s.get("D_Coefficient"), 32);
+        assert_eq!(s.get("Phase") & 0x10, 0);
+        assert_eq!((s.get("Torque_Enable"), s.get("Lock")), (1, 1));
+        assert_eq!(s.get("Homing_Offset"), SO_CAL[id as usize - 1].0 as i32);
+    }
+    let g = emu.servo(6).unwrap();
+    assert_eq!(
+        (
+            g.get("Max_Torque_Limit"),
+            g.get("Protection_Current"),
+            g.get("Overload_Torque")
+        ),
+        (500, 250, 25)
+    );
+    assert!(arm.torque_enabled());
+    let goal = [10.5, -20.0, 15.0, 5.0, 30.0, 40.0];
+    let sent = arm.send_action(&goal).unwrap();
+    assert_eq!(sent, goal);
+    std::thread::sleep(Duration::from_millis(900));
+    // SYNC_WRITE has no reply: check the register once the emulator has had time to apply it.
+    assert_eq!(
+        emu.servo(1).unwrap().get("Goal_Position"),
+        2045,
+        "DEG 10.5 → raw 2045 (spec §4.4)"
+    );
+    let obs = Follower::read(&mut arm).unwrap();
+    for j in 0..6 {
+        let c = calibration(SO_CAL).motors[j].1;
+        let mode = if j == 5 {
+            NormMode::Range0_100
+        } else {
+            NormMode::Degrees
+        };
+        let want = calibration::normalize(
+            calibration::unnormalize(goal[j] as f64, &c, mode, true),
+            &c,
+            mode,
+            true,
+        );
+        assert!(
+            (obs.position[j] as f64 - want).abs() < 0.3,
+            "joint {j}: {} vs {want}",
+            obs.position[j]
+        );
+        assert!(obs.health[j].voltage_v > 5.0 && obs.health[j].temperature_c > 10.0);
+    }
+    // Goals beyond the calibrated range are clamped by the driver.
+    let far = arm
+        .send_action(&[500.0, 0.0, 0.0, 0.0, 0.0, 150.0])
+        .unwrap();
+    assert!((far[0] - 92.527).abs() < 0.01 && far[5] == 100.0, "{far:?}");
+    Follower::disconnect(&mut arm).unwrap();
+    for (id, rec) in emu.torque_records() {
+        assert_eq!(rec.last_torque_write.map(|t| t.0), Some(0), "servo {id}");
+        assert_eq!(rec.goal_writes_after_torque_off, 0);
+        assert_eq!(emu.servo(id).unwrap().get("Lock"), 0);
+    }
+    assert!(matches!(
+        Follower::read(&mut arm),
+        Err(RobotError::Disconnected(_))
+    ));
+}
+
+#[test]
+fn calibration_mismatch_refuses_to_arm_and_names_the_motor() {
+    let emu = emulator(Protocol::Feetech, |_| {});
+    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(SO_CAL)).unwrap();
+    fast(&mut arm);
+    let e = Follower::connect(&mut arm).unwrap_err().to_string();
+    assert!(
+        e.contains("shoulder_pan") && e.contains("Homing_Offset is 0, file says -1399"),
+        "{e}"
+    );
+    assert!(!arm.torque_enabled());
+    assert!((1..=6).all(|id| emu.servo(id).unwrap().get("Torque_Enable") == 0));
+    // Wrong model number.
+    let emu = emulator(Protocol::Feetech, |c| c.model_number = Some(1284));
+    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(SO_CAL)).unwrap();
+    fast(&mut arm);
+    let e = Follower::connect(&mut arm).unwrap_err().to_string();
+    assert!(e.contains("model 1284"), "{e}");
+    // A missing servo.
+    let mut cfg = EmulatorConfig::new(Protocol::Feetech, vec![1, 2, 3, 4, 5]);
+    cfg.seed = 1;
+    let emu = Emulator::spawn(cfg).unwrap();
+    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(SO_CAL)).unwrap();
+    fast(&mut arm);
+    let e = Follower::connect(&mut arm).unwrap_err().to_string();
+    assert!(e.contains("gripper") && e.contains("id 6"), "{e}");
+}
+
+#[test]
+fn so101_faults_error_bits_drops_and_unplug() {
+    let emu = emulator(Protocol::Feetech, |c| {
+        c.unplug_after = Some(Duration::from_millis(1500))
+    });
+    let mut arm = calibrated_so101(&emu);
+    emu.set_faults(0.0, 0.0, 0x20);
+    let obs = Follower::read(&mut arm).unwrap();
+    assert!(obs
+        .health
+        .iter()
+        .all(|h| h.error_bits & ServoErrorBits::OVERLOAD != 0));
+    emu.set_faults(1.0, 0.0, 0);
+    for _ in 0..6 {
+        assert!(matches!(
+            Follower::read(&mut arm),
+            Err(RobotError::Timeout { .. })
+        ));
+    }
+    assert!(
+        !arm.torque_enabled(),
+        "repeated bus failures leave torque off"
+    );
+    assert!(arm.error_counters().iter().all(|&c| c > 0));
+    emu.set_faults(0.0, 0.3, 0);
+    let ok = (0..10).filter(|_| Follower::read(&mut arm).is_ok()).count();
+    assert!(ok > 0, "corrupted replies are retried");
+    while emu.is_running() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(matches!(
+        Follower::read(&mut arm),
+        Err(RobotError::Disconnected(_))
+    ));
+}
+
+#[test]
+fn so101_leader_reads_hand_motion_with_torque_off() {
+    let emu = emulator(Protocol::Feetech, |_| {});
+    let spec = so_arm::leader(so_arm::SoVariant::So101, true);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(SO_CAL)).unwrap();
+    fast(&mut arm);
+    arm.open().unwrap();
+    arm.write_calibration().unwrap();
+    Leader::connect(&mut arm).unwrap();
+    assert!((1..=6).all(|id| emu.servo(id).unwrap().get("Torque_Enable") == 0));
+    // Move shoulder_pan by hand so Present_Position reads 2047: 10.593407° (spec §4.4).
+    emu.with_servo(1, |s| s.move_by_hand((2047 - 1399) as f64));
+    let q = Leader::read(&mut arm).unwrap();
+    assert!((q[0] - 10.593407).abs() < 1e-4, "{q:?}");
+    assert!(
+        arm.send_action(&[0.0; 6]).is_err(),
+        "a leader cannot be driven"
+    );
+    Leader::disconnect(&mut arm).unwrap();
+}
+
+const KOCH_CAL: [(i64, i64, i64); 6] = [
+    (-1024, 0, 4095),
+    (512, 1000, 3000),
+    (0, 900, 3100),
+    (-300, 800, 3000),
+    (100, 0, 4095),
+    (0, 2000, 2900),
+];
+
+#[test]
+fn koch_follower_and_leader_end_to_end() {
+    let emu = emulator(Protocol::Dynamixel, |c| c.model_number = Some(1060));
+    let spec = koch::follower(false);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(KOCH_CAL)).unwrap();
+    fast(&mut arm);
+    arm.open().unwrap();
+    arm.write_calibration().unwrap();
+    Follower::connect(&mut arm).unwrap();
+    let elbow = emu.servo(3).unwrap();
+    assert_eq!(
+        (elbow.get("Position_P_Gain"), elbow.get("Position_D_Gain")),
+        (1500, 600)
+    );
+    assert_eq!(elbow.get("Operating_Mode"), 4);
+    assert_eq!(emu.servo(6).unwrap().get("Operating_Mode"), 5);
+    assert!((1..=6).all(|id| emu.servo(id).unwrap().get("Return_Delay_Time") == 0));
+    let goal = [0.0, 50.0, -50.0, 20.0, 0.0, 60.0];
+    arm.send_action(&goal).unwrap();
+    std::thread::sleep(Duration::from_millis(900));
+    let obs = Follower::read(&mut arm).unwrap();
+    for j in 0..6 {
+        assert!(
+            (obs.position[j] - goal[j]).abs() < 0.5,
+            "joint {j}: {:?}",
+            obs.position
+        );
+    }
+    emu.set_faults(0.0, 0.0, 0x20);
+    let obs = Follower::read(&mut arm).unwrap();
+    assert!(
+        obs.health[0].error_bits & ServoErrorBits::OVERLOAD != 0,
+        "alert → Hardware_Error_Status overload"
+    );
+    emu.set_faults(0.0, 0.0, 0);
+    Follower::disconnect(&mut arm).unwrap();
+    assert!(emu
+        .torque_records()
+        .values()
+        .all(|r| r.last_torque_write.map(|t| t.0) == Some(0)));
+
+    let emu = emulator(Protocol::Dynamixel, |c| c.model_number = Some(1190));
+    let mut leader = SerialArm::new(
+        koch::leader(),
+        &emu.port(),
+        1_000_000,
+        calibration(KOCH_CAL),
+    )
+    .unwrap();
+    fast(&mut leader);
+    leader.open().unwrap();
+    leader.write_calibration().unwrap();
+    Leader::connect(&mut leader).unwrap();
+    assert_eq!(
+        emu.servo(6).unwrap().get("Torque_Enable"),
+        1,
+        "gripper trigger held"
+    );
+    assert_eq!(emu.servo(1).unwrap().get("Torque_Enable"), 0);
+    // Present = actual + offset: put lift at raw 2000 → (2000-1000)/2000*200-100 = 0.
+    emu.with_servo(2, |s| s.move_by_hand(2000.0 - 512.0));
+    let q = Leader::read(&mut leader).unwrap();
+    assert!(q[1].abs() < 1e-4, "{q:?}");
+    Leader::disconnect(&mut leader).unwrap();
+}
+
+#[test]
+fn calibration_file_is_found_read_used_and_written_back_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("robots/so101_follower/bench.json");
+    let cal = calibration(SO_CAL);
+    cal.save(&path).unwrap();
+    let original = std::fs::read_to_string(&path).unwrap();
+    let emu = emulator(Protocol::Feetech, |_| {});
+    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
+    let mut arm =
+        SerialArm::from_calibration_id(spec, &emu.port(), 1_000_000, "bench", Some(dir.path()))
+            .unwrap();
+    fast(&mut arm);
+    arm.open().unwrap();
+    arm.write_calibration().unwrap();
+    Follower::connect(&mut arm).unwrap();
+    Follower::read(&mut arm).unwrap();
+    arm.calibration().save(&path).unwrap();
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), original);
+    assert!(Path::new(&path).is_file());
+}
