@@ -329,3 +329,35 @@ fn calibration_file_is_found_read_used_and_written_back_unchanged() {
     assert_eq!(std::fs::read_to_string(&path).unwrap(), original);
     assert!(Path::new(&path).is_file());
 }
+
+#[test]
+fn session_templates_parse() {
+    for name in ["sessions/so101.toml", "sessions/koch.toml"] {
+        let s =
+            pact::session::Session::load(Path::new(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(
+            s.robot.is_some() && s.leader.is_some() && s.cameras.len() == 2,
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn port_probe_recognises_emulated_arms() {
+    use pact::robot::scan::{guess_arm, probe_port};
+    let emu = emulator(Protocol::Feetech, |_| {});
+    let r = probe_port(&emu.port(), &[1, 2, 3, 4, 5, 6], Duration::from_millis(10))
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        (r.protocol, r.baud, r.servos.len()),
+        (Protocol::Feetech, 1_000_000, 6)
+    );
+    assert!(guess_arm(&r).contains("SO-100/SO-101"));
+    let emu = emulator(Protocol::Dynamixel, |c| c.model_number = Some(1190));
+    let r = probe_port(&emu.port(), &[1, 2, 3, 4, 5, 6], Duration::from_millis(10))
+        .unwrap()
+        .unwrap();
+    assert!(guess_arm(&r).contains("Koch leader"), "{r:?}");
+    assert!(probe_port("/dev/does-not-exist", &[1], Duration::from_millis(5)).is_err());
+}

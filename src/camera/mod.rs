@@ -1,6 +1,8 @@
 //! Cameras: the frame type and the non-blocking camera trait shared by the simulated renderer
 //! and real V4L2 devices.
 
+pub mod v4l;
+
 use std::sync::Arc;
 
 /// An RGB8 image (row-major, 3 bytes per pixel) with its capture time.

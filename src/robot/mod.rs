@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod bus;
+pub mod calibrate;
 pub mod calibration;
 pub mod dynamixel;
 pub mod emulator;
@@ -13,6 +14,7 @@ pub mod feetech;
 pub mod frame;
 pub mod koch;
 pub mod protocol;
+pub mod scan;
 pub mod serial_arm;
 pub mod sim;
 pub mod so_arm;
