@@ -129,7 +129,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("Calibrating {kind} on {} → {}", args.port, path.display());
     reset_calibration(&mut arm).context("resetting the motors' calibration registers")?;
     println!("1/3 Move every joint to the MIDDLE of its range, then press ENTER.");
-    let mid = live(&mut arm, &keys, |r| ticks(r))?;
+    let mid = live(&mut arm, &keys, ticks)?;
     let offsets = half_turn_offsets(protocol, &mid)?;
     let mut homed = build(kind, ids, &offsets, &[(0, 4095); 6]);
     arm.set_calibration(homed.clone())?;

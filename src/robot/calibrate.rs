@@ -87,9 +87,9 @@ impl RangeRecorder {
         }
     }
     pub fn update(&mut self, raw: &[i32; NUM_JOINTS]) {
-        for j in 0..NUM_JOINTS {
-            self.min[j] = self.min[j].min(raw[j]);
-            self.max[j] = self.max[j].max(raw[j]);
+        for (j, r) in raw.iter().enumerate() {
+            self.min[j] = self.min[j].min(*r);
+            self.max[j] = self.max[j].max(*r);
         }
     }
     /// Ranges per joint, full-turn joints forced to 0..4095; an unmoved joint is an error.
