@@ -166,3 +166,26 @@ fn unplug_is_a_disconnect() {
     assert!(saw_disconnect);
     assert!(matches!(bus.ping(1), Err(RobotError::Disconnected(_))));
 }
+
+#[test]
+fn emulator_records_goal_writes_after_torque_off() {
+    let (emu, mut bus) = start(Protocol::Feetech, |_| {});
+    bus.write(2, 40, &[1]).unwrap();
+    bus.write(2, 42, &2100u16.to_le_bytes()).unwrap();
+    bus.write(2, 40, &[0]).unwrap();
+    let two = 2100u16.to_le_bytes();
+    bus.sync_write(42, 2, &[(2, &two[..]), (3, &two[..])])
+        .unwrap();
+    bus.ping(2).unwrap(); // the sync write has no reply: a ping orders it before the check
+    let rec = emu.torque_records();
+    let r2 = &rec[&2];
+    assert_eq!(r2.last_torque_write.map(|t| t.0), Some(0));
+    assert_eq!(r2.goal_writes_after_torque_off, 1);
+    assert!(r2.last_goal_write.unwrap() >= r2.last_torque_write.unwrap().1);
+    assert_eq!(
+        rec[&3].last_torque_write, None,
+        "servo 3 never got a torque command"
+    );
+    let seen = emu.observed();
+    assert!(seen.iter().any(|p| p.id == 0xFE && p.instruction == 0x83));
+}
