@@ -5,7 +5,19 @@
 //! the five arm joints and 0–100 for the gripper (`RANGE_0_100`).
 
 pub mod bench;
+pub mod bus;
+pub mod calibrate;
+pub mod calibration;
+pub mod dynamixel;
+pub mod emulator;
+pub mod feetech;
+pub mod frame;
+pub mod koch;
+pub mod protocol;
+pub mod scan;
+pub mod serial_arm;
 pub mod sim;
+pub mod so_arm;
 
 use std::fmt;
 use std::time::Duration;
