@@ -60,7 +60,7 @@ fn main() -> ExitCode {
     let args = Cli::parse();
     let result = match args.command {
         None => cli::console::run(args.session),
-        Some(Cmd::Sim(a)) => cli::sim::run(a),
+        Some(Cmd::Sim(a)) => cli::sim::run(a, args.session),
         Some(Cmd::Record(a)) => cli::record::run(a, args.session),
         Some(Cmd::Replay(a)) => cli::replay::run(a, args.session),
         Some(Cmd::Dataset(a)) => cli::dataset::run(a),
