@@ -14,7 +14,7 @@ use crate::session::TaskKind;
 
 /// Stage names, in order.
 pub const STAGES: &[&str] = &["reach", "grasp", "lift", "place", REST_STAGE];
-pub const BOTTLE_RADIUS: f64 = 0.017;
+pub const BOTTLE_RADIUS: f64 = 0.02;
 pub const BOTTLE_HEIGHT: f64 = 0.075;
 /// Tip height above the table for a grasp (the jaws around the bottle's upper half).
 pub const GRASP_HEIGHT: f64 = 0.05;
@@ -323,20 +323,21 @@ impl Task for Fetching {
                 centre[2] + k * axis[2],
             ])
         };
-        // The label side of the body, then a white cap on the upper end.
+        // The coloured body, then a narrower white cap on the upper end (seen from above as
+        // a white disc inside a coloured ring).
         c.capsule(
             v,
             p(-half),
-            p(half - 0.012),
+            p(half),
             BOTTLE_RADIUS as f32,
             self.body,
             Label::Object,
         );
         c.capsule(
             v,
-            p(half - 0.004),
-            p(half + 0.004),
-            (BOTTLE_RADIUS * 1.02) as f32,
+            p(half + 0.006),
+            p(half + 0.012),
+            (BOTTLE_RADIUS * 0.6) as f32,
             CAP,
             Label::Object,
         );
