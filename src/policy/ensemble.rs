@@ -256,7 +256,7 @@ mod tests {
         for ch in &chunks {
             last = e.update(ch);
         }
-        let uniform = (0 + 1 + 2 + 3) as f32 / 4.0;
+        let uniform = (1 + 2 + 3) as f32 / 4.0; // mean of 0, 1, 2, 3
         assert!(last[0] < uniform, "{} should be below {uniform}", last[0]);
     }
 
