@@ -1,7 +1,27 @@
 //! Datasets: LeRobotDataset v3.0 writer (crash-safe, one parquet per episode) and reader,
 //! validation, and the [`EpisodeSink`] the recorder pushes frames into.
 
+use std::path::Path;
+
 use crate::camera::Frame;
+
+mod atomic;
+mod columns;
+mod encoder;
+pub mod episodes;
+pub mod info;
+mod png;
+pub mod reader;
+pub mod recover;
+pub mod stats;
+pub mod tasks;
+pub mod validate;
+pub mod video;
+pub mod writer;
+
+pub use reader::DatasetReader;
+pub use validate::{validate, Violation};
+pub use writer::DatasetWriter;
 
 /// One recorded control tick.
 #[derive(Debug, Clone)]
@@ -48,6 +68,30 @@ pub enum DatasetError {
     },
     #[error("dataset at {path} is not compatible: {message}")]
     Incompatible { path: String, message: String },
+}
+
+impl DatasetError {
+    /// A malformed or unreadable file.
+    pub fn invalid(path: &Path, message: impl Into<String>) -> Self {
+        DatasetError::Invalid {
+            path: path.display().to_string(),
+            message: message.into(),
+        }
+    }
+    /// An I/O failure on `path`.
+    pub fn io(path: &Path, source: std::io::Error) -> Self {
+        DatasetError::Io {
+            path: path.display().to_string(),
+            source,
+        }
+    }
+    /// A dataset that exists but does not match what the caller wants to write.
+    pub fn incompatible(path: &Path, message: impl Into<String>) -> Self {
+        DatasetError::Incompatible {
+            path: path.display().to_string(),
+            message: message.into(),
+        }
+    }
 }
 
 /// Where the recorder puts episodes. Implemented by the v3.0 writer; encoding and disk work
