@@ -119,7 +119,19 @@ impl Drop for CameraWorker {
     }
 }
 
+/// Lower this thread's scheduling priority (and that of the ffmpeg children it spawns) so
+/// the control loop wins the CPU when the machine is busy.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority has no memory-safety preconditions; on Linux `who = 0` with
+    // PRIO_PROCESS addresses the calling thread only. Failure just keeps the priority.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+    }
+}
+
 fn run(rx: Receiver<Msg>, width: u32, height: u32, fps: u32, name: String) {
+    lower_priority();
     let mut ep: Option<Episode> = None;
     while let Ok(msg) = rx.recv() {
         match msg {
