@@ -13,6 +13,7 @@ use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
 
 use super::DatasetError;
 
@@ -99,14 +100,22 @@ pub fn write_parquet_streamed(
     schema: Arc<Schema>,
     batches: impl Iterator<Item = Result<RecordBatch, DatasetError>>,
     row_group_rows: usize,
+    image_columns: &[String],
 ) -> Result<(), DatasetError> {
     ensure_parent(path)?;
     let tmp = tmp_path(path);
     let file = File::create(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
-    let props = WriterProperties::builder()
+    let mut props = WriterProperties::builder()
         .set_compression(Compression::SNAPPY)
-        .set_max_row_group_row_count(Some(row_group_rows.max(1)))
-        .build();
+        .set_max_row_group_row_count(Some(row_group_rows.max(1)));
+    // PNG bytes are already compressed and unique per row: no snappy, no dictionary
+    for c in image_columns {
+        let col = ColumnPath::new(vec![c.clone(), "bytes".into()]);
+        props = props
+            .set_column_compression(col.clone(), Compression::UNCOMPRESSED)
+            .set_column_dictionary_enabled(col, false);
+    }
+    let props = props.build();
     let perr = |e: parquet::errors::ParquetError| {
         DatasetError::invalid(&tmp, format!("writing parquet failed: {e}"))
     };

@@ -392,7 +392,20 @@ impl DatasetWriter {
             RecordBatch::try_new(schema.clone(), cols)
                 .map_err(|e| DatasetError::invalid(path, format!("cannot build data table: {e}")))
         });
-        write_parquet_streamed(path, schema.clone(), batches, rows_per_batch)
+        let image_columns: Vec<String> = self
+            .info
+            .features
+            .iter()
+            .filter(|(_, f)| f.dtype == "image")
+            .map(|(n, _)| n.clone())
+            .collect();
+        write_parquet_streamed(
+            path,
+            schema.clone(),
+            batches,
+            rows_per_batch,
+            &image_columns,
+        )
     }
 
     fn save(&mut self, cur: EpisodeBuf) -> Result<usize, DatasetError> {
