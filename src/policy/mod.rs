@@ -1,7 +1,13 @@
 //! Policies: LeRobot's ACT and the phase-token PACT in candle, the temporal ensembler, the
 //! trainer and the checkpoint registry. The control loop sees only [`Policy`].
 
+pub mod act;
+pub mod checkpoint;
 pub mod ensemble;
+pub mod pact;
+pub mod registry;
+pub mod runtime;
+pub mod train;
 
 use crate::camera::Frame;
 
@@ -50,4 +56,9 @@ pub trait Policy: Send {
     fn spec(&self) -> &PolicySpec;
     /// Predict `chunk_size` actions starting at the current tick.
     fn predict_chunk(&mut self, input: &PolicyInput) -> Result<Vec<Vec<f32>>, PolicyError>;
+}
+
+/// Load a checkpoint directory (LeRobot layout, ACT or PACT) as a ready-to-run policy.
+pub fn load_policy(dir: &std::path::Path) -> Result<Box<dyn Policy>, PolicyError> {
+    Ok(Box::new(runtime::ActPolicy::from_dir(dir)?))
 }

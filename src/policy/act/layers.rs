@@ -1,0 +1,264 @@
+//! Building blocks shared by the ACT encoder, decoder and VAE encoder: linear layers, layer norm,
+//! torch-compatible multi-head attention (`in_proj_weight` split into q/k/v row blocks), dropout
+//! and the forward context. With `Ctx::train` the composed, differentiable kernels are used
+//! (candle's fused layer norm / softmax have no backward); otherwise the fused fast ones.
+
+use candle_core::{Result, Tensor, D};
+use candle_nn::VarBuilder;
+use rand::Rng;
+use rand_pcg::Pcg64Mcg;
+
+use super::config::Activation;
+
+/// Forward-pass context: training flag, dropout probability and the seeded RNG that draws
+/// dropout masks and VAE noise (candle's CPU RNG cannot be seeded).
+pub struct Ctx {
+    pub train: bool,
+    pub dropout: f32,
+    pub rng: Pcg64Mcg,
+}
+
+impl Ctx {
+    pub fn inference() -> Ctx {
+        Ctx {
+            train: false,
+            dropout: 0.0,
+            rng: Pcg64Mcg::new(0),
+        }
+    }
+
+    pub fn training(dropout: f32, seed: u64) -> Ctx {
+        Ctx {
+            train: true,
+            dropout,
+            rng: Pcg64Mcg::new(seed as u128 | 1),
+        }
+    }
+
+    /// Inverted dropout (identity outside training).
+    pub fn dropout(&mut self, x: &Tensor) -> Result<Tensor> {
+        if !self.train || self.dropout <= 0.0 {
+            return Ok(x.clone());
+        }
+        let keep = 1.0 - self.dropout;
+        let n = x.elem_count();
+        let scale = 1.0 / keep;
+        let mask: Vec<f32> = (0..n)
+            .map(|_| {
+                if self.rng.random::<f32>() < keep {
+                    scale
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mask = Tensor::from_vec(mask, x.shape(), x.device())?;
+        x.mul(&mask)
+    }
+
+    /// Standard normal samples of `shape` from the seeded RNG.
+    pub fn randn(&mut self, shape: &[usize], dev: &candle_core::Device) -> Result<Tensor> {
+        let n: usize = shape.iter().product();
+        let v: Vec<f32> = (0..n).map(|_| gaussian(&mut self.rng)).collect();
+        Tensor::from_vec(v, shape, dev)
+    }
+}
+
+/// Box–Muller standard normal.
+pub fn gaussian(rng: &mut Pcg64Mcg) -> f32 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random::<f64>();
+    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
+}
+
+/// `y = x Wᵀ + b` on the last dimension, for inputs of any rank.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    pub weight: Tensor,
+    pub bias: Tensor,
+}
+
+impl Linear {
+    pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize) -> Result<Linear> {
+        Ok(Linear {
+            weight: vb.get((out_dim, in_dim), "weight")?,
+            bias: vb.get(out_dim, "bias")?,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        linear(x, &self.weight, &self.bias)
+    }
+}
+
+/// `x Wᵀ + b` with W `(out, in)`.
+pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let dims = x.dims().to_vec();
+    let last = dims[dims.len() - 1];
+    let rows = x.elem_count() / last.max(1);
+    let y = x.reshape((rows, last))?.matmul(&w.t()?)?.broadcast_add(b)?;
+    let mut out = dims;
+    let n = out.len();
+    out[n - 1] = w.dim(0)?;
+    y.reshape(out)
+}
+
+/// LayerNorm over the last dimension, eps 1e-5.
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    pub weight: Tensor,
+    pub bias: Tensor,
+}
+
+impl LayerNorm {
+    pub fn new(vb: VarBuilder, dim: usize) -> Result<LayerNorm> {
+        Ok(LayerNorm {
+            weight: vb.get(dim, "weight")?,
+            bias: vb.get(dim, "bias")?,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        if train {
+            candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, 1e-5)
+        } else {
+            candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, 1e-5)
+        }
+    }
+}
+
+/// Softmax over the last dimension: composed when training, fused otherwise.
+pub fn softmax(x: &Tensor, train: bool) -> Result<Tensor> {
+    if train {
+        candle_nn::ops::softmax(x, D::Minus1)
+    } else {
+        candle_nn::ops::softmax_last_dim(&x.contiguous()?)
+    }
+}
+
+pub fn activate(x: &Tensor, act: Activation) -> Result<Tensor> {
+    match act {
+        Activation::Relu => x.relu(),
+        Activation::Gelu => x.gelu_erf(),
+    }
+}
+
+/// torch `nn.MultiheadAttention(D, n_heads)` in eval semantics (batch-first tensors here;
+/// numerically identical to torch's sequence-first layout).
+#[derive(Debug, Clone)]
+pub struct Mha {
+    pub in_proj_weight: Tensor,
+    pub in_proj_bias: Tensor,
+    pub out_proj: Linear,
+    pub dim: usize,
+    pub heads: usize,
+}
+
+impl Mha {
+    pub fn new(vb: VarBuilder, dim: usize, heads: usize) -> Result<Mha> {
+        Ok(Mha {
+            in_proj_weight: vb.get((3 * dim, dim), "in_proj_weight")?,
+            in_proj_bias: vb.get(3 * dim, "in_proj_bias")?,
+            out_proj: Linear::new(vb.pp("out_proj"), dim, dim)?,
+            dim,
+            heads,
+        })
+    }
+
+    fn proj(&self, x: &Tensor, block: usize) -> Result<Tensor> {
+        let d = self.dim;
+        let w = self.in_proj_weight.narrow(0, block * d, d)?;
+        let b = self.in_proj_bias.narrow(0, block * d, d)?;
+        linear(x, &w, &b)
+    }
+
+    /// (B, L, D) → (B, H, L, hd)
+    fn split(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, l, _) = x.dims3()?;
+        x.reshape((b, l, self.heads, self.dim / self.heads))?
+            .transpose(1, 2)?
+            .contiguous()
+    }
+
+    /// Scaled query heads `(B, H, Lq, hd)` for `q` (input-independent parts can be cached).
+    pub fn query_heads(&self, q: &Tensor) -> Result<Tensor> {
+        let hd = self.dim / self.heads;
+        let scale = 1.0 / (hd as f64).sqrt();
+        self.split(&self.proj(q, 0)?)?.affine(scale, 0.0)
+    }
+
+    /// Attention with precomputed query heads. `mask`: additive `(B, 1, 1, Lk)` (−inf = ignore).
+    pub fn attend(
+        &self,
+        qh: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        mask: Option<&Tensor>,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
+        let kh = self.split(&self.proj(k, 1)?)?;
+        let vh = self.split(&self.proj(v, 2)?)?;
+        let b = kh.dim(0)?;
+        let qh = if qh.dim(0)? != b {
+            qh.broadcast_as((b, qh.dim(1)?, qh.dim(2)?, qh.dim(3)?))?
+                .contiguous()?
+        } else {
+            qh.clone()
+        };
+        let mut scores = qh.matmul(&kh.t()?)?;
+        if let Some(m) = mask {
+            scores = scores.broadcast_add(m)?;
+        }
+        let attn = ctx.dropout(&softmax(&scores, ctx.train)?)?;
+        let out = attn.matmul(&vh)?; // (B, H, Lq, hd)
+        let lq = out.dim(2)?;
+        let out = out.transpose(1, 2)?.reshape((b, lq, self.dim))?;
+        self.out_proj.forward(&out)
+    }
+
+    pub fn forward(
+        &self,
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        mask: Option<&Tensor>,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
+        let qh = self.query_heads(q)?;
+        self.attend(&qh, k, v, mask, ctx)
+    }
+}
+
+/// Key-padding mask `(B, L)` of booleans (true = ignore) → additive `(B, 1, 1, L)`.
+pub fn additive_mask(pad: &[Vec<bool>], dev: &candle_core::Device) -> Result<Tensor> {
+    let b = pad.len();
+    let l = pad.first().map(|r| r.len()).unwrap_or(0);
+    let v: Vec<f32> = pad
+        .iter()
+        .flat_map(|r| r.iter().map(|&p| if p { f32::NEG_INFINITY } else { 0.0 }))
+        .collect();
+    Tensor::from_vec(v, (b, 1, 1, l), dev)
+}
+
+/// Two-layer feed-forward block `linear2(dropout(act(linear1(x))))`.
+#[derive(Debug, Clone)]
+pub struct FeedForward {
+    pub linear1: Linear,
+    pub linear2: Linear,
+    pub act: Activation,
+}
+
+impl FeedForward {
+    pub fn new(vb: &VarBuilder, dim: usize, ffn: usize, act: Activation) -> Result<FeedForward> {
+        Ok(FeedForward {
+            linear1: Linear::new(vb.pp("linear1"), dim, ffn)?,
+            linear2: Linear::new(vb.pp("linear2"), ffn, dim)?,
+            act,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor, ctx: &mut Ctx) -> Result<Tensor> {
+        let h = ctx.dropout(&activate(&self.linear1.forward(x)?, self.act)?)?;
+        self.linear2.forward(&h)
+    }
+}

@@ -1,0 +1,14 @@
+//! LeRobot's ACT in candle, module paths equal to LeRobot's state-dict keys so a
+//! `model.safetensors` loads through a VarBuilder. PACT reuses this model with its phase token
+//! switched on (see [`crate::policy::pact`]).
+
+pub mod backbone;
+pub mod config;
+pub mod decoder;
+pub mod encoder;
+pub mod layers;
+pub mod model;
+pub mod normalize;
+pub mod position;
+pub mod small_backbone;
+pub mod vae;

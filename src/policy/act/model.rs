@@ -1,0 +1,277 @@
+//! The ACT / PACT network (`model.*` in LeRobot's state dict): backbone per camera, 1×1 input
+//! projection, 2-D sine positions, the 1-D tokens (latent, state, env, PACT phase), encoder,
+//! decoder and action head. Inputs are already normalised; outputs are normalised actions.
+
+use candle_core::{Device, Result, Tensor};
+use candle_nn::VarBuilder;
+
+use super::backbone::{resnet18_out, Resnet18};
+use super::config::{ActConfig, BackboneKind};
+use super::decoder::Decoder;
+use super::encoder::Encoder;
+use super::layers::{Ctx, Linear};
+use super::position::sine_2d;
+use super::small_backbone::{small_out, SmallBackbone};
+use super::vae::VaeEncoder;
+use crate::policy::pact::fourier_features;
+
+/// Normalised model inputs for a batch.
+#[derive(Debug, Clone)]
+pub struct ModelInput {
+    /// (B, Sd)
+    pub state: Option<Tensor>,
+    /// (B, Senv)
+    pub env: Option<Tensor>,
+    /// Per camera in config order, (B, 3, H, W).
+    pub images: Vec<Tensor>,
+    /// PACT: phase per batch row.
+    pub phase: Vec<f32>,
+}
+
+/// Training targets for the VAE path.
+pub struct VaeTargets<'a> {
+    /// (B, C, A) normalised actions.
+    pub actions: &'a Tensor,
+    /// `pad[b][c]`: the action is padding.
+    pub pad: &'a [Vec<bool>],
+}
+
+#[derive(Debug, Clone)]
+enum Backbone {
+    Resnet(Resnet18),
+    Small(SmallBackbone),
+}
+
+impl Backbone {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Backbone::Resnet(r) => r.forward(x),
+            Backbone::Small(s) => s.forward(x),
+        }
+    }
+}
+
+/// Feature-map (h, w) of the configured backbone for an input of (H, W).
+pub fn feature_map_size(cfg: &ActConfig, h: usize, w: usize) -> (usize, usize) {
+    match &cfg.backbone {
+        BackboneKind::Resnet18 => (resnet18_out(h), resnet18_out(w)),
+        BackboneKind::Small { channels } => {
+            (small_out(h, channels.len()), small_out(w, channels.len()))
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ActModel {
+    pub cfg: ActConfig,
+    backbone: Backbone,
+    img_proj_w: Tensor,
+    img_proj_b: Tensor,
+    state_proj: Option<Linear>,
+    env_proj: Option<Linear>,
+    latent_proj: Linear,
+    phase_proj: Option<Linear>,
+    pos_1d: Tensor,
+    /// Sine positions of every camera's tokens, concatenated: (S_img, D).
+    pos_img: Tensor,
+    /// Inference cache of the whole encoder position table, (1, S, D).
+    pos_cache: Option<Tensor>,
+    decoder_pos: Tensor,
+    encoder: Encoder,
+    decoder: Decoder,
+    action_head: Linear,
+    pub vae: Option<VaeEncoder>,
+}
+
+impl ActModel {
+    /// Build from a VarBuilder rooted at the state-dict root (keys start with `model.`).
+    /// `training`: keep the backbone unfolded and build the VAE encoder (if `use_vae`).
+    pub fn new(vb: VarBuilder, cfg: &ActConfig, training: bool) -> Result<ActModel> {
+        let vb = vb.pp("model");
+        let d = cfg.dim_model;
+        let backbone = match &cfg.backbone {
+            BackboneKind::Resnet18 => {
+                Backbone::Resnet(Resnet18::new(vb.pp("backbone"), !training)?)
+            }
+            BackboneKind::Small { channels } => {
+                Backbone::Small(SmallBackbone::new(vb.pp("backbone"), channels)?)
+            }
+        };
+        let cf = cfg.backbone.out_channels();
+        let ip = vb.pp("encoder_img_feat_input_proj");
+        let img_proj_w = ip.get((d, cf, 1, 1), "weight")?;
+        let img_proj_b = ip.get(d, "bias")?;
+        let state_proj = match cfg.state_feature() {
+            Some(f) => Some(Linear::new(
+                vb.pp("encoder_robot_state_input_proj"),
+                f.shape[0],
+                d,
+            )?),
+            None => None,
+        };
+        let env_proj = match cfg.env_feature() {
+            Some(f) => Some(Linear::new(
+                vb.pp("encoder_env_state_input_proj"),
+                f.shape[0],
+                d,
+            )?),
+            None => None,
+        };
+        let latent_proj = Linear::new(vb.pp("encoder_latent_input_proj"), cfg.latent_dim, d)?;
+        let phase_proj = if cfg.pact {
+            Some(Linear::new(
+                vb.pp("encoder_phase_input_proj"),
+                2 * cfg.phase_fourier_features,
+                d,
+            )?)
+        } else {
+            None
+        };
+        let pos_1d = vb
+            .pp("encoder_1d_feature_pos_embed")
+            .get((cfg.n_1d_tokens(), d), "weight")?;
+        let mut pos = Vec::new();
+        for cam in cfg.cameras() {
+            let (h, w) = feature_map_size(cfg, cam.shape[1], cam.shape[2]);
+            pos.extend(sine_2d(h, w, d));
+        }
+        let n_img = pos.len() / d;
+        let pos_img = Tensor::from_vec(pos, (n_img, d), vb.device())?;
+        let decoder_pos = vb
+            .pp("decoder_pos_embed")
+            .get((cfg.chunk_size, d), "weight")?;
+        let encoder = Encoder::new(vb.pp("encoder"), cfg, cfg.n_encoder_layers)?;
+        let mut decoder = Decoder::new(vb.pp("decoder"), cfg)?;
+        let action_head = Linear::new(vb.pp("action_head"), d, cfg.action_dim())?;
+        let vae = if training && cfg.use_vae {
+            Some(VaeEncoder::new(&vb, cfg)?)
+        } else {
+            None
+        };
+        let mut pos_cache = None;
+        if !training {
+            decoder.precompute(&decoder_pos.unsqueeze(0)?)?;
+            pos_cache = Some(Tensor::cat(&[&pos_1d, &pos_img], 0)?.unsqueeze(0)?);
+        }
+        Ok(ActModel {
+            cfg: cfg.clone(),
+            backbone,
+            img_proj_w,
+            img_proj_b,
+            state_proj,
+            env_proj,
+            latent_proj,
+            phase_proj,
+            pos_1d,
+            pos_img,
+            pos_cache,
+            decoder_pos,
+            encoder,
+            decoder,
+            action_head,
+            vae,
+        })
+    }
+
+    pub fn device(&self) -> &Device {
+        self.pos_img.device()
+    }
+
+    /// Per-camera image tokens (B, h·w, D), row-major.
+    fn image_tokens(&self, img: &Tensor) -> Result<Tensor> {
+        let fm = self.backbone.forward(img)?;
+        let (b, c, h, w) = fm.dims4()?;
+        let d = self.cfg.dim_model;
+        let flat = fm.reshape((b, c, h * w))?.transpose(1, 2)?; // (B, hw, C)
+        let wmat = self.img_proj_w.reshape((d, c))?;
+        let y = flat.broadcast_matmul(&wmat.t()?)?;
+        y.broadcast_add(&self.img_proj_b)
+    }
+
+    /// Forward pass. With `vae` targets (training) the latent is sampled from the VAE
+    /// encoder and (mu, logvar) are returned. → (actions (B, C, A), Option<(mu, logvar)>)
+    pub fn forward(
+        &self,
+        input: &ModelInput,
+        vae: Option<VaeTargets>,
+        ctx: &mut Ctx,
+    ) -> Result<(Tensor, Option<(Tensor, Tensor)>)> {
+        let cfg = &self.cfg;
+        let dev = self.device().clone();
+        let b = input
+            .state
+            .as_ref()
+            .or(input.env.as_ref())
+            .or(input.images.first())
+            .map(|t| t.dim(0))
+            .transpose()?
+            .unwrap_or(1);
+        let d = cfg.dim_model;
+        let (latent, mu_logvar) = match (&self.vae, vae, ctx.train) {
+            (Some(enc), Some(t), true) => {
+                let (mu, logvar) = enc.forward(input.state.as_ref(), t.actions, t.pad, ctx)?;
+                let noise = ctx.randn(&[b, cfg.latent_dim], &dev)?;
+                let z = (&mu + (logvar.affine(0.5, 0.0)?.exp()? * noise)?)?;
+                (self.latent_proj.forward(&z)?, Some((mu, logvar)))
+            }
+            _ => (
+                self.latent_proj
+                    .bias
+                    .unsqueeze(0)?
+                    .broadcast_as((b, d))?
+                    .contiguous()?,
+                None,
+            ),
+        };
+        let mut tokens = vec![latent.unsqueeze(1)?];
+        if let Some(p) = &self.state_proj {
+            let s = input.state.as_ref().ok_or_else(|| {
+                candle_core::Error::Msg("the model needs observation.state".into())
+            })?;
+            tokens.push(p.forward(s)?.unsqueeze(1)?);
+        }
+        if let Some(p) = &self.env_proj {
+            let s = input.env.as_ref().ok_or_else(|| {
+                candle_core::Error::Msg("the model needs the environment state".into())
+            })?;
+            tokens.push(p.forward(s)?.unsqueeze(1)?);
+        }
+        if let Some(p) = &self.phase_proj {
+            if input.phase.len() != b {
+                return Err(candle_core::Error::Msg(format!(
+                    "PACT needs one phase per batch row ({b}), got {}",
+                    input.phase.len()
+                )));
+            }
+            let f = cfg.phase_fourier_features;
+            let feats: Vec<f32> = input
+                .phase
+                .iter()
+                .flat_map(|&p| fourier_features(p, f))
+                .collect();
+            let ft = Tensor::from_vec(feats, (b, 2 * f), &dev)?;
+            tokens.push(p.forward(&ft)?.unsqueeze(1)?);
+        }
+        if input.images.len() != cfg.cameras().len() {
+            return Err(candle_core::Error::Msg(format!(
+                "the model needs {} camera images, got {}",
+                cfg.cameras().len(),
+                input.images.len()
+            )));
+        }
+        for img in &input.images {
+            tokens.push(self.image_tokens(img)?);
+        }
+        let x = Tensor::cat(&tokens, 1)?;
+        let pos = match (&self.pos_cache, ctx.train) {
+            (Some(p), false) => p.clone(),
+            _ => Tensor::cat(&[&self.pos_1d, &self.pos_img], 0)?.unsqueeze(0)?,
+        };
+        let mem = self.encoder.forward(&x, &pos, None, ctx)?;
+        let y = self
+            .decoder
+            .forward(&mem, &pos, &self.decoder_pos.unsqueeze(0)?, ctx)?;
+        let actions = self.action_head.forward(&y)?;
+        Ok((actions, mu_logvar))
+    }
+}

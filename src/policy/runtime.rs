@@ -1,0 +1,328 @@
+//! A loaded checkpoint as a [`Policy`]: check the input against the config, normalise,
+//! predict the chunk, unnormalise. Camera frames (RGB8) become f32 [0,1] CHW tensors with the
+//! camera's normalisation fused into the same pass.
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+
+use super::act::config::ActConfig;
+use super::act::layers::Ctx;
+use super::act::model::{ActModel, ModelInput};
+use super::act::normalize::{Affine, Normalizer};
+use super::checkpoint::{build_inference_model, count_parameters, read_checkpoint};
+use super::{Policy, PolicyError, PolicyInput, PolicySpec};
+use crate::camera::Frame;
+
+/// Camera feature key for a camera name (`top` → `observation.images.top`).
+pub fn camera_key(name: &str) -> String {
+    if name.starts_with("observation.") {
+        name.to_string()
+    } else {
+        format!("observation.images.{name}")
+    }
+}
+
+/// RGB8 HWC frame → normalised f32 CHW values.
+pub fn frame_to_chw(frame: &Frame, affine: &Affine) -> Vec<f32> {
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    let mut out = vec![0f32; 3 * h * w];
+    let plane = h * w;
+    for (i, px) in frame.rgb.chunks_exact(3).take(plane).enumerate() {
+        for c in 0..3 {
+            let v = px[c] as f32 / 255.0;
+            out[c * plane + i] =
+                (v - affine.center[c]) / affine.norm_scale[c] * affine.mul + affine.add;
+        }
+    }
+    out
+}
+
+/// f32 CHW values in [0,1] → normalised in place.
+pub fn normalize_chw(values: &mut [f32], affine: &Affine) {
+    let plane = values.len() / 3;
+    for (c, chunk) in values.chunks_mut(plane.max(1)).enumerate().take(3) {
+        for v in chunk {
+            *v = (*v - affine.center[c]) / affine.norm_scale[c] * affine.mul + affine.add;
+        }
+    }
+}
+
+/// An ACT / PACT policy ready for inference.
+pub struct ActPolicy {
+    model: ActModel,
+    norm: Normalizer,
+    spec: PolicySpec,
+    device: Device,
+}
+
+/// Image input for [`ActPolicy::predict_raw`]: CHW f32 in [0, 1].
+pub struct RawImage {
+    pub key: String,
+    pub shape: [usize; 3],
+    pub data: Vec<f32>,
+}
+
+impl ActPolicy {
+    pub fn from_dir(dir: &Path) -> Result<ActPolicy, PolicyError> {
+        let ck = read_checkpoint(dir)?;
+        let device = Device::Cpu;
+        let model = build_inference_model(&ck, &device)?;
+        let norm = Normalizer::from_stats(&ck.cfg, &ck.stats, &dir.display().to_string())?;
+        let num_parameters = count_parameters(&ck.tensors);
+        let spec = spec_of(&ck.cfg, num_parameters);
+        Ok(ActPolicy {
+            model,
+            norm,
+            spec,
+            device,
+        })
+    }
+
+    pub fn config(&self) -> &ActConfig {
+        &self.model.cfg
+    }
+
+    /// Predict from f32 inputs (the `pact policy infer` path): state, env, images in [0,1].
+    pub fn predict_raw(
+        &mut self,
+        state: Option<&[f32]>,
+        env: Option<&[f32]>,
+        images: &[RawImage],
+        phase: f32,
+    ) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let cfg = self.model.cfg.clone();
+        let mut imgs = Vec::new();
+        for (i, cam) in cfg.cameras().iter().enumerate() {
+            let img = images
+                .iter()
+                .find(|r| r.key == cam.key)
+                .ok_or_else(|| PolicyError::Input(format!("missing camera image {}", cam.key)))?;
+            let expect = [cam.shape[0], cam.shape[1], cam.shape[2]];
+            if img.shape != expect || img.data.len() != expect.iter().product::<usize>() {
+                return Err(PolicyError::Input(format!(
+                    "{} has shape {:?}, the model was trained on {:?} (resize the camera, no silent resize)",
+                    cam.key, img.shape, expect
+                )));
+            }
+            let mut v = img.data.clone();
+            normalize_chw(&mut v, &self.norm.cameras[i]);
+            imgs.push(v);
+        }
+        self.run(state, env, imgs, phase)
+    }
+
+    fn run(
+        &mut self,
+        state: Option<&[f32]>,
+        env: Option<&[f32]>,
+        images: Vec<Vec<f32>>,
+        phase: f32,
+    ) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let cfg = &self.model.cfg;
+        let t = |e: candle_core::Error| PolicyError::Tensor(e.to_string());
+        let vec_input = |name: &str,
+                         want: usize,
+                         v: Option<&[f32]>,
+                         a: Option<&Affine>|
+         -> Result<Option<Tensor>, PolicyError> {
+            match (a, v) {
+                (None, _) => Ok(None),
+                (Some(_), None) => Err(PolicyError::Input(format!("the model needs {name}"))),
+                (Some(a), Some(v)) => {
+                    if v.len() != want {
+                        return Err(PolicyError::Input(format!(
+                            "{name} has {} values, the model expects {want}",
+                            v.len()
+                        )));
+                    }
+                    if v.iter().any(|x| !x.is_finite()) {
+                        return Err(PolicyError::Input(format!(
+                            "{name} contains NaN or infinity"
+                        )));
+                    }
+                    Tensor::from_vec(a.normalize(v), (1, want), &self.device)
+                        .map(Some)
+                        .map_err(t)
+                }
+            }
+        };
+        let state = vec_input(
+            "observation.state",
+            cfg.state_dim(),
+            state,
+            self.norm.state.as_ref(),
+        )?;
+        let env_dim = cfg.env_feature().map(|f| f.shape[0]).unwrap_or(0);
+        let env = vec_input(
+            "the environment state",
+            env_dim,
+            env,
+            self.norm.env.as_ref(),
+        )?;
+        let mut img_t = Vec::new();
+        for (cam, v) in cfg.cameras().iter().zip(images) {
+            img_t.push(
+                Tensor::from_vec(v, (1, 3, cam.shape[1], cam.shape[2]), &self.device).map_err(t)?,
+            );
+        }
+        let input = ModelInput {
+            state,
+            env,
+            images: img_t,
+            phase: vec![phase.clamp(0.0, 1.0)],
+        };
+        let (actions, _) = self
+            .model
+            .forward(&input, None, &mut Ctx::inference())
+            .map_err(t)?;
+        let rows: Vec<Vec<f32>> = actions
+            .squeeze(0)
+            .and_then(|a| a.to_vec2::<f32>())
+            .map_err(t)?;
+        Ok(rows
+            .iter()
+            .map(|r| self.norm.action.unnormalize(r))
+            .collect())
+    }
+}
+
+impl Policy for ActPolicy {
+    fn spec(&self) -> &PolicySpec {
+        &self.spec
+    }
+
+    fn predict_chunk(&mut self, input: &PolicyInput) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let cfg = self.model.cfg.clone();
+        let mut imgs = Vec::new();
+        for (i, cam) in cfg.cameras().iter().enumerate() {
+            let frame = input
+                .images
+                .iter()
+                .find(|(n, _)| camera_key(n) == cam.key)
+                .map(|(_, f)| f)
+                .ok_or_else(|| {
+                    PolicyError::Input(format!(
+                        "missing camera {} (got {:?})",
+                        cam.key,
+                        input
+                            .images
+                            .iter()
+                            .map(|(n, _)| n.as_str())
+                            .collect::<Vec<_>>()
+                    ))
+                })?;
+            if frame.height as usize != cam.shape[1] || frame.width as usize != cam.shape[2] {
+                return Err(PolicyError::Input(format!(
+                    "{} delivers {}x{} frames, the model was trained on {}x{} (set the camera resolution; no silent resize)",
+                    cam.key, frame.width, frame.height, cam.shape[2], cam.shape[1]
+                )));
+            }
+            if frame.rgb.len() < 3 * cam.shape[1] * cam.shape[2] {
+                return Err(PolicyError::Input(format!(
+                    "{}: frame buffer is too short",
+                    cam.key
+                )));
+            }
+            imgs.push(frame_to_chw(frame, &self.norm.cameras[i]));
+        }
+        let state = cfg.state_feature().map(|_| input.state.as_slice());
+        if cfg.env_feature().is_some() {
+            return Err(PolicyError::Input(
+                "this model needs an environment-state input, which the control loop does not provide".into(),
+            ));
+        }
+        self.run(state, None, imgs, input.phase)
+    }
+}
+
+/// The UI-facing facts of a config.
+pub fn spec_of(cfg: &ActConfig, num_parameters: usize) -> PolicySpec {
+    PolicySpec {
+        arch: if cfg.pact { "pact" } else { "act" }.into(),
+        dim: cfg.dim_model,
+        chunk_size: cfg.chunk_size,
+        n_action_steps: cfg.n_action_steps,
+        temporal_ensemble_coeff: cfg.temporal_ensemble_coeff,
+        state_dim: cfg.state_dim(),
+        action_dim: cfg.action_dim(),
+        cameras: cfg
+            .cameras()
+            .iter()
+            .map(|c| {
+                let name = c
+                    .key
+                    .strip_prefix("observation.images.")
+                    .unwrap_or(&c.key)
+                    .to_string();
+                (name, [c.shape[0], c.shape[1], c.shape[2]])
+            })
+            .collect(),
+        fps: cfg.fps,
+        num_parameters,
+    }
+}
+
+/// Read a `pact policy infer` input file: `observation.state` [S], `observation.images.<cam>`
+/// [3,H,W] f32 in [0,1], optional `observation.environment_state`, and `phase` (PACT).
+pub fn predict_from_safetensors(
+    policy: &mut ActPolicy,
+    path: &Path,
+) -> Result<Vec<Vec<f32>>, PolicyError> {
+    let bad = |m: String| PolicyError::Input(format!("{}: {m}", path.display()));
+    let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(e.to_string()))?;
+    let vec_of = |k: &str| -> Result<Option<Vec<f32>>, PolicyError> {
+        match t.get(k) {
+            None => Ok(None),
+            Some(v) => v
+                .to_dtype(candle_core::DType::F32)
+                .and_then(|v| v.flatten_all())
+                .and_then(|v| v.to_vec1::<f32>())
+                .map(Some)
+                .map_err(|e| bad(format!("{k}: {e}"))),
+        }
+    };
+    let state = vec_of("observation.state")?;
+    let env_key = policy.config().env_feature().map(|f| f.key.clone());
+    let env = match &env_key {
+        Some(k) => vec_of(k)?,
+        None => None,
+    };
+    let phase = vec_of("phase")?.and_then(|v| v.first().copied());
+    if policy.config().pact && phase.is_none() {
+        return Err(bad(
+            "a PACT model needs a `phase` scalar in the input file".into()
+        ));
+    }
+    let mut images = Vec::new();
+    for cam in policy.config().cameras() {
+        let v = t
+            .get(&cam.key)
+            .ok_or_else(|| bad(format!("missing camera tensor {}", cam.key)))?;
+        let dims = v.dims().to_vec();
+        let dims = if dims.len() == 4 && dims[0] == 1 {
+            dims[1..].to_vec()
+        } else {
+            dims
+        };
+        if dims.len() != 3 {
+            return Err(bad(format!(
+                "{} must be [3,H,W], got {:?}",
+                cam.key,
+                v.dims()
+            )));
+        }
+        let data = vec_of(&cam.key)?.unwrap_or_default();
+        images.push(RawImage {
+            key: cam.key.clone(),
+            shape: [dims[0], dims[1], dims[2]],
+            data,
+        });
+    }
+    policy.predict_raw(
+        state.as_deref(),
+        env.as_deref(),
+        &images,
+        phase.unwrap_or(0.0),
+    )
+}
