@@ -322,9 +322,11 @@ impl ActConfig {
         let pact = match raw.kind.as_str() {
             "act" => false,
             "pact" => true,
-            other => return Err(bad(format!(
+            other => {
+                return Err(bad(format!(
                 "{origin}: policy type {other:?} is not supported (expected \"act\" or \"pact\")"
-            ))),
+            )))
+            }
         };
         if raw.n_obs_steps != 1 {
             return Err(bad(format!(

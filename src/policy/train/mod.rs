@@ -1,1 +1,9 @@
-//! Training (being built).
+//! Training ACT / PACT on in-memory episodes: data (statistics, split, batches), the loss,
+//! AdamW with clipping, and the trainer core the `pact train` command drives.
+
+pub mod data;
+pub mod loss;
+pub mod optim;
+pub mod trainer;
+
+pub use trainer::{StepReport, TrainOptions, Trainer};

@@ -1,0 +1,591 @@
+//! The trainer core: builds an ACT / PACT model for in-memory episodes, initialises it from a
+//! seed, and runs masked-L1 + KL training steps with AdamW and gradient clipping. Everything
+//! random (init, batches, dropout, VAE noise) comes from per-step seeded RNGs, so a run is
+//! deterministic for a seed and resumes exactly.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use rand::Rng;
+use rand_pcg::Pcg64Mcg;
+
+use super::data::{compute_stats, draw, samples_of, split_episodes, Batcher, SampleRef, Split};
+use super::loss::{kl_divergence, masked_l1};
+use super::optim::AdamW;
+use crate::dataset::EpisodeData;
+use crate::policy::act::config::{
+    ActConfig, Activation, BackboneKind, Feature, FeatureType, NormMode,
+};
+use crate::policy::act::layers::{gaussian, Ctx};
+use crate::policy::act::model::{ActModel, ModelInput, VaeTargets};
+use crate::policy::act::normalize::{Normalizer, Stats};
+use crate::policy::act::position::sinusoid_1d;
+use crate::policy::checkpoint::{
+    count_parameters, is_trainable, now_rfc3339, read_checkpoint, write_checkpoint, PactMeta,
+};
+use crate::policy::PolicyError;
+
+/// Training options (the `pact train` flags).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainOptions {
+    pub pact: bool,
+    pub dim: usize,
+    pub steps: usize,
+    pub batch: usize,
+    pub chunk: usize,
+    pub lr: f64,
+    pub seed: u64,
+    pub small_backbone: bool,
+    /// Small-backbone channel widths.
+    pub small_channels: Vec<usize>,
+    pub val_frac: f32,
+    pub kl_weight: f32,
+    pub dropout: f32,
+    pub n_encoder_layers: usize,
+    pub n_decoder_layers: usize,
+    pub n_vae_encoder_layers: usize,
+    /// dim_feedforward = ffn_mult · dim.
+    pub ffn_mult: usize,
+    pub grad_clip: f64,
+    pub weight_decay: f64,
+    /// Validation samples per evaluation (evenly spaced over the validation frames).
+    pub val_samples: usize,
+    /// Dataset name recorded in `pact_meta.json`.
+    pub dataset: String,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            pact: false,
+            dim: 128,
+            steps: 2000,
+            batch: 8,
+            chunk: 50,
+            lr: 1e-4,
+            seed: 1000,
+            small_backbone: true,
+            small_channels: vec![16, 32, 64, 128],
+            val_frac: 0.1,
+            kl_weight: 10.0,
+            dropout: 0.1,
+            n_encoder_layers: 4,
+            n_decoder_layers: 1,
+            n_vae_encoder_layers: 4,
+            ffn_mult: 4,
+            grad_clip: 10.0,
+            weight_decay: 1e-4,
+            val_samples: 64,
+            dataset: String::new(),
+        }
+    }
+}
+
+/// Heads for a width: 8 when it divides, else the largest power of two that does.
+pub fn heads_for(dim: usize) -> usize {
+    [8usize, 4, 2, 1]
+        .into_iter()
+        .find(|h| dim % h == 0 && dim / h >= 4)
+        .unwrap_or(1)
+}
+
+/// What one step reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    pub step: usize,
+    pub loss: f32,
+    pub l1: f32,
+    pub kl: f32,
+    pub grad_norm: f64,
+}
+
+pub struct Trainer<'a> {
+    pub cfg: ActConfig,
+    pub opts: TrainOptions,
+    pub varmap: VarMap,
+    pub model: ActModel,
+    pub optim: AdamW,
+    pub split: Split,
+    pub stats: Stats,
+    batcher: Batcher<'a>,
+    train_samples: Vec<SampleRef>,
+    val_samples: Vec<SampleRef>,
+    device: Device,
+    pub last_val: Option<f32>,
+    pub last_train: Option<f32>,
+    pub task: String,
+}
+
+fn t_err(e: candle_core::Error) -> PolicyError {
+    PolicyError::Tensor(e.to_string())
+}
+
+/// Build the config for episodes and options.
+pub fn config_for(episodes: &[EpisodeData], opts: &TrainOptions) -> Result<ActConfig, PolicyError> {
+    let first = episodes
+        .iter()
+        .find(|e| !e.is_empty())
+        .ok_or_else(|| PolicyError::Input("no non-empty episodes to train on".into()))?;
+    let sd = first.states[0].len();
+    let ad = first.actions[0].len();
+    let mut inputs = vec![Feature {
+        key: "observation.state".into(),
+        kind: FeatureType::State,
+        shape: vec![sd],
+    }];
+    for (name, frames) in &first.images {
+        let f = frames
+            .first()
+            .ok_or_else(|| PolicyError::Input(format!("camera {name} has no frames")))?;
+        inputs.push(Feature {
+            key: format!("observation.images.{name}"),
+            kind: FeatureType::Visual,
+            shape: vec![3, f.height as usize, f.width as usize],
+        });
+    }
+    for e in episodes {
+        if e.states.len() != e.actions.len() {
+            return Err(PolicyError::Input(format!(
+                "episode {}: {} states but {} actions",
+                e.episode_index,
+                e.states.len(),
+                e.actions.len()
+            )));
+        }
+        if e.states.iter().any(|s| s.len() != sd) || e.actions.iter().any(|a| a.len() != ad) {
+            return Err(PolicyError::Input(format!(
+                "episode {}: state/action widths differ from episode {}",
+                e.episode_index, first.episode_index
+            )));
+        }
+        for (name, frames) in &e.images {
+            if frames.len() != e.len() {
+                return Err(PolicyError::Input(format!(
+                    "episode {}: camera {name} has {} frames for {} steps",
+                    e.episode_index,
+                    frames.len(),
+                    e.len()
+                )));
+            }
+        }
+    }
+    let max_len = episodes.iter().map(|e| e.len()).max().unwrap_or(0);
+    let cfg = ActConfig {
+        pact: opts.pact,
+        input_features: inputs,
+        action: Feature {
+            key: "action".into(),
+            kind: FeatureType::Action,
+            shape: vec![ad],
+        },
+        chunk_size: opts.chunk,
+        n_action_steps: opts.chunk,
+        normalization: vec![
+            (FeatureType::Visual, NormMode::MeanStd),
+            (FeatureType::State, NormMode::MeanStd),
+            (FeatureType::Action, NormMode::MeanStd),
+        ],
+        backbone: if opts.small_backbone {
+            BackboneKind::Small {
+                channels: opts.small_channels.clone(),
+            }
+        } else {
+            BackboneKind::Resnet18
+        },
+        pre_norm: false,
+        dim_model: opts.dim,
+        n_heads: heads_for(opts.dim),
+        dim_feedforward: opts.ffn_mult.max(1) * opts.dim,
+        activation: Activation::Relu,
+        n_encoder_layers: opts.n_encoder_layers,
+        n_decoder_layers: opts.n_decoder_layers,
+        use_vae: true,
+        latent_dim: 32,
+        n_vae_encoder_layers: opts.n_vae_encoder_layers,
+        temporal_ensemble_coeff: None,
+        dropout: opts.dropout,
+        kl_weight: opts.kl_weight,
+        optimizer_lr: opts.lr,
+        optimizer_weight_decay: opts.weight_decay,
+        optimizer_lr_backbone: opts.lr,
+        phase_fourier_features: 8,
+        max_episode_length: Some(max_len),
+        fps: Some(first.fps),
+    };
+    cfg.validate().map_err(PolicyError::Input)?;
+    Ok(cfg)
+}
+
+/// Seeded initialisation of every variable (LeRobot-style: xavier-uniform for matrices,
+/// kaiming-normal fan-out convs, identity frozen norms, sinusoid table, N(0,1) embeddings).
+fn init_vars(varmap: &VarMap, seed: u64) -> Result<(), PolicyError> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PolicyError::Tensor("poisoned var map".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for (i, name) in names.iter().enumerate() {
+        let var = &data[*name];
+        let shape = var.as_tensor().dims().to_vec();
+        let n: usize = shape.iter().product();
+        let mut rng =
+            Pcg64Mcg::new(((seed as u128) << 32) ^ (i as u128 * 0x9E37_79B9_7F4A_7C15) | 1);
+        let vals: Vec<f32> = if name.as_str() == "model.vae_encoder_pos_enc" {
+            sinusoid_1d(shape[1], shape[2])
+        } else if name.ends_with("running_mean") {
+            vec![0.0; n]
+        } else if name.ends_with("running_var") {
+            vec![1.0; n]
+        } else if shape.len() == 4 {
+            // kaiming normal, fan_out, relu gain (torchvision's ResNet init).
+            let fan_out = shape[0] * shape[2] * shape[3];
+            let std = (2.0 / fan_out as f32).sqrt();
+            (0..n).map(|_| gaussian(&mut rng) * std).collect()
+        } else if shape.len() == 1 {
+            let is_norm_weight = name.ends_with(".weight")
+                && (name.contains("norm") || name.contains(".bn") || name.contains("downsample.1"));
+            vec![if is_norm_weight { 1.0 } else { 0.0 }; n]
+        } else if name.ends_with("pos_embed.weight") || name.ends_with("cls_embed.weight") {
+            (0..n).map(|_| gaussian(&mut rng)).collect()
+        } else {
+            let (fo, fi) = (shape[0], shape[1..].iter().product::<usize>());
+            let a = (6.0 / (fi + fo) as f32).sqrt();
+            (0..n).map(|_| rng.random_range(-a..a)).collect()
+        };
+        let t = Tensor::from_vec(vals, shape.as_slice(), var.device()).map_err(t_err)?;
+        var.set(&t).map_err(t_err)?;
+    }
+    Ok(())
+}
+
+/// Copy matching `model.backbone.*` tensors from a user safetensors file into the var map
+/// (names may be given with or without the `model.backbone.` prefix). Returns how many.
+pub fn init_backbone_from(varmap: &VarMap, path: &Path) -> Result<usize, PolicyError> {
+    let bad = |m: String| PolicyError::Checkpoint(format!("{}: {m}", path.display()));
+    let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(e.to_string()))?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| bad("poisoned var map".into()))?;
+    let mut n = 0;
+    for (k, v) in &t {
+        let key = if k.starts_with("model.backbone.") {
+            k.clone()
+        } else {
+            format!("model.backbone.{k}")
+        };
+        if let Some(var) = data.get(&key) {
+            if var.as_tensor().dims() != v.dims() {
+                return Err(bad(format!(
+                    "{k} has shape {:?}, the backbone expects {:?}",
+                    v.dims(),
+                    var.as_tensor().dims()
+                )));
+            }
+            var.set(&v.to_dtype(DType::F32).map_err(|e| bad(e.to_string()))?)
+                .map_err(|e| bad(e.to_string()))?;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return Err(bad("no tensor matches a model.backbone.* parameter".into()));
+    }
+    Ok(n)
+}
+
+fn step_rng(seed: u64, step: usize, stream: u64) -> Pcg64Mcg {
+    Pcg64Mcg::new(((seed as u128) << 64) ^ ((step as u128) << 8) ^ stream as u128 | 1)
+}
+
+impl<'a> Trainer<'a> {
+    pub fn new(
+        episodes: &'a [EpisodeData],
+        opts: TrainOptions,
+    ) -> Result<Trainer<'a>, PolicyError> {
+        let cfg = config_for(episodes, &opts)?;
+        let device = Device::Cpu;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
+        let model = ActModel::new(vb, &cfg, true).map_err(t_err)?;
+        init_vars(&varmap, opts.seed)?;
+        let split = split_episodes(episodes.len(), opts.val_frac, opts.seed);
+        let cameras: Vec<String> = cfg
+            .cameras()
+            .iter()
+            .map(|c| c.key.trim_start_matches("observation.images.").to_string())
+            .collect();
+        let train_eps: Vec<EpisodeData> =
+            split.train.iter().map(|&i| episodes[i].clone()).collect();
+        let stats = compute_stats(&train_eps, &cameras);
+        let norm = Normalizer::from_stats(&cfg, &stats, "training statistics")?;
+        let train_samples = samples_of(episodes, &split.train);
+        let all_val = samples_of(episodes, &split.val);
+        let val_samples = if all_val.len() <= opts.val_samples {
+            all_val
+        } else {
+            let k = opts.val_samples.max(1);
+            (0..k).map(|i| all_val[i * all_val.len() / k]).collect()
+        };
+        let optim = AdamW::new(
+            trainable_vars(&varmap)?,
+            opts.lr,
+            opts.weight_decay,
+            opts.grad_clip,
+        );
+        let task = episodes.first().map(|e| e.task.clone()).unwrap_or_default();
+        Ok(Trainer {
+            batcher: Batcher {
+                episodes,
+                cameras,
+                norm,
+                chunk: cfg.chunk_size,
+                max_len: cfg.max_episode_length.unwrap_or(0),
+            },
+            cfg,
+            opts,
+            varmap,
+            model,
+            optim,
+            split,
+            stats,
+            train_samples,
+            val_samples,
+            device,
+            last_val: None,
+            last_train: None,
+            task,
+        })
+    }
+
+    pub fn step_count(&self) -> usize {
+        self.optim.step
+    }
+
+    fn input(&self, b: &super::data::Batch) -> ModelInput {
+        ModelInput {
+            state: Some(b.state.clone()),
+            env: None,
+            images: b.images.clone(),
+            phase: b.phase.clone(),
+        }
+    }
+
+    /// One optimisation step.
+    pub fn step(&mut self) -> Result<StepReport, PolicyError> {
+        let (loss, l1, kl, grads) = self.loss_and_grads()?;
+        let grad_norm = self.optim.step(&grads).map_err(t_err)?;
+        let report = StepReport {
+            step: self.optim.step,
+            loss,
+            l1,
+            kl,
+            grad_norm,
+        };
+        if !report.loss.is_finite() {
+            return Err(PolicyError::Tensor(format!(
+                "loss became {} at step {}",
+                report.loss, report.step
+            )));
+        }
+        self.last_train = Some(report.loss);
+        Ok(report)
+    }
+
+    /// L2 norm of the gradient of every trainable variable for the next batch (no update).
+    pub fn gradient_norms(&mut self) -> Result<Vec<(String, f32)>, PolicyError> {
+        let (_, _, _, grads) = self.loss_and_grads()?;
+        let mut out = Vec::new();
+        for (name, var) in &self.optim.vars {
+            let n = match grads.get(var.as_tensor()) {
+                Some(g) => g
+                    .sqr()
+                    .and_then(|g| g.sum_all())
+                    .and_then(|g| g.to_scalar::<f32>())
+                    .map_err(t_err)?
+                    .sqrt(),
+                None => 0.0,
+            };
+            out.push((name.clone(), n));
+        }
+        Ok(out)
+    }
+
+    /// Loss (total, L1, KL) and gradients for the batch of the current step.
+    fn loss_and_grads(
+        &mut self,
+    ) -> Result<(f32, f32, f32, candle_core::backprop::GradStore), PolicyError> {
+        let s = self.optim.step;
+        let mut rng = step_rng(self.opts.seed, s, 1);
+        let refs = draw(&self.train_samples, self.opts.batch, &mut rng);
+        let batch = self.batcher.batch(&refs, &self.device)?;
+        let mut ctx = Ctx::training(self.opts.dropout, rng.random::<u64>());
+        let (pred, ml) = self
+            .model
+            .forward(
+                &self.input(&batch),
+                Some(VaeTargets {
+                    actions: &batch.actions,
+                    pad: &batch.pad,
+                }),
+                &mut ctx,
+            )
+            .map_err(t_err)?;
+        let l1 = masked_l1(&pred, &batch.actions, &batch.valid).map_err(t_err)?;
+        let (loss, kl) = match ml {
+            Some((mu, logvar)) => {
+                let kl = kl_divergence(&mu, &logvar).map_err(t_err)?;
+                (
+                    (&l1 + (&kl * self.cfg.kl_weight as f64).map_err(t_err)?).map_err(t_err)?,
+                    Some(kl),
+                )
+            }
+            None => (l1.clone(), None),
+        };
+        let grads = loss.backward().map_err(t_err)?;
+        let scalar = |t: &Tensor| t.to_scalar::<f32>().map_err(t_err);
+        let kl = kl.as_ref().map(scalar).transpose()?.unwrap_or(0.0);
+        Ok((scalar(&loss)?, scalar(&l1)?, kl, grads))
+    }
+
+    /// Validation loss: masked L1 of the deployed prediction (latent 0, no dropout) on the
+    /// validation episodes (training episodes when there are none).
+    pub fn validate(&mut self) -> Result<f32, PolicyError> {
+        let samples = if self.val_samples.is_empty() {
+            let k = self.opts.val_samples.max(1).min(self.train_samples.len());
+            (0..k)
+                .map(|i| self.train_samples[i * self.train_samples.len() / k])
+                .collect()
+        } else {
+            self.val_samples.clone()
+        };
+        let mut total = 0f64;
+        let mut n = 0usize;
+        for chunk in samples.chunks(self.opts.batch.max(1)) {
+            let batch = self.batcher.batch(chunk, &self.device)?;
+            let (pred, _) = self
+                .model
+                .forward(&self.input(&batch), None, &mut Ctx::inference())
+                .map_err(t_err)?;
+            let l1 = masked_l1(&pred.detach(), &batch.actions, &batch.valid).map_err(t_err)?;
+            total += l1.to_scalar::<f32>().map_err(t_err)? as f64 * chunk.len() as f64;
+            n += chunk.len();
+        }
+        let v = (total / n.max(1) as f64) as f32;
+        self.last_val = Some(v);
+        Ok(v)
+    }
+
+    /// All tensors of the model, as LeRobot's state dict.
+    pub fn state_dict(&self) -> Result<HashMap<String, Tensor>, PolicyError> {
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| PolicyError::Tensor("poisoned var map".into()))?;
+        Ok(data
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+            .collect())
+    }
+
+    /// Write the model as a checkpoint directory plus `training_state.safetensors` (optimizer
+    /// moments and step) for resuming.
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        let tensors = self.state_dict()?;
+        let meta = PactMeta {
+            arch: if self.cfg.pact { "pact" } else { "act" }.into(),
+            dim: self.cfg.dim_model,
+            num_parameters: count_parameters(&tensors),
+            backbone: if self.opts.small_backbone {
+                "small"
+            } else {
+                "resnet18"
+            }
+            .into(),
+            dataset: self.opts.dataset.clone(),
+            task: self.task.clone(),
+            steps: self.optim.step,
+            val_loss: self.last_val,
+            train_loss: self.last_train,
+            seed: Some(self.opts.seed),
+            created: now_rfc3339(),
+            trial_scores: Vec::new(),
+        };
+        write_checkpoint(dir, &self.cfg, &tensors, &self.stats, &meta)?;
+        let mut st: HashMap<String, Tensor> = HashMap::new();
+        for (k, v) in &self.optim.m {
+            st.insert(format!("m.{k}"), v.clone());
+        }
+        for (k, v) in &self.optim.v {
+            st.insert(format!("v.{k}"), v.clone());
+        }
+        st.insert(
+            "step".into(),
+            Tensor::new(&[self.optim.step as u32], &Device::Cpu).map_err(t_err)?,
+        );
+        let p = dir.join(TRAINING_STATE);
+        candle_core::safetensors::save(&st, &p)
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", p.display())))
+    }
+
+    /// Continue from a directory written by [`Trainer::save`] (same episodes and options).
+    pub fn resume(&mut self, dir: &Path) -> Result<(), PolicyError> {
+        let ck = read_checkpoint(dir)?;
+        if ck.cfg.to_json() != self.cfg.to_json() {
+            return Err(PolicyError::Checkpoint(format!(
+                "{}: the checkpoint's config differs from this run's options; resume with the same flags",
+                dir.display()
+            )));
+        }
+        {
+            let data = self
+                .varmap
+                .data()
+                .lock()
+                .map_err(|_| PolicyError::Tensor("poisoned var map".into()))?;
+            for (k, var) in data.iter() {
+                let t = ck.tensors.get(k).ok_or_else(|| {
+                    PolicyError::Checkpoint(format!("{}: missing tensor {k}", dir.display()))
+                })?;
+                var.set(t).map_err(t_err)?;
+            }
+        }
+        let p = dir.join(TRAINING_STATE);
+        let st = candle_core::safetensors::load(&p, &Device::Cpu)
+            .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", p.display())))?;
+        self.optim.m.clear();
+        self.optim.v.clear();
+        for (k, v) in st {
+            if let Some(n) = k.strip_prefix("m.") {
+                self.optim.m.insert(n.to_string(), v);
+            } else if let Some(n) = k.strip_prefix("v.") {
+                self.optim.v.insert(n.to_string(), v);
+            } else if k == "step" {
+                let s = v.to_vec1::<u32>().map_err(t_err)?;
+                self.optim.step = s.first().copied().unwrap_or(0) as usize;
+            }
+        }
+        self.last_val = ck.meta.as_ref().and_then(|m| m.val_loss);
+        Ok(())
+    }
+}
+
+/// File next to a checkpoint that holds the optimizer state.
+pub const TRAINING_STATE: &str = "training_state.safetensors";
+
+fn trainable_vars(varmap: &VarMap) -> Result<Vec<(String, Var)>, PolicyError> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PolicyError::Tensor("poisoned var map".into()))?;
+    let mut v: Vec<(String, Var)> = data
+        .iter()
+        .filter(|(k, _)| is_trainable(k))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(v)
+}
