@@ -1,9 +1,119 @@
-//! `pact policy` (being built).
+//! `pact policy infer` (one chunk from an observation file, for parity checks) and
+//! `pact policy bench` (median / p90 latency of a control step with temporal ensembling on).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::{Device, Tensor};
+
+use pact::policy::ensemble::{ActionSelector, Execution};
+use pact::policy::runtime::{
+    predict_from_safetensors, select_action_step, synthetic_input, ActPolicy,
+};
+use pact::policy::Policy;
 
 /// Arguments of `pact policy`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    pub cmd: Cmd,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`pact policy` is not available in this build yet")
+#[derive(clap::Subcommand, Debug)]
+pub enum Cmd {
+    /// Predict the full unnormalised chunk for one observation file.
+    Infer {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// safetensors with observation.state [S], observation.images.<cam> [3,H,W] in [0,1],
+        /// and `phase` (scalar) for PACT.
+        #[arg(long)]
+        obs: PathBuf,
+        /// Output safetensors; holds `action` [chunk_size, A].
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Time control steps with temporal ensembling on (model every step), synthetic inputs.
+    Bench {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long, default_value_t = 30)]
+        steps: usize,
+        /// Worker threads for the matrix kernels (RAYON_NUM_THREADS).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print one JSON line.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.cmd {
+        Cmd::Infer {
+            checkpoint,
+            obs,
+            out,
+        } => {
+            let mut p = ActPolicy::from_dir(&checkpoint)?;
+            let chunk = predict_from_safetensors(&mut p, &obs)?;
+            let (c, a) = (chunk.len(), chunk.first().map(|r| r.len()).unwrap_or(0));
+            let flat: Vec<f32> = chunk.into_iter().flatten().collect();
+            let t = Tensor::from_vec(flat, (c, a), &Device::Cpu)?;
+            let mut m = std::collections::HashMap::new();
+            m.insert("action".to_string(), t);
+            candle_core::safetensors::save(&m, &out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            eprintln!("wrote {} (action [{c}, {a}])", out.display());
+            Ok(())
+        }
+        Cmd::Bench {
+            checkpoint,
+            steps,
+            threads,
+            json,
+        } => {
+            if let Some(t) = threads {
+                // Must happen before the first candle op creates the thread pool.
+                std::env::set_var("RAYON_NUM_THREADS", t.to_string());
+            }
+            let mut p = ActPolicy::from_dir(&checkpoint)?;
+            let spec = p.spec().clone();
+            let coeff = spec.temporal_ensemble_coeff.unwrap_or(0.01);
+            let mut sel =
+                ActionSelector::new(Execution::TemporalEnsemble { coeff }, spec.chunk_size);
+            let input = synthetic_input(&spec, 1);
+            for _ in 0..2 {
+                select_action_step(&mut p, &mut sel, &input)?;
+            }
+            let mut ms = Vec::with_capacity(steps);
+            for _ in 0..steps.max(1) {
+                let t = Instant::now();
+                select_action_step(&mut p, &mut sel, &input)?;
+                ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            ms.sort_by(|a, b| a.total_cmp(b));
+            let q = |f: f64| ms[((ms.len() - 1) as f64 * f).round() as usize];
+            let (median, p90) = (q(0.5), q(0.9));
+            let threads = std::env::var("RAYON_NUM_THREADS").ok();
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"checkpoint": checkpoint.display().to_string(), "arch": spec.arch,
+                        "dim": spec.dim, "cameras": spec.cameras, "steps": ms.len(), "median_ms": median,
+                        "p90_ms": p90, "min_ms": ms[0], "threads": threads, "temporal_ensemble_coeff": coeff})
+                );
+            } else {
+                println!(
+                    "{} d={} {} camera(s): median {median:.2} ms, p90 {p90:.2} ms over {} steps (TE {coeff}, model every step)",
+                    spec.arch,
+                    spec.dim,
+                    spec.cameras.len(),
+                    ms.len()
+                );
+            }
+            Ok(())
+        }
+    }
 }

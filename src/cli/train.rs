@@ -1,9 +1,163 @@
-//! `pact train` (being built).
+//! `pact train`: load a LeRobotDataset, train ACT or PACT on it with a progress bar, write
+//! periodic checkpoints (`OUT/checkpoints/<step>/`) and the final model in `OUT/`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use pact::dataset::reader::DatasetReader;
+use pact::policy::train::{TrainOptions, Trainer};
 
 /// Arguments of `pact train`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Dataset root (LeRobotDataset v3.0).
+    #[arg(long)]
+    pub root: PathBuf,
+    /// Architecture: act or pact (ACT + phase token).
+    #[arg(long, default_value = "pact", value_parser = ["act", "pact"])]
+    pub arch: String,
+    /// Transformer width (dim_feedforward = 4·dim, 8 heads).
+    #[arg(long, default_value_t = 128, value_parser = parse_dim)]
+    pub dim: usize,
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Action chunk length (decoder queries).
+    #[arg(long, default_value_t = 50)]
+    pub chunk: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 1000)]
+    pub seed: u64,
+    /// Image backbone: small (sim-sized CNN) or resnet18 (LeRobot's, loads in LeRobot).
+    #[arg(long, default_value = "small", value_parser = ["small", "resnet18"])]
+    pub backbone: String,
+    /// Initialise the backbone from this safetensors file (names `model.backbone.*` or bare).
+    #[arg(long)]
+    pub backbone_init: Option<PathBuf>,
+    /// Fraction of episodes held out for validation.
+    #[arg(long, default_value_t = 0.1)]
+    pub val_frac: f32,
+    /// Encoder layers (LeRobot default 4).
+    #[arg(long, default_value_t = 4)]
+    pub encoder_layers: usize,
+    /// Validate and write a checkpoint every N steps (0 = only at the end).
+    #[arg(long, default_value_t = 500)]
+    pub save_every: usize,
+    /// Continue the run saved in --out.
+    #[arg(long)]
+    pub resume: bool,
+    /// Output checkpoint directory.
+    #[arg(long)]
+    pub out: PathBuf,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`pact train` is not available in this build yet")
+fn parse_dim(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(d) if [32, 64, 128, 256, 512].contains(&d) => Ok(d),
+        _ => Err(format!("{s:?}: --dim must be one of 32, 64, 128, 256, 512")),
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let reader = DatasetReader::open(&args.root)
+        .with_context(|| format!("opening dataset {}", args.root.display()))?;
+    let n = reader.num_episodes();
+    if n == 0 {
+        bail!(
+            "{}: the dataset has no episodes; record some first",
+            args.root.display()
+        );
+    }
+    eprintln!("loading {n} episodes from {} …", args.root.display());
+    let episodes = (0..n)
+        .map(|k| reader.load_episode(k))
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("reading {}", args.root.display()))?;
+    let opts = TrainOptions {
+        pact: args.arch == "pact",
+        dim: args.dim,
+        steps: args.steps,
+        batch: args.batch.max(1),
+        chunk: args.chunk.max(1),
+        lr: args.lr,
+        seed: args.seed,
+        small_backbone: args.backbone == "small",
+        val_frac: args.val_frac,
+        n_encoder_layers: args.encoder_layers.max(1),
+        n_vae_encoder_layers: args.encoder_layers.max(1),
+        dataset: args.root.display().to_string(),
+        ..TrainOptions::default()
+    };
+    let mut tr = Trainer::new(&episodes, opts).context("building the model")?;
+    if let Some(p) = &args.backbone_init {
+        let k = pact::policy::train::trainer::init_backbone_from(&tr.varmap, p)?;
+        eprintln!("backbone: {k} tensors from {}", p.display());
+    }
+    if args.resume {
+        tr.resume(&args.out)
+            .with_context(|| format!("resuming from {}", args.out.display()))?;
+        eprintln!("resumed at step {}", tr.step_count());
+    }
+    eprintln!(
+        "{} d={} heads={} ffn={} chunk={} | {} train / {} val episodes | {} parameters",
+        args.arch,
+        tr.cfg.dim_model,
+        tr.cfg.n_heads,
+        tr.cfg.dim_feedforward,
+        tr.cfg.chunk_size,
+        tr.split.train.len(),
+        tr.split.val.len(),
+        tr.optim
+            .vars
+            .iter()
+            .map(|(_, v)| v.as_tensor().elem_count())
+            .sum::<usize>()
+    );
+    let bar = ProgressBar::new(args.steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(tr.step_count() as u64);
+    let started = Instant::now();
+    let first = tr.step_count();
+    let mut val = tr.last_val;
+    while tr.step_count() < args.steps {
+        let r = tr.step()?;
+        let done = r.step - first;
+        let sps = (done * args.batch) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        bar.set_position(r.step as u64);
+        bar.set_message(format!(
+            "loss {:.4} (l1 {:.4} kl {:.4}) val {} | {sps:.1} samples/s",
+            r.loss,
+            r.l1,
+            r.kl,
+            val.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into())
+        ));
+        if args.save_every > 0 && r.step % args.save_every == 0 && r.step < args.steps {
+            val = Some(tr.validate()?);
+            let dir = args.out.join("checkpoints").join(format!("{:06}", r.step));
+            tr.save(&dir)?;
+            tr.save(&args.out)?;
+        }
+    }
+    bar.finish();
+    let v = tr.validate()?;
+    tr.save(&args.out)?;
+    let secs = started.elapsed().as_secs_f64();
+    let done = tr.step_count() - first;
+    println!(
+        "saved {} (step {}, val loss {v:.4}, {:.1} samples/s over {done} steps in {secs:.0} s)",
+        args.out.display(),
+        tr.step_count(),
+        (done * args.batch) as f64 / secs.max(1e-9)
+    );
+    Ok(())
 }

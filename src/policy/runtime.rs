@@ -326,3 +326,55 @@ pub fn predict_from_safetensors(
         phase.unwrap_or(0.0),
     )
 }
+
+/// A deterministic synthetic input with the shapes a policy expects (benchmarks, smoke tests).
+pub fn synthetic_input(spec: &PolicySpec, seed: u64) -> PolicyInput {
+    let mut x = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = move || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (x >> 33) as u32
+    };
+    let images = spec
+        .cameras
+        .iter()
+        .map(|(name, [_, h, w])| {
+            let rgb: Vec<u8> = (0..h * w * 3).map(|_| (next() & 0xff) as u8).collect();
+            (
+                name.clone(),
+                Frame {
+                    width: *w as u32,
+                    height: *h as u32,
+                    rgb: std::sync::Arc::new(rgb),
+                    captured_at: 0.0,
+                    seq: 0,
+                },
+            )
+        })
+        .collect();
+    PolicyInput {
+        state: (0..spec.state_dim)
+            .map(|_| (next() % 1000) as f32 / 10.0 - 50.0)
+            .collect(),
+        images,
+        phase: 0.3,
+    }
+}
+
+/// One control step with temporal ensembling on (the model runs every step): returns the action.
+pub fn select_action_step(
+    policy: &mut dyn Policy,
+    selector: &mut super::ensemble::ActionSelector,
+    input: &PolicyInput,
+) -> Result<Vec<f32>, PolicyError> {
+    if !selector.needs_inference() {
+        if let Some(a) = selector.next_without_inference() {
+            return Ok(a);
+        }
+    }
+    let chunk = policy.predict_chunk(input)?;
+    Ok(selector.push_chunk(&chunk))
+}

@@ -121,6 +121,8 @@ impl BasicBlock {
 pub struct Resnet18 {
     stem: ConvBn,
     blocks: Vec<BasicBlock>,
+    /// Use the differentiable max-pool (candle's has no backward for kernel ≠ stride).
+    train: bool,
 }
 
 impl Resnet18 {
@@ -136,19 +138,50 @@ impl Resnet18 {
             blocks.push(BasicBlock::new(layer.pp("1"), cout, cout, 1, fold)?);
             cin = cout;
         }
-        Ok(Resnet18 { stem, blocks })
+        Ok(Resnet18 {
+            stem,
+            blocks,
+            train: !fold,
+        })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let x = self.stem.forward(x)?.relu()?;
         // maxpool 3×3 / 2 / pad 1: zero padding is exact because the input is post-ReLU.
         let x = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
-        let mut x = x.max_pool2d_with_stride((3, 3), (2, 2))?;
+        let mut x = if self.train {
+            max_pool_3x3_s2_differentiable(&x)?
+        } else {
+            x.max_pool2d_with_stride((3, 3), (2, 2))?
+        };
         for b in &self.blocks {
             x = b.forward(&x)?;
         }
         Ok(x)
     }
+}
+
+/// 3×3 / stride-2 max-pool of an already padded map from differentiable ops: the element-wise
+/// maximum of the nine shifted views, then every second row and column.
+fn max_pool_3x3_s2_differentiable(xp: &Tensor) -> Result<Tensor> {
+    let (_, _, hp, wp) = xp.dims4()?;
+    let (h1, w1) = (hp - 2, wp - 2);
+    let mut m: Option<Tensor> = None;
+    for di in 0..3 {
+        for dj in 0..3 {
+            let v = xp.narrow(2, di, h1)?.narrow(3, dj, w1)?;
+            m = Some(match m {
+                None => v,
+                Some(m) => m.maximum(&v)?,
+            });
+        }
+    }
+    let m = m.ok_or_else(|| candle_core::Error::Msg("empty pool".into()))?;
+    let rows: Vec<u32> = (0..h1).step_by(2).map(|i| i as u32).collect();
+    let cols: Vec<u32> = (0..w1).step_by(2).map(|i| i as u32).collect();
+    let ri = Tensor::new(rows.as_slice(), xp.device())?;
+    let ci = Tensor::new(cols.as_slice(), xp.device())?;
+    m.index_select(&ri, 2)?.index_select(&ci, 3)
 }
 
 /// Feature-map size of ResNet18 for an input side: five stride-2 stages, each ⌈n/2⌉.
