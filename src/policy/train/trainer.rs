@@ -46,8 +46,10 @@ pub struct TrainOptions {
     pub n_encoder_layers: usize,
     pub n_decoder_layers: usize,
     pub n_vae_encoder_layers: usize,
-    /// dim_feedforward = ffn_mult · dim.
+    /// dim_feedforward = ffn_mult · dim (unless `dim_feedforward` is set).
     pub ffn_mult: usize,
+    /// Explicit feed-forward width (LeRobot's default config uses 3200 at dim 512).
+    pub dim_feedforward: Option<usize>,
     pub grad_clip: f64,
     pub weight_decay: f64,
     /// Validation samples per evaluation (evenly spaced over the validation frames).
@@ -75,6 +77,7 @@ impl Default for TrainOptions {
             n_decoder_layers: 1,
             n_vae_encoder_layers: 4,
             ffn_mult: 4,
+            dim_feedforward: None,
             grad_clip: 10.0,
             weight_decay: 1e-4,
             val_samples: 64,
@@ -197,7 +200,7 @@ pub fn config_for(episodes: &[EpisodeData], opts: &TrainOptions) -> Result<ActCo
         pre_norm: false,
         dim_model: opts.dim,
         n_heads: heads_for(opts.dim),
-        dim_feedforward: opts.ffn_mult.max(1) * opts.dim,
+        dim_feedforward: opts.dim_feedforward.unwrap_or(opts.ffn_mult.max(1) * opts.dim),
         activation: Activation::Relu,
         n_encoder_layers: opts.n_encoder_layers,
         n_decoder_layers: opts.n_decoder_layers,

@@ -1,0 +1,111 @@
+//! Policy speed: `select_action` with temporal ensembling on (the model runs every control
+//! step) for the sim configuration (2 cameras 96×128, small backbone, dims 32–512) and for
+//! LeRobot's default (2 cameras 480×640, ResNet18, dim 512, ffn 3200), plus training
+//! samples/s for the sim configuration. Results: docs/performance-policy.md.
+//!
+//! `cargo bench --bench policy` (filter with e.g. `-- select_action/sim`).
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+
+use pact::camera::Frame;
+use pact::dataset::EpisodeData;
+use pact::policy::ensemble::{ActionSelector, Execution};
+use pact::policy::runtime::{select_action_step, synthetic_input};
+use pact::policy::train::{TrainOptions, Trainer};
+use pact::policy::{load_policy, Policy};
+
+fn episodes(n: usize, len: usize, h: u32, w: u32) -> Vec<EpisodeData> {
+    (0..n)
+        .map(|e| {
+            let frame = |seed: usize| Frame {
+                width: w,
+                height: h,
+                rgb: Arc::new((0..(h * w * 3) as usize).map(|i| ((i * 31 + seed * 7) % 251) as u8).collect()),
+                captured_at: 0.0,
+                seq: 0,
+            };
+            EpisodeData {
+                episode_index: e,
+                task: "bench".into(),
+                fps: 30,
+                states: (0..len).map(|t| vec![t as f32; 6]).collect(),
+                actions: (0..len).map(|t| vec![t as f32 + 1.0; 6]).collect(),
+                images: vec![
+                    ("top".into(), (0..len).map(|t| frame(t)).collect()),
+                    ("wrist".into(), (0..len).map(|t| frame(t + 1)).collect()),
+                ],
+                frame_index: (0..len).collect(),
+                timestamps: (0..len).map(|t| t as f64 / 30.0).collect(),
+                stages: None,
+            }
+        })
+        .collect()
+}
+
+fn sim_opts(dim: usize, pact: bool) -> TrainOptions {
+    TrainOptions {
+        pact,
+        dim,
+        chunk: 50,
+        val_frac: 0.0,
+        ..TrainOptions::default()
+    }
+}
+
+fn policy_for(eps: &[EpisodeData], opts: TrainOptions) -> Box<dyn Policy> {
+    let dir = tempfile::tempdir().expect("tempdir");
+    Trainer::new(eps, opts).expect("model").save(dir.path()).expect("save");
+    load_policy(dir.path()).expect("load")
+}
+
+fn bench_step(c: &mut Criterion, group: &str, id: BenchmarkId, mut p: Box<dyn Policy>) {
+    let spec = p.spec().clone();
+    let input = synthetic_input(&spec, 1);
+    let mut sel = ActionSelector::new(Execution::TemporalEnsemble { coeff: 0.01 }, spec.chunk_size);
+    let mut g = c.benchmark_group(group);
+    g.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(4));
+    g.bench_function(id, |b| b.iter(|| select_action_step(p.as_mut(), &mut sel, &input).expect("step")));
+    g.finish();
+}
+
+fn select_action_sim(c: &mut Criterion) {
+    let eps = episodes(2, 3, 96, 128);
+    for dim in [32, 64, 128, 256, 512] {
+        for pact in [false, true] {
+            let p = policy_for(&eps, sim_opts(dim, pact));
+            let name = if pact { "pact" } else { "act" };
+            bench_step(c, "select_action/sim_2x96x128_small", BenchmarkId::new(name, dim), p);
+        }
+    }
+}
+
+fn select_action_lerobot_default(c: &mut Criterion) {
+    let eps = episodes(1, 2, 480, 640);
+    let opts = TrainOptions {
+        dim: 512,
+        chunk: 100,
+        small_backbone: false,
+        dim_feedforward: Some(3200),
+        val_frac: 0.0,
+        ..TrainOptions::default()
+    };
+    bench_step(c, "select_action/lerobot_default_2x480x640_resnet18", BenchmarkId::new("act", 512), policy_for(&eps, opts));
+}
+
+fn train_step_sim(c: &mut Criterion) {
+    let eps = episodes(2, 60, 96, 128);
+    let mut g = c.benchmark_group("train_step/sim_2x96x128_small_batch8");
+    g.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(8));
+    g.throughput(Throughput::Elements(8));
+    for dim in [32, 128, 512] {
+        let mut tr = Trainer::new(&eps, sim_opts(dim, true)).expect("trainer");
+        g.bench_function(BenchmarkId::new("pact", dim), |b| b.iter(|| tr.step().expect("step")));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, select_action_sim, select_action_lerobot_default, train_step_sim);
+criterion_main!(benches);
