@@ -23,7 +23,11 @@ fn episodes(n: usize, len: usize, h: u32, w: u32) -> Vec<EpisodeData> {
             let frame = |seed: usize| Frame {
                 width: w,
                 height: h,
-                rgb: Arc::new((0..(h * w * 3) as usize).map(|i| ((i * 31 + seed * 7) % 251) as u8).collect()),
+                rgb: Arc::new(
+                    (0..(h * w * 3) as usize)
+                        .map(|i| ((i * 31 + seed * 7) % 251) as u8)
+                        .collect(),
+                ),
                 captured_at: 0.0,
                 seq: 0,
             };
@@ -57,7 +61,10 @@ fn sim_opts(dim: usize, pact: bool) -> TrainOptions {
 
 fn policy_for(eps: &[EpisodeData], opts: TrainOptions) -> Box<dyn Policy> {
     let dir = tempfile::tempdir().expect("tempdir");
-    Trainer::new(eps, opts).expect("model").save(dir.path()).expect("save");
+    Trainer::new(eps, opts)
+        .expect("model")
+        .save(dir.path())
+        .expect("save");
     load_policy(dir.path()).expect("load")
 }
 
@@ -66,8 +73,12 @@ fn bench_step(c: &mut Criterion, group: &str, id: BenchmarkId, mut p: Box<dyn Po
     let input = synthetic_input(&spec, 1);
     let mut sel = ActionSelector::new(Execution::TemporalEnsemble { coeff: 0.01 }, spec.chunk_size);
     let mut g = c.benchmark_group(group);
-    g.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(4));
-    g.bench_function(id, |b| b.iter(|| select_action_step(p.as_mut(), &mut sel, &input).expect("step")));
+    g.sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(4));
+    g.bench_function(id, |b| {
+        b.iter(|| select_action_step(p.as_mut(), &mut sel, &input).expect("step"))
+    });
     g.finish();
 }
 
@@ -77,7 +88,12 @@ fn select_action_sim(c: &mut Criterion) {
         for pact in [false, true] {
             let p = policy_for(&eps, sim_opts(dim, pact));
             let name = if pact { "pact" } else { "act" };
-            bench_step(c, "select_action/sim_2x96x128_small", BenchmarkId::new(name, dim), p);
+            bench_step(
+                c,
+                "select_action/sim_2x96x128_small",
+                BenchmarkId::new(name, dim),
+                p,
+            );
         }
     }
 }
@@ -92,20 +108,34 @@ fn select_action_lerobot_default(c: &mut Criterion) {
         val_frac: 0.0,
         ..TrainOptions::default()
     };
-    bench_step(c, "select_action/lerobot_default_2x480x640_resnet18", BenchmarkId::new("act", 512), policy_for(&eps, opts));
+    bench_step(
+        c,
+        "select_action/lerobot_default_2x480x640_resnet18",
+        BenchmarkId::new("act", 512),
+        policy_for(&eps, opts),
+    );
 }
 
 fn train_step_sim(c: &mut Criterion) {
     let eps = episodes(2, 60, 96, 128);
     let mut g = c.benchmark_group("train_step/sim_2x96x128_small_batch8");
-    g.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(8));
+    g.sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(8));
     g.throughput(Throughput::Elements(8));
     for dim in [32, 128, 512] {
         let mut tr = Trainer::new(&eps, sim_opts(dim, true)).expect("trainer");
-        g.bench_function(BenchmarkId::new("pact", dim), |b| b.iter(|| tr.step().expect("step")));
+        g.bench_function(BenchmarkId::new("pact", dim), |b| {
+            b.iter(|| tr.step().expect("step"))
+        });
     }
     g.finish();
 }
 
-criterion_group!(benches, select_action_sim, select_action_lerobot_default, train_step_sim);
+criterion_group!(
+    benches,
+    select_action_sim,
+    select_action_lerobot_default,
+    train_step_sim
+);
 criterion_main!(benches);

@@ -8,28 +8,30 @@ use std::path::{Path, PathBuf};
 
 use pact::policy::runtime::{predict_from_safetensors, ActPolicy};
 
-/// (checkpoint dir, input file, output file) for a case directory, in either layout.
-fn case_files(dir: &Path) -> Option<(PathBuf, PathBuf, PathBuf)> {
-    let ck = if dir.join("checkpoint").join("config.json").exists() {
-        dir.join("checkpoint")
-    } else if dir.join("config.json").exists() {
-        dir.to_path_buf()
-    } else {
+/// (checkpoint dir, [(input file, output file)]) for a case directory: either the committed
+/// layout (`inputs_<k>` / `expected_<k>` next to the checkpoint files) or the one
+/// tools/policy_parity_fixture.py writes (`checkpoint/`, `input`, `output`).
+fn case_files(dir: &Path) -> Option<(PathBuf, Vec<(PathBuf, PathBuf)>)> {
+    if dir.join("checkpoint").join("config.json").exists() {
+        let pair = (
+            dir.join("input.safetensors"),
+            dir.join("output.safetensors"),
+        );
+        return (pair.0.exists() && pair.1.exists()).then(|| (dir.join("checkpoint"), vec![pair]));
+    }
+    if !dir.join("config.json").exists() {
         return None;
-    };
-    let input = ["input.safetensors", "inputs.safetensors", "obs.safetensors"]
-        .iter()
-        .map(|n| dir.join(n))
-        .find(|p| p.exists())?;
-    let output = [
-        "output.safetensors",
-        "outputs.safetensors",
-        "expected.safetensors",
-    ]
-    .iter()
-    .map(|n| dir.join(n))
-    .find(|p| p.exists())?;
-    Some((ck, input, output))
+    }
+    let pairs: Vec<(PathBuf, PathBuf)> = (0..16)
+        .map(|k| {
+            (
+                dir.join(format!("inputs_{k}.safetensors")),
+                dir.join(format!("expected_{k}.safetensors")),
+            )
+        })
+        .filter(|(i, o)| i.exists() && o.exists())
+        .collect();
+    (!pairs.is_empty()).then(|| (dir.to_path_buf(), pairs))
 }
 
 fn cases(root: &Path) -> Vec<PathBuf> {
@@ -46,22 +48,27 @@ fn cases(root: &Path) -> Vec<PathBuf> {
 }
 
 fn max_delta(case: &Path) -> f32 {
-    let (ck, input, output) = case_files(case).expect("case files");
+    let (ck, pairs) = case_files(case).expect("case files");
     let mut policy = ActPolicy::from_dir(&ck).unwrap_or_else(|e| panic!("{}: {e}", ck.display()));
-    let got = predict_from_safetensors(&mut policy, &input).unwrap_or_else(|e| panic!("{e}"));
-    let want =
-        candle_core::safetensors::load(&output, &candle_core::Device::Cpu).expect("output file");
-    let want = want["action"]
-        .flatten_all()
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap();
-    let got: Vec<f32> = got.into_iter().flatten().collect();
-    assert_eq!(got.len(), want.len(), "{}: chunk size", case.display());
-    got.iter()
-        .zip(&want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f32::max)
+    let mut worst = 0f32;
+    for (input, output) in pairs {
+        let got = predict_from_safetensors(&mut policy, &input).unwrap_or_else(|e| panic!("{e}"));
+        let want = candle_core::safetensors::load(&output, &candle_core::Device::Cpu)
+            .expect("output file");
+        let want = want["action"]
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let got: Vec<f32> = got.into_iter().flatten().collect();
+        assert_eq!(got.len(), want.len(), "{}: chunk size", input.display());
+        worst = got
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(worst, f32::max);
+    }
+    worst
 }
 
 fn check_root(root: &Path) -> usize {
@@ -78,7 +85,12 @@ fn check_root(root: &Path) -> usize {
 fn committed_lerobot_fixtures_match() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/act");
     let n = check_root(&root);
-    eprintln!("{n} committed parity case(s) checked");
+    // post/pre-norm, relu/gelu, 1 and 2 decoder layers, 1 and 2 cameras, env state, MIN_MAX.
+    assert!(
+        n >= 8,
+        "expected the 8 committed LeRobot cases under {}, found {n}",
+        root.display()
+    );
 }
 
 #[test]

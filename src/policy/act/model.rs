@@ -64,9 +64,10 @@ pub fn feature_map_size(cfg: &ActConfig, h: usize, w: usize) -> (usize, usize) {
 #[derive(Debug, Clone)]
 pub struct ActModel {
     pub cfg: ActConfig,
-    backbone: Backbone,
-    img_proj_w: Tensor,
-    img_proj_b: Tensor,
+    /// Backbone and 1×1 projection; absent when the config has no cameras (as in LeRobot).
+    backbone: Option<Backbone>,
+    img_proj_w: Option<Tensor>,
+    img_proj_b: Option<Tensor>,
     state_proj: Option<Linear>,
     env_proj: Option<Linear>,
     latent_proj: Linear,
@@ -89,18 +90,28 @@ impl ActModel {
     pub fn new(vb: VarBuilder, cfg: &ActConfig, training: bool) -> Result<ActModel> {
         let vb = vb.pp("model");
         let d = cfg.dim_model;
-        let backbone = match &cfg.backbone {
-            BackboneKind::Resnet18 => {
-                Backbone::Resnet(Resnet18::new(vb.pp("backbone"), !training)?)
-            }
-            BackboneKind::Small { channels } => {
-                Backbone::Small(SmallBackbone::new(vb.pp("backbone"), channels)?)
-            }
+        let has_images = !cfg.cameras().is_empty();
+        let backbone = match (&cfg.backbone, has_images) {
+            (_, false) => None,
+            (BackboneKind::Resnet18, true) => Some(Backbone::Resnet(Resnet18::new(
+                vb.pp("backbone"),
+                !training,
+            )?)),
+            (BackboneKind::Small { channels }, true) => Some(Backbone::Small(SmallBackbone::new(
+                vb.pp("backbone"),
+                channels,
+            )?)),
         };
         let cf = cfg.backbone.out_channels();
         let ip = vb.pp("encoder_img_feat_input_proj");
-        let img_proj_w = ip.get((d, cf, 1, 1), "weight")?;
-        let img_proj_b = ip.get(d, "bias")?;
+        let (img_proj_w, img_proj_b) = if has_images {
+            (
+                Some(ip.get((d, cf, 1, 1), "weight")?),
+                Some(ip.get(d, "bias")?),
+            )
+        } else {
+            (None, None)
+        };
         let state_proj = match cfg.state_feature() {
             Some(f) => Some(Linear::new(
                 vb.pp("encoder_robot_state_input_proj"),
@@ -179,13 +190,20 @@ impl ActModel {
 
     /// Per-camera image tokens (B, h·w, D), row-major.
     fn image_tokens(&self, img: &Tensor) -> Result<Tensor> {
-        let fm = self.backbone.forward(img)?;
+        let (Some(backbone), Some(pw), Some(pb)) =
+            (&self.backbone, &self.img_proj_w, &self.img_proj_b)
+        else {
+            return Err(candle_core::Error::Msg(
+                "this model has no image inputs".into(),
+            ));
+        };
+        let fm = backbone.forward(img)?;
         let (b, c, h, w) = fm.dims4()?;
         let d = self.cfg.dim_model;
         let flat = fm.reshape((b, c, h * w))?.transpose(1, 2)?; // (B, hw, C)
-        let wmat = self.img_proj_w.reshape((d, c))?;
+        let wmat = pw.reshape((d, c))?;
         let y = flat.broadcast_matmul(&wmat.t()?)?;
-        y.broadcast_add(&self.img_proj_b)
+        y.broadcast_add(pb)
     }
 
     /// Forward pass. With `vae` targets (training) the latent is sampled from the VAE

@@ -200,7 +200,9 @@ pub fn config_for(episodes: &[EpisodeData], opts: &TrainOptions) -> Result<ActCo
         pre_norm: false,
         dim_model: opts.dim,
         n_heads: heads_for(opts.dim),
-        dim_feedforward: opts.dim_feedforward.unwrap_or(opts.ffn_mult.max(1) * opts.dim),
+        dim_feedforward: opts
+            .dim_feedforward
+            .unwrap_or(opts.ffn_mult.max(1) * opts.dim),
         activation: Activation::Relu,
         n_encoder_layers: opts.n_encoder_layers,
         n_decoder_layers: opts.n_decoder_layers,
