@@ -38,7 +38,7 @@ fn episodes(n: usize, len: usize, h: u32, w: u32) -> Vec<EpisodeData> {
                 states: (0..len).map(|t| vec![t as f32; 6]).collect(),
                 actions: (0..len).map(|t| vec![t as f32 + 1.0; 6]).collect(),
                 images: vec![
-                    ("top".into(), (0..len).map(|t| frame(t)).collect()),
+                    ("top".into(), (0..len).map(frame).collect()),
                     ("wrist".into(), (0..len).map(|t| frame(t + 1)).collect()),
                 ],
                 frame_index: (0..len).collect(),

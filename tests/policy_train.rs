@@ -103,7 +103,9 @@ fn every_parameter_gets_a_gradient() {
         // receive a gradient (the same holds in LeRobot); everything else must.
         let dead: Vec<_> = norms
             .iter()
-            .filter(|(k, n)| !(*n > 0.0) && k != "model.decoder.layers.0.self_attn.in_proj_weight")
+            .filter(|(k, n)| {
+                (n.is_nan() || *n <= 0.0) && k != "model.decoder.layers.0.self_attn.in_proj_weight"
+            })
             .map(|(k, _)| k.clone())
             .collect();
         assert!(dead.is_empty(), "no gradient for {dead:?}");

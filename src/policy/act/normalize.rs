@@ -65,6 +65,9 @@ impl Affine {
 /// Flat statistics: `"<feature>.<stat>"` → values.
 pub type Stats = HashMap<String, Vec<f32>>;
 
+/// Two statistics of a feature (mean/std or low/high).
+type StatPair = (Vec<f32>, Vec<f32>);
+
 /// Per-feature affine maps for one model.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Normalizer {
@@ -95,7 +98,7 @@ fn affine_for(
             }
         })
     };
-    let pair = |a: &str, b: &str| -> Result<Option<(Vec<f32>, Vec<f32>)>, PolicyError> {
+    let pair = |a: &str, b: &str| -> Result<Option<StatPair>, PolicyError> {
         match (get(a), get(b)) {
             (Some(x), Some(y)) => Ok(Some((x?, y?))),
             _ => Ok(None),
