@@ -2,11 +2,19 @@
 //! (teleop, record, replay, policy), pre-flight checks and trial scoring.
 
 pub mod clamp;
+#[path = "loop.rs"]
+pub mod control_loop;
+pub mod events;
+pub mod guard;
+pub mod modes;
 pub mod preflight;
+pub mod runner;
 pub mod safety;
 pub mod scoring;
+pub mod signals;
 pub mod snapshot;
 pub mod trials;
 pub mod watchdog;
 
+pub use control_loop::{spawn, spawn_with, ControlError, ControlHandle, ControlLoop, ControlOptions};
 pub use snapshot::{Command, Snapshot};

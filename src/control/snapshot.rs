@@ -231,6 +231,9 @@ pub struct Snapshot {
 pub enum Command {
     /// Cut torque now and latch. Never confirmed, always first.
     EStop,
+    /// The same, carrying when the operator asked (key event time), so the loop can measure
+    /// the latency to the torque-off write. See [`Command::estop_now`].
+    EStopAt(std::time::Instant),
     /// First step of leaving an e-stop: acknowledge the cause.
     AcknowledgeEStop,
     /// Second step: back to Disarmed (never straight into motion).
@@ -256,4 +259,11 @@ pub enum Command {
     RefreshModels,
     /// Stop the loop (parks first if armed).
     Shutdown,
+}
+
+impl Command {
+    /// An e-stop stamped with the current instant (use this from key handlers and signals).
+    pub fn estop_now() -> Command {
+        Command::EStopAt(std::time::Instant::now())
+    }
 }

@@ -1,0 +1,290 @@
+//! Recording: episodes of `episode_time_s` then a reset phase of `reset_time_s` (teleop, not
+//! recorded), for the planned number of episodes. Keys: next (end the phase early), re-record
+//! (discard and redo after a reset), stop (save and finish), mark failed (discard, count it,
+//! redo), discard (drop the buffer and restart the episode at once). Each recorded tick pushes
+//! a [`FrameRecord`] with the clamped sent action, the raw leader action and the sim stage.
+//! In the sim the scene is reset per episode with seed = session seed + episode index.
+
+use super::teleop::TeleopMode;
+use super::{ModeCtx, Proposal};
+use crate::control::snapshot::{EpisodeView, RecordPhase};
+use crate::dataset::FrameRecord;
+
+/// Recording settings from the session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordPlan {
+    pub fps: u32,
+    pub episode_time_s: f64,
+    pub reset_time_s: f64,
+    pub episodes: usize,
+    pub task: String,
+    pub seed: u64,
+}
+
+/// Operator controls while recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecordControl {
+    Next,
+    ReRecord,
+    Stop,
+    MarkFailed,
+    Discard,
+}
+
+/// The recorder state.
+#[derive(Debug)]
+pub struct RecordMode {
+    plan: RecordPlan,
+    teleop: TeleopMode,
+    phase: RecordPhase,
+    /// Ticks into the current phase.
+    phase_ticks: usize,
+    /// Frames buffered in the episode in progress.
+    frames: usize,
+    /// An episode is open in the sink.
+    open: bool,
+    /// Start a new episode on the next tick (after the scene reset).
+    begin_next: bool,
+    /// Seed of the scene reset the loop must apply before the next reading.
+    scene_reset: Option<u64>,
+    saved: usize,
+    failures: usize,
+    done: bool,
+}
+
+impl RecordMode {
+    pub fn new(plan: RecordPlan) -> Self {
+        RecordMode {
+            plan,
+            teleop: TeleopMode::new(),
+            phase: RecordPhase::Episode,
+            phase_ticks: 0,
+            frames: 0,
+            open: false,
+            begin_next: true,
+            scene_reset: None,
+            saved: 0,
+            failures: 0,
+            done: false,
+        }
+    }
+
+    fn episode_ticks(&self) -> usize {
+        ((self.plan.episode_time_s * self.plan.fps as f64).round() as usize).max(1)
+    }
+
+    fn reset_ticks(&self) -> usize {
+        (self.plan.reset_time_s * self.plan.fps as f64).round() as usize
+    }
+
+    /// Episodes saved in this session.
+    pub fn saved(&self) -> usize {
+        self.saved
+    }
+
+    /// The scene reset the loop must apply before reading (sim), taken once.
+    pub fn take_scene_reset(&mut self) -> Option<u64> {
+        self.scene_reset.take()
+    }
+
+    /// Plan the scene reset for the next episode; `dataset_episodes` already saved.
+    pub fn prepare(&mut self, dataset_episodes: usize) {
+        self.scene_reset = Some(self.plan.seed.wrapping_add(dataset_episodes as u64));
+        self.begin_next = true;
+    }
+
+    fn start_reset_phase(&mut self, ctx: &mut ModeCtx<'_>) {
+        if self.reset_ticks() == 0 {
+            self.start_next_episode(ctx);
+            return;
+        }
+        self.phase = RecordPhase::Reset;
+        self.phase_ticks = 0;
+    }
+
+    fn start_next_episode(&mut self, ctx: &mut ModeCtx<'_>) {
+        let done = ctx.sink.as_ref().map(|s| s.totals().0).unwrap_or(0);
+        self.phase = RecordPhase::Episode;
+        self.phase_ticks = 0;
+        self.prepare(done);
+    }
+
+    fn save(&mut self, ctx: &mut ModeCtx<'_>) {
+        if !self.open {
+            return;
+        }
+        self.open = false;
+        let Some(sink) = ctx.sink.as_deref_mut() else {
+            return;
+        };
+        if self.frames == 0 {
+            let _ = sink.discard_episode();
+            return;
+        }
+        match sink.save_episode() {
+            Ok(k) => {
+                self.saved += 1;
+                ctx.events.info(ctx.t, format!("saved episode {k} ({} frames)", self.frames));
+            }
+            Err(e) => {
+                ctx.events.error(ctx.t, format!("saving the episode failed: {e}"));
+                self.done = true;
+            }
+        }
+        self.frames = 0;
+    }
+
+    fn discard(&mut self, ctx: &mut ModeCtx<'_>, why: &str) {
+        if self.open {
+            if let Some(sink) = ctx.sink.as_deref_mut() {
+                if let Err(e) = sink.discard_episode() {
+                    ctx.events.error(ctx.t, format!("discarding the episode failed: {e}"));
+                }
+            }
+            ctx.events.info(ctx.t, format!("discarded the episode in progress ({} frames): {why}", self.frames));
+        }
+        self.open = false;
+        self.frames = 0;
+    }
+
+    fn end_episode(&mut self, ctx: &mut ModeCtx<'_>) {
+        self.save(ctx);
+        if self.saved >= self.plan.episodes {
+            self.done = true;
+        } else {
+            self.start_reset_phase(ctx);
+        }
+    }
+
+    /// An operator control.
+    pub fn control(&mut self, c: RecordControl, ctx: &mut ModeCtx<'_>) {
+        match (c, self.phase) {
+            (RecordControl::Next, RecordPhase::Episode) => self.end_episode(ctx),
+            (RecordControl::Next, RecordPhase::Reset) => self.start_next_episode(ctx),
+            (RecordControl::ReRecord, RecordPhase::Episode) => {
+                self.discard(ctx, "re-record");
+                self.start_reset_phase(ctx);
+            }
+            (RecordControl::ReRecord, RecordPhase::Reset) => ctx.events.warn(
+                ctx.t,
+                "the last episode is already saved; re-record works while an episode is recording",
+            ),
+            (RecordControl::Stop, _) => {
+                self.save(ctx);
+                self.done = true;
+                ctx.events.info(ctx.t, format!("recording stopped after {} episodes", self.saved));
+            }
+            (RecordControl::MarkFailed, RecordPhase::Episode) => {
+                self.discard(ctx, "marked failed");
+                self.failures += 1;
+                self.start_reset_phase(ctx);
+            }
+            (RecordControl::Discard, RecordPhase::Episode) => {
+                self.discard(ctx, "discarded by the operator");
+                self.start_next_episode(ctx);
+            }
+            (RecordControl::MarkFailed | RecordControl::Discard, RecordPhase::Reset) => {
+                ctx.events.warn(ctx.t, "no episode is recording (reset phase)")
+            }
+        }
+    }
+
+    /// Advance the phase clock and teleoperate.
+    pub fn propose(&mut self, ctx: &mut ModeCtx<'_>) -> Proposal {
+        if self.done {
+            return Proposal::finished();
+        }
+        match self.phase {
+            RecordPhase::Episode => {
+                if self.begin_next {
+                    self.begin_next = false;
+                    let task = self.plan.task.clone();
+                    match ctx.sink.as_deref_mut().map(|s| s.begin_episode(&task)) {
+                        Some(Ok(())) => {
+                            self.open = true;
+                            self.frames = 0;
+                            self.phase_ticks = 0;
+                        }
+                        Some(Err(e)) => {
+                            ctx.events.error(ctx.t, format!("cannot start an episode: {e}"));
+                            self.done = true;
+                            return Proposal::finished();
+                        }
+                        None => {
+                            ctx.events.error(ctx.t, "no dataset is open to record into");
+                            self.done = true;
+                            return Proposal::finished();
+                        }
+                    }
+                } else if self.phase_ticks >= self.episode_ticks() {
+                    self.end_episode(ctx);
+                    if self.done {
+                        return Proposal::finished();
+                    }
+                }
+            }
+            RecordPhase::Reset => {
+                if self.phase_ticks >= self.reset_ticks() {
+                    self.start_next_episode(ctx);
+                }
+            }
+        }
+        self.phase_ticks += 1;
+        self.teleop.propose(ctx)
+    }
+
+    /// Store the tick just sent (recording phase only). `state` is the position before the
+    /// action; `sent` the clamped goal; `leader_raw` the leader's command.
+    pub fn after_send(&mut self, ctx: &mut ModeCtx<'_>, state: &[f32], sent: &[f32], leader_raw: &[f32]) {
+        if !self.open || self.phase != RecordPhase::Episode || self.begin_next {
+            return;
+        }
+        let Some(sink) = ctx.sink.as_deref_mut() else {
+            return;
+        };
+        let record = FrameRecord {
+            state: state.to_vec(),
+            action: sent.to_vec(),
+            leader_action: leader_raw.to_vec(),
+            images: ctx.frames.to_vec(),
+            wall_time: crate::control::trials::unix_now(),
+            stage: ctx.status.map(|s| s.stage_index),
+        };
+        match sink.push_frame(record) {
+            Ok(()) => self.frames += 1,
+            Err(e) => {
+                ctx.events.error(ctx.t, format!("recording a frame failed: {e}; stopping"));
+                self.open = false;
+                self.done = true;
+            }
+        }
+    }
+
+    /// Abort (e-stop): the episode in progress is dropped, it was cut short.
+    pub fn abort(&mut self, ctx: &mut ModeCtx<'_>) {
+        self.discard(ctx, "e-stop");
+        self.done = true;
+    }
+
+    /// Counters for the snapshot.
+    pub fn view(&self, totals: (usize, usize)) -> EpisodeView {
+        let (phase_len, _) = match self.phase {
+            RecordPhase::Episode => (self.episode_ticks(), ()),
+            RecordPhase::Reset => (self.reset_ticks(), ()),
+        };
+        let fps = self.plan.fps.max(1) as f64;
+        EpisodeView {
+            index: totals.0,
+            total: self.plan.episodes,
+            frame: self.frames,
+            elapsed_s: self.phase_ticks as f64 / fps,
+            record_phase: Some(self.phase),
+            remaining_s: phase_len.saturating_sub(self.phase_ticks) as f64 / fps,
+            successes: self.saved,
+            failures: self.failures,
+            partials: 0,
+            dataset_episodes: totals.0,
+            dataset_frames: totals.1,
+        }
+    }
+}
