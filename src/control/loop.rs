@@ -836,7 +836,8 @@ impl ControlLoop {
             }
             _ => {}
         }
-        let hold = matches!(response, Some((Response::Hold, _)));
+        // Without a fresh reading nothing new is commanded (the servos keep their last goal).
+        let hold = matches!(response, Some((Response::Hold, _))) || obs.is_none();
 
         // The mode (or the parking ramp) proposes a goal.
         let mut virtual_wait = Duration::ZERO;
