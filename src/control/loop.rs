@@ -300,6 +300,7 @@ impl ControlLoop {
                 }
             }
         }
+        self.update_views();
         self.publish();
     }
 
@@ -900,7 +901,7 @@ impl ControlLoop {
                     self.phase_view.frame = m.frame();
                     self.phase_view.max_frames = m.max_frames();
                     self.phase_view.phase = m.phase();
-                    trace = Some(TraceSample {
+                    trace = out.end.is_none().then_some(TraceSample {
                         t,
                         raw: out.raw,
                         smoothed: out.smoothed,
