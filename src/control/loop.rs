@@ -1103,8 +1103,9 @@ impl ControlLoop {
         }
     }
 
-    /// Final shutdown: stop recording, torque off, flush the dataset, disconnect.
-    fn close(&mut self) {
+    /// Final shutdown: stop recording, torque off, flush the dataset, disconnect. `run` calls
+    /// it at the end; synchronous users call it once when done.
+    pub fn close(&mut self) {
         self.finish_mode();
         self.torque_off();
         let t = self.now();

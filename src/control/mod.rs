@@ -15,6 +15,7 @@ pub mod signals;
 pub mod snapshot;
 pub mod trials;
 pub mod watchdog;
+pub mod wiring;
 
 pub use control_loop::{spawn, spawn_with, ControlError, ControlHandle, ControlLoop, ControlOptions};
 pub use snapshot::{Command, Snapshot};
