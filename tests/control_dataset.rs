@@ -22,10 +22,17 @@ fn record_into_a_dataset_and_replay_it() {
         pact::session::Session::parse(text, std::path::Path::new("rec.toml")).unwrap()
     };
     let sink = open_sink(&s, Some(&root), false).unwrap();
-    let opts = ControlOptions { sink: Some(Box::new(sink)), ..Default::default() };
+    let opts = ControlOptions {
+        sink: Some(Box::new(sink)),
+        ..Default::default()
+    };
     let mut lp = ControlLoop::with_options(b, s.clone(), opts).unwrap();
     lp.handle(Command::Arm(ArmedMode::Record));
-    assert!(lp.snapshot().safety.is_armed(), "{:?}", lp.snapshot().preflight_failures);
+    assert!(
+        lp.snapshot().safety.is_armed(),
+        "{:?}",
+        lp.snapshot().preflight_failures
+    );
     for i in 0..100 {
         let i = (i as f32).min(40.0);
         st.lock().unwrap().leader = [i * 0.5, 0.0, 0.0, 0.0, 0.0, 50.0 - i];
@@ -33,8 +40,18 @@ fn record_into_a_dataset_and_replay_it() {
     }
     assert_eq!(lp.snapshot().safety, SafetyState::Disarmed);
     lp.close();
-    let events: Vec<String> = lp.snapshot().events.iter().map(|e| e.message.clone()).collect();
-    assert!(events.iter().any(|m| m.starts_with("saved episode 0 (15 frames)")), "{events:?}");
+    let events: Vec<String> = lp
+        .snapshot()
+        .events
+        .iter()
+        .map(|e| e.message.clone())
+        .collect();
+    assert!(
+        events
+            .iter()
+            .any(|m| m.starts_with("saved episode 0 (15 frames)")),
+        "{events:?}"
+    );
     drop(lp);
 
     let reader = DatasetReader::open(&root).unwrap();
@@ -49,7 +66,10 @@ fn record_into_a_dataset_and_replay_it() {
     let mut b2 = bench(&st2, true);
     b2.cameras.clear();
     let src = DatasetEpisodes::open(&root).unwrap();
-    let opts = ControlOptions { replay: Some(Box::new(src)), ..Default::default() };
+    let opts = ControlOptions {
+        replay: Some(Box::new(src)),
+        ..Default::default()
+    };
     let mut lp = ControlLoop::with_options(b2, s, opts).unwrap();
     assert_eq!(lp.snapshot().replay_episodes, vec![(0, 15)]);
     lp.handle(Command::SelectReplayEpisode(0));
@@ -60,10 +80,19 @@ fn record_into_a_dataset_and_replay_it() {
     }
     let sent: Vec<[f32; 6]> = calls(&st2)[n..]
         .iter()
-        .filter_map(|(_, c)| match c { Call::Send(g) => Some(*g), _ => None })
+        .filter_map(|(_, c)| match c {
+            Call::Send(g) => Some(*g),
+            _ => None,
+        })
         .collect();
-    let expected: Vec<[f32; 6]> = ep.actions.iter().map(|a| a.as_slice().try_into().unwrap()).collect();
+    let expected: Vec<[f32; 6]> = ep
+        .actions
+        .iter()
+        .map(|a| a.as_slice().try_into().unwrap())
+        .collect();
     assert_eq!(sent, expected);
     lp.handle(Command::SelectReplayEpisode(5));
-    assert!(lp.snapshot().events.iter().any(|e| e.message.contains("cannot change the episode while replaying")));
+    assert!(lp.snapshot().events.iter().any(|e| e
+        .message
+        .contains("cannot change the episode while replaying")));
 }

@@ -1,11 +1,94 @@
-//! `pact replay` (being built).
+//! `pact replay --root DIR --episode K [--session FILE]`: drive the follower through a
+//! recorded episode's actions at the recorded fps, through the same clamps as teleop, then
+//! park. The bench comes from the session (the simulated one by default).
 
 use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+
+use pact::control::snapshot::{ArmedMode, Command, SafetyState};
+use pact::control::wiring::DatasetEpisodes;
+use pact::control::{signals, spawn_with, ControlOptions};
+use pact::session::{BackendKind, Session};
 
 /// Arguments of `pact replay`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Dataset directory.
+    #[arg(long, value_name = "DIR")]
+    pub root: PathBuf,
+    /// Episode index to replay.
+    #[arg(long)]
+    pub episode: usize,
+}
 
-pub fn run(_args: Args, _session: Option<PathBuf>) -> anyhow::Result<()> {
-    anyhow::bail!("`pact replay` is not available in this build yet")
+pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
+    let path = session.unwrap_or_else(|| PathBuf::from("sessions/sim-feeding.toml"));
+    let s = Session::load(&path)?;
+    if s.session.backend != BackendKind::Sim {
+        bail!(
+            "{}: this build replays on the simulated bench only; real arms replay from the console",
+            path.display()
+        );
+    }
+    let src = DatasetEpisodes::open(&args.root)
+        .with_context(|| format!("opening {}", args.root.display()))?;
+    let n = src.reader().num_episodes();
+    if args.episode >= n {
+        bail!(
+            "{}: no episode {}; the dataset has {n} (0..{})",
+            args.root.display(),
+            args.episode,
+            n.saturating_sub(1)
+        );
+    }
+    let bench = pact::robot::sim::build_bench(&s)?;
+    let opts = ControlOptions {
+        replay: Some(Box::new(src)),
+        ..Default::default()
+    };
+    let handle = spawn_with(bench, s, opts)?;
+    let _signals = signals::install_signal_estop(handle.commands.clone(), |_| {})?;
+    handle
+        .commands
+        .send(Command::SelectReplayEpisode(args.episode))?;
+    handle.commands.send(Command::Arm(ArmedMode::Replay))?;
+    let mut rx = handle.snapshots.clone();
+    let mut armed = false;
+    let mut result = Ok(());
+    loop {
+        if rx.has_changed().is_err() {
+            break;
+        }
+        let snap = rx.borrow_and_update().clone();
+        match &snap.safety {
+            SafetyState::Armed(_) | SafetyState::Parking => armed = true,
+            SafetyState::EStopped { reason, .. } => {
+                result = Err(anyhow::anyhow!("e-stopped: {reason}"));
+                break;
+            }
+            SafetyState::Disarmed if armed => break,
+            SafetyState::Disarmed if !snap.preflight_failures.is_empty() => {
+                result = Err(anyhow::anyhow!(
+                    "refused to arm:\n  {}",
+                    snap.preflight_failures.join("\n  ")
+                ));
+                break;
+            }
+            _ => {}
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = handle.commands.send(Command::Shutdown);
+    handle.join()?;
+    let snap = rx.borrow().clone();
+    result?;
+    println!(
+        "replayed episode {} ({} frames) from {}",
+        args.episode,
+        snap.episode.total,
+        args.root.display()
+    );
+    Ok(())
 }

@@ -17,5 +17,7 @@ pub mod trials;
 pub mod watchdog;
 pub mod wiring;
 
-pub use control_loop::{spawn, spawn_with, ControlError, ControlHandle, ControlLoop, ControlOptions};
+pub use control_loop::{
+    spawn, spawn_with, ControlError, ControlHandle, ControlLoop, ControlOptions,
+};
 pub use snapshot::{Command, Snapshot};

@@ -55,7 +55,10 @@ impl EpisodeSource for DatasetEpisodes {
                 n.saturating_sub(1)
             ));
         }
-        let data = self.reader.load_episode_numeric(index).map_err(|e| e.to_string())?;
+        let data = self
+            .reader
+            .load_episode_numeric(index)
+            .map_err(|e| e.to_string())?;
         ReplayEpisode::from_data(&data)
     }
 }
@@ -89,19 +92,25 @@ pub fn dataset_spec(session: &Session, video: bool, with_stage: bool) -> Dataset
 
 /// Open (or create) the session's dataset at `root` (default: `[dataset] root`); `with_stage`
 /// as for [`dataset_spec`].
-pub fn open_sink(session: &Session, root: Option<&Path>, with_stage: bool) -> Result<DatasetWriter, DatasetError> {
+pub fn open_sink(
+    session: &Session,
+    root: Option<&Path>,
+    with_stage: bool,
+) -> Result<DatasetWriter, DatasetError> {
     let ds = session.dataset.as_ref();
     let root: PathBuf = match (root, ds) {
         (Some(r), _) => r.to_path_buf(),
         (None, Some(d)) => d.root.clone(),
-        (None, None) => {
-            return Err(DatasetError::Invalid {
-                path: session.source.display().to_string(),
-                message: "no dataset root: add a [dataset] section with `root = \"data/...\"` or pass --root".into(),
-            })
-        }
+        (None, None) => return Err(DatasetError::Invalid {
+            path: session.source.display().to_string(),
+            message:
+                "no dataset root: add a [dataset] section with `root = \"data/...\"` or pass --root"
+                    .into(),
+        }),
     };
-    let repo_id = ds.map(|d| d.repo_id.clone()).unwrap_or_else(|| "local/pact".into());
+    let repo_id = ds
+        .map(|d| d.repo_id.clone())
+        .unwrap_or_else(|| "local/pact".into());
     let video = ds.is_some_and(|d| d.video);
     DatasetWriter::open_or_create(&root, &repo_id, dataset_spec(session, video, with_stage))
 }
@@ -133,7 +142,9 @@ pub fn model_entries(roots: &[PathBuf]) -> Vec<ModelEntry> {
 /// recording sink and the replay source. A dataset that cannot be opened is an error.
 pub fn session_options(session: &Session) -> Result<ControlOptions, WiringError> {
     let mut opts = ControlOptions {
-        loader: Some(Box::new(|dir: &Path| crate::policy::load_policy(dir).map_err(|e| e.to_string()))),
+        loader: Some(Box::new(|dir: &Path| {
+            crate::policy::load_policy(dir).map_err(|e| e.to_string())
+        })),
         ..Default::default()
     };
     let roots = session.policy.search.clone();
