@@ -188,7 +188,9 @@ mod tests {
     }
 
     /// (from, event, Some((to, effect)) or None = refused).
-    fn table() -> Vec<(SafetyState, SafetyEvent, Option<(SafetyState, Effect)>)> {
+    type Row = (SafetyState, SafetyEvent, Option<(SafetyState, Effect)>);
+
+    fn table() -> Vec<Row> {
         use SafetyState as S;
         let stop = || E::EStop("key".into());
         let mut rows = vec![
