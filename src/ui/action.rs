@@ -1,0 +1,208 @@
+//! The one [`Action`] enum every key resolves to. Names are stable kebab-case strings shared
+//! by the keymap TOML, the help screen and the footer hints.
+
+use serde::{Deserialize, Serialize};
+
+use super::app::ScreenId;
+
+/// Everything the operator can ask the console to do. The reducer (`App::update`) is the only
+/// place these are interpreted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Action {
+    /// Cut torque now and latch (Space; never confirmed, routed before everything else).
+    #[serde(rename = "estop")]
+    EStop,
+    /// Ctrl-C: e-stop first, then leave the console.
+    Interrupt,
+    /// First step out of an e-stop: acknowledge the cause.
+    #[serde(rename = "ack-estop")]
+    AcknowledgeEStop,
+    /// Second step: back to Disarmed (never straight into motion).
+    #[serde(rename = "reset-estop")]
+    ResetEStop,
+    /// Park (controlled stop) and leave the console.
+    Quit,
+    ShowDashboard,
+    ShowTeleop,
+    ShowRecord,
+    ShowReplay,
+    ShowModels,
+    ShowRun,
+    ShowResults,
+    ShowCalibrate,
+    ShowHelp,
+    NextScreen,
+    PrevScreen,
+    /// Close the open popup, or go back to the dashboard.
+    Back,
+    /// Joint shown in the action traces (and highlighted in tables).
+    NextJoint,
+    PrevJoint,
+    /// Move the cursor in the screen's list.
+    CursorUp,
+    CursorDown,
+    /// Use the item under the cursor (load a model, pick an episode, submit a score).
+    Select,
+    /// Arm in the current screen's mode (teleop, record, replay, run).
+    Arm,
+    /// Controlled stop: ramp to rest, then torque off.
+    Park,
+    NextEpisode,
+    ReRecord,
+    StopRecording,
+    MarkFailed,
+    DiscardEpisode,
+    #[serde(rename = "toggle-te")]
+    ToggleTemporalEnsemble,
+    RefreshModels,
+    /// Open the scoring popup for the pending trial again.
+    OpenScoring,
+    ScoreSuccess,
+    ScorePartial,
+    ScoreFail,
+    /// Start typing the trial note.
+    EditNote,
+    /// Typed text while a note is being edited (not bindable).
+    #[serde(skip)]
+    NoteChar(char),
+    #[serde(skip)]
+    NoteBackspace,
+}
+
+impl Action {
+    /// Short label for the footer hints.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Action::EStop => "E-STOP",
+            Action::Interrupt => "e-stop+exit",
+            Action::AcknowledgeEStop => "ack e-stop",
+            Action::ResetEStop => "reset e-stop",
+            Action::Quit => "quit",
+            Action::ShowDashboard => "dashboard",
+            Action::ShowTeleop => "teleop",
+            Action::ShowRecord => "record",
+            Action::ShowReplay => "replay",
+            Action::ShowModels => "models",
+            Action::ShowRun => "run",
+            Action::ShowResults => "results",
+            Action::ShowCalibrate => "calibrate",
+            Action::ShowHelp => "help",
+            Action::NextScreen => "next screen",
+            Action::PrevScreen => "prev screen",
+            Action::Back => "back",
+            Action::NextJoint => "next joint",
+            Action::PrevJoint => "prev joint",
+            Action::CursorUp => "up",
+            Action::CursorDown => "down",
+            Action::Select => "select",
+            Action::Arm => "arm",
+            Action::Park => "park",
+            Action::NextEpisode => "next episode",
+            Action::ReRecord => "re-record",
+            Action::StopRecording => "stop recording",
+            Action::MarkFailed => "mark failed",
+            Action::DiscardEpisode => "discard",
+            Action::ToggleTemporalEnsemble => "toggle TE",
+            Action::RefreshModels => "rescan",
+            Action::OpenScoring => "score trial",
+            Action::ScoreSuccess => "success",
+            Action::ScorePartial => "partial",
+            Action::ScoreFail => "fail",
+            Action::EditNote => "note",
+            Action::NoteChar(_) => "type",
+            Action::NoteBackspace => "delete",
+        }
+    }
+
+    /// One-sentence description for the help screen.
+    pub fn description(&self) -> &'static str {
+        match self {
+            Action::EStop => "Emergency stop: torque off at once, latched. Works everywhere.",
+            Action::Interrupt => "E-stop, then leave the console.",
+            Action::AcknowledgeEStop => "Acknowledge the e-stop cause (first of two reset steps).",
+            Action::ResetEStop => "Reset an acknowledged e-stop to Disarmed (no motion).",
+            Action::Quit => "Park the arm if armed, then leave the console.",
+            Action::ShowDashboard => "Live dashboard: joints, phase, traces, cameras, counters.",
+            Action::ShowTeleop => "Teleoperation: the follower mirrors the leader.",
+            Action::ShowRecord => "Record demonstrations: episode and reset phases.",
+            Action::ShowReplay => "Replay a recorded episode on the follower.",
+            Action::ShowModels => "Checkpoints found: load one, toggle temporal ensembling.",
+            Action::ShowRun => "Run the loaded policy autonomously and score trials.",
+            Action::ShowResults => "Accuracy table of this session's scored trials.",
+            Action::ShowCalibrate => "Raw servo ticks per joint and calibration steps.",
+            Action::ShowHelp => "All keys, from the keymap.",
+            Action::NextScreen => "Cycle to the next screen.",
+            Action::PrevScreen => "Cycle to the previous screen.",
+            Action::Back => "Close the popup, or return to the dashboard.",
+            Action::NextJoint => "Select the next joint for the action traces.",
+            Action::PrevJoint => "Select the previous joint for the action traces.",
+            Action::CursorUp => "Move the list cursor up.",
+            Action::CursorDown => "Move the list cursor down.",
+            Action::Select => "Use the item under the cursor.",
+            Action::Arm => "Arm in this screen's mode (runs pre-flight checks).",
+            Action::Park => "Controlled stop: ramp to the rest pose, then torque off.",
+            Action::NextEpisode => "End the episode early and move on.",
+            Action::ReRecord => "Discard the episode in progress and record it again.",
+            Action::StopRecording => "Stop the recording session (saves finished episodes).",
+            Action::MarkFailed => "Mark the episode in progress as a failed demonstration.",
+            Action::DiscardEpisode => "Discard the episode in progress without saving it.",
+            Action::ToggleTemporalEnsemble => "Switch temporal ensembling on or off.",
+            Action::RefreshModels => "Rescan the checkpoint search paths.",
+            Action::OpenScoring => "Reopen the scoring popup for the pending trial.",
+            Action::ScoreSuccess => "Score the trial a success.",
+            Action::ScorePartial => "Score the trial a partial success.",
+            Action::ScoreFail => "Score the trial a failure.",
+            Action::EditNote => "Type a note for the trial (Enter ends it).",
+            Action::NoteChar(_) => "Typed note text.",
+            Action::NoteBackspace => "Delete the last note character.",
+        }
+    }
+
+    /// The screen a `Show*` action opens.
+    pub fn screen(&self) -> Option<ScreenId> {
+        Some(match self {
+            Action::ShowDashboard => ScreenId::Dashboard,
+            Action::ShowTeleop => ScreenId::Teleop,
+            Action::ShowRecord => ScreenId::Record,
+            Action::ShowReplay => ScreenId::Replay,
+            Action::ShowModels => ScreenId::Models,
+            Action::ShowRun => ScreenId::Run,
+            Action::ShowResults => ScreenId::Results,
+            Action::ShowCalibrate => ScreenId::Calibrate,
+            Action::ShowHelp => ScreenId::Help,
+            _ => return None,
+        })
+    }
+
+    /// The stable name used in keymap files.
+    pub fn name(&self) -> String {
+        match serde_json::to_value(self) {
+            Ok(serde_json::Value::String(s)) => s,
+            _ => format!("{self:?}"),
+        }
+    }
+
+    /// Parse a keymap action name.
+    pub fn from_name(name: &str) -> Option<Action> {
+        serde_json::from_value(serde_json::Value::String(name.to_string())).ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_stable_kebab_case() {
+        assert_eq!(Action::EStop.name(), "estop");
+        assert_eq!(Action::ToggleTemporalEnsemble.name(), "toggle-te");
+        assert_eq!(Action::ShowModels.name(), "show-models");
+        assert_eq!(Action::from_name("next-episode"), Some(Action::NextEpisode));
+        assert_eq!(
+            Action::from_name("ack-estop"),
+            Some(Action::AcknowledgeEStop)
+        );
+        assert_eq!(Action::from_name("fly"), None);
+    }
+}

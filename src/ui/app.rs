@@ -1,0 +1,185 @@
+//! Console state: the current screen, the selected joint, list cursors, the open popup and the
+//! newest [`Snapshot`]. Changed only by the reducer (`App::update`, in `reducer.rs`) and by
+//! [`App::set_snapshot`]; drawing borrows it immutably.
+
+use std::sync::Arc;
+
+use crate::control::snapshot::{Snapshot, TrialOutcome};
+
+use super::keymap::Keymap;
+
+/// The console's screens, in Tab order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum ScreenId {
+    Dashboard,
+    Teleop,
+    Record,
+    Replay,
+    Models,
+    Run,
+    Results,
+    Calibrate,
+    Help,
+}
+
+impl ScreenId {
+    pub const ALL: [ScreenId; 9] = [
+        ScreenId::Dashboard,
+        ScreenId::Teleop,
+        ScreenId::Record,
+        ScreenId::Replay,
+        ScreenId::Models,
+        ScreenId::Run,
+        ScreenId::Results,
+        ScreenId::Calibrate,
+        ScreenId::Help,
+    ];
+
+    /// Name in keymap files and snapshot names.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ScreenId::Dashboard => "dashboard",
+            ScreenId::Teleop => "teleop",
+            ScreenId::Record => "record",
+            ScreenId::Replay => "replay",
+            ScreenId::Models => "models",
+            ScreenId::Run => "run",
+            ScreenId::Results => "results",
+            ScreenId::Calibrate => "calibrate",
+            ScreenId::Help => "help",
+        }
+    }
+
+    /// Title shown in the tab bar.
+    pub fn title(&self) -> &'static str {
+        match self {
+            ScreenId::Dashboard => "Dashboard",
+            ScreenId::Teleop => "Teleop",
+            ScreenId::Record => "Record",
+            ScreenId::Replay => "Replay",
+            ScreenId::Models => "Models",
+            ScreenId::Run => "Run",
+            ScreenId::Results => "Results",
+            ScreenId::Calibrate => "Calibrate",
+            ScreenId::Help => "Help",
+        }
+    }
+
+    fn position(&self) -> usize {
+        ScreenId::ALL.iter().position(|s| s == self).unwrap_or(0)
+    }
+
+    pub fn next(&self) -> ScreenId {
+        ScreenId::ALL[(self.position() + 1) % ScreenId::ALL.len()]
+    }
+
+    pub fn prev(&self) -> ScreenId {
+        let n = ScreenId::ALL.len();
+        ScreenId::ALL[(self.position() + n - 1) % n]
+    }
+}
+
+/// The trial-scoring popup.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScoringPopup {
+    pub trial: usize,
+    /// The sim's success detector, shown as the default.
+    pub auto_outcome: Option<TrialOutcome>,
+    pub outcome: Option<TrialOutcome>,
+    pub note: String,
+    pub editing_note: bool,
+}
+
+/// Modal layers drawn over the screen.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Popup {
+    Scoring(ScoringPopup),
+}
+
+/// Longest trial note accepted.
+pub const MAX_NOTE_CHARS: usize = 200;
+
+/// The console's whole state.
+#[derive(Debug, Clone)]
+pub struct App {
+    pub screen: ScreenId,
+    /// Joint shown in the traces and highlighted in the tables.
+    pub selected_joint: usize,
+    pub popup: Option<Popup>,
+    pub snapshot: Arc<Snapshot>,
+    pub model_cursor: usize,
+    pub replay_cursor: usize,
+    /// First line shown on the help screen.
+    pub help_scroll: usize,
+    pub keymap: Keymap,
+    /// Camera names in the order of `Snapshot::cameras` (from the session).
+    pub camera_names: Vec<String>,
+    pub should_quit: bool,
+    /// The last trial whose popup was opened (so a dismissed popup does not reopen).
+    pub(super) last_prompted_trial: Option<usize>,
+}
+
+impl App {
+    pub fn new(snapshot: Arc<Snapshot>, keymap: Keymap) -> App {
+        let mut app = App {
+            screen: ScreenId::Dashboard,
+            selected_joint: 0,
+            popup: None,
+            model_cursor: snapshot.selected_model.unwrap_or(0),
+            snapshot: snapshot.clone(),
+            replay_cursor: 0,
+            help_scroll: 0,
+            keymap,
+            camera_names: Vec::new(),
+            should_quit: false,
+            last_prompted_trial: None,
+        };
+        app.set_snapshot(snapshot);
+        app
+    }
+
+    /// Take the newest snapshot: opens the scoring popup for a new pending trial, closes it
+    /// once the trial is scored, keeps cursors inside their lists.
+    pub fn set_snapshot(&mut self, snapshot: Arc<Snapshot>) {
+        match &snapshot.pending_trial {
+            Some(p) if self.last_prompted_trial != Some(p.trial) => {
+                self.last_prompted_trial = Some(p.trial);
+                self.popup = Some(Popup::Scoring(ScoringPopup {
+                    trial: p.trial,
+                    auto_outcome: p.auto_outcome,
+                    outcome: p.auto_outcome,
+                    note: String::new(),
+                    editing_note: false,
+                }));
+            }
+            None => {
+                if matches!(self.popup, Some(Popup::Scoring(_))) {
+                    self.popup = None;
+                }
+            }
+            _ => {}
+        }
+        self.model_cursor = self
+            .model_cursor
+            .min(snapshot.models.len().saturating_sub(1));
+        self.replay_cursor = self
+            .replay_cursor
+            .min(snapshot.replay_episodes.len().saturating_sub(1));
+        self.snapshot = snapshot;
+    }
+
+    /// Name of camera `i` (falls back to `camera i`).
+    pub fn camera_name(&self, i: usize) -> String {
+        self.camera_names
+            .get(i)
+            .cloned()
+            .unwrap_or_else(|| format!("camera {i}"))
+    }
+
+    pub fn scoring(&self) -> Option<&ScoringPopup> {
+        match &self.popup {
+            Some(Popup::Scoring(p)) => Some(p),
+            None => None,
+        }
+    }
+}

@@ -1,0 +1,226 @@
+//! The reducer: keys → actions (through the keymap) → state changes and the [`Command`]s to
+//! send to the control loop. The only place [`App`] state changes in response to input.
+//! Space resolves to E-STOP before any other routing, including while a note is typed.
+
+use crate::control::snapshot::{ArmedMode, Command, SafetyState, TrialOutcome};
+use crate::robot::NUM_JOINTS;
+
+use super::action::Action;
+use super::app::{App, Popup, ScreenId, MAX_NOTE_CHARS};
+use super::keymap::{Key, KeyCodeOrd};
+
+impl App {
+    /// Route a key press and apply the resulting action.
+    pub fn handle_key(&mut self, key: Key) -> Vec<Command> {
+        match self.action_for(key) {
+            Some(a) => self.update(a),
+            None => Vec::new(),
+        }
+    }
+
+    /// The action a key means right now (reserved keys first, then the note editor, then
+    /// the keymap layers).
+    pub fn action_for(&self, key: Key) -> Option<Action> {
+        if key == Key::SPACE {
+            return Some(Action::EStop);
+        }
+        if key == Key::CTRL_C {
+            return Some(Action::Interrupt);
+        }
+        if let Some(p) = self.scoring() {
+            if p.editing_note {
+                return match key.code {
+                    KeyCodeOrd::Enter | KeyCodeOrd::Esc => Some(Action::EditNote),
+                    KeyCodeOrd::Backspace => Some(Action::NoteBackspace),
+                    KeyCodeOrd::Char(c) if !key.ctrl && !key.alt => Some(Action::NoteChar(c)),
+                    _ => None,
+                };
+            }
+        }
+        self.keymap
+            .resolve(self.screen, self.scoring().is_some(), key)
+    }
+
+    /// Apply one action; returns the commands for the control loop, in order.
+    pub fn update(&mut self, action: Action) -> Vec<Command> {
+        let snap = self.snapshot.clone();
+        match action {
+            Action::EStop => vec![Command::EStop],
+            Action::Interrupt => {
+                self.should_quit = true;
+                vec![Command::EStop, Command::Shutdown]
+            }
+            Action::Quit => {
+                self.should_quit = true;
+                vec![Command::Shutdown]
+            }
+            Action::AcknowledgeEStop => match &snap.safety {
+                SafetyState::EStopped {
+                    acknowledged: false,
+                    ..
+                } => vec![Command::AcknowledgeEStop],
+                _ => Vec::new(),
+            },
+            Action::ResetEStop => match &snap.safety {
+                SafetyState::EStopped {
+                    acknowledged: true, ..
+                } => vec![Command::ResetEStop],
+                _ => Vec::new(),
+            },
+            Action::ShowDashboard
+            | Action::ShowTeleop
+            | Action::ShowRecord
+            | Action::ShowReplay
+            | Action::ShowModels
+            | Action::ShowRun
+            | Action::ShowResults
+            | Action::ShowCalibrate
+            | Action::ShowHelp => {
+                if let Some(s) = action.screen() {
+                    self.screen = s;
+                }
+                Vec::new()
+            }
+            Action::NextScreen => {
+                self.screen = self.screen.next();
+                Vec::new()
+            }
+            Action::PrevScreen => {
+                self.screen = self.screen.prev();
+                Vec::new()
+            }
+            Action::Back => {
+                if self.popup.is_some() {
+                    self.popup = None;
+                } else {
+                    self.screen = ScreenId::Dashboard;
+                }
+                Vec::new()
+            }
+            Action::NextJoint => {
+                self.selected_joint = (self.selected_joint + 1) % NUM_JOINTS;
+                Vec::new()
+            }
+            Action::PrevJoint => {
+                self.selected_joint = (self.selected_joint + NUM_JOINTS - 1) % NUM_JOINTS;
+                Vec::new()
+            }
+            Action::CursorUp | Action::CursorDown => {
+                let down = action == Action::CursorDown;
+                let (cursor, len) = match self.screen {
+                    ScreenId::Models => (&mut self.model_cursor, snap.models.len()),
+                    ScreenId::Replay => (&mut self.replay_cursor, snap.replay_episodes.len()),
+                    ScreenId::Help => (
+                        &mut self.help_scroll,
+                        super::screens::help::line_count(&self.keymap),
+                    ),
+                    _ => return Vec::new(),
+                };
+                if len > 0 {
+                    *cursor = if down {
+                        (*cursor + 1).min(len - 1)
+                    } else {
+                        cursor.saturating_sub(1)
+                    };
+                }
+                Vec::new()
+            }
+            Action::Select => self.select(),
+            Action::Arm => {
+                if snap.safety.is_estopped() {
+                    return Vec::new();
+                }
+                let mode = match self.screen {
+                    ScreenId::Teleop => ArmedMode::Teleop,
+                    ScreenId::Record => ArmedMode::Record,
+                    ScreenId::Replay => ArmedMode::Replay,
+                    ScreenId::Run => ArmedMode::Policy,
+                    _ => return Vec::new(),
+                };
+                vec![Command::Arm(mode)]
+            }
+            Action::Park => match snap.safety {
+                SafetyState::Armed(_) | SafetyState::Arming(_) => vec![Command::Park],
+                _ => Vec::new(),
+            },
+            Action::NextEpisode => vec![Command::NextEpisode],
+            Action::ReRecord => vec![Command::ReRecord],
+            Action::StopRecording => vec![Command::StopRecording],
+            Action::MarkFailed => vec![Command::MarkFailed],
+            Action::DiscardEpisode => vec![Command::DiscardEpisode],
+            Action::ToggleTemporalEnsemble => match &snap.policy {
+                Some(p) => vec![Command::SetTemporalEnsemble(!p.temporal_ensemble)],
+                None => Vec::new(),
+            },
+            Action::RefreshModels => vec![Command::RefreshModels],
+            Action::OpenScoring => {
+                if snap.pending_trial.is_some() {
+                    self.last_prompted_trial = None;
+                    self.set_snapshot(snap);
+                }
+                Vec::new()
+            }
+            Action::ScoreSuccess | Action::ScorePartial | Action::ScoreFail => {
+                if let Some(Popup::Scoring(p)) = &mut self.popup {
+                    p.outcome = Some(match action {
+                        Action::ScoreSuccess => TrialOutcome::Success,
+                        Action::ScorePartial => TrialOutcome::Partial,
+                        _ => TrialOutcome::Fail,
+                    });
+                }
+                Vec::new()
+            }
+            Action::EditNote => {
+                if let Some(Popup::Scoring(p)) = &mut self.popup {
+                    p.editing_note = !p.editing_note;
+                }
+                Vec::new()
+            }
+            Action::NoteChar(c) => {
+                if let Some(Popup::Scoring(p)) = &mut self.popup {
+                    if p.note.chars().count() < MAX_NOTE_CHARS {
+                        p.note.push(c);
+                    }
+                }
+                Vec::new()
+            }
+            Action::NoteBackspace => {
+                if let Some(Popup::Scoring(p)) = &mut self.popup {
+                    p.note.pop();
+                }
+                Vec::new()
+            }
+        }
+    }
+
+    fn select(&mut self) -> Vec<Command> {
+        if let Some(Popup::Scoring(p)) = &self.popup {
+            return match p.outcome {
+                Some(outcome) => {
+                    let cmd = Command::ScoreTrial {
+                        outcome,
+                        note: p.note.trim().to_string(),
+                    };
+                    self.popup = None;
+                    vec![cmd]
+                }
+                None => Vec::new(),
+            };
+        }
+        match self.screen {
+            ScreenId::Models => self
+                .snapshot
+                .models
+                .get(self.model_cursor)
+                .map(|m| vec![Command::LoadPolicy(m.dir.clone())])
+                .unwrap_or_default(),
+            ScreenId::Replay => self
+                .snapshot
+                .replay_episodes
+                .get(self.replay_cursor)
+                .map(|(ep, _)| vec![Command::SelectReplayEpisode(*ep)])
+                .unwrap_or_default(),
+            _ => Vec::new(),
+        }
+    }
+}

@@ -1,0 +1,185 @@
+//! Results: this session's scored trials as the paper's accuracy table (dims × {ACT, ACT+TE,
+//! PACT, PACT+TE} per task, success rate in %), with Wilson 95 % intervals when there is room.
+
+use std::collections::BTreeSet;
+
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Paragraph, Row, Table};
+use ratatui::Frame;
+
+use crate::control::snapshot::ResultCell;
+use crate::ui::app::App;
+use crate::ui::theme::{Role, Theme};
+use crate::ui::widgets::panel::panel;
+
+/// The column variants of the paper's table.
+pub const VARIANTS: [(&str, bool, &str); 4] = [
+    ("act", false, "ACT"),
+    ("act", true, "ACT+TE"),
+    ("pact", false, "PACT"),
+    ("pact", true, "PACT+TE"),
+];
+
+/// Tasks in the paper's order, then any others found.
+pub fn tasks(cells: &[ResultCell]) -> Vec<String> {
+    let mut out: Vec<String> = ["feeding", "wiping", "fetching"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    for c in cells {
+        if !out.contains(&c.task) {
+            out.push(c.task.clone());
+        }
+    }
+    out
+}
+
+/// Wilson score interval (95 %) for `k` successes in `n` trials, as fractions.
+pub fn wilson95(k: usize, n: usize) -> Option<(f64, f64)> {
+    if n == 0 {
+        return None;
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let n_f = n as f64;
+    let p = k as f64 / n_f;
+    let denom = 1.0 + z * z / n_f;
+    let centre = (p + z * z / (2.0 * n_f)) / denom;
+    let half = z * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt() / denom;
+    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
+}
+
+fn find<'a>(
+    cells: &'a [ResultCell],
+    task: &str,
+    arch: &str,
+    te: bool,
+    dim: usize,
+) -> Option<&'a ResultCell> {
+    cells
+        .iter()
+        .find(|c| c.task == task && c.arch.eq_ignore_ascii_case(arch) && c.te == te && c.dim == dim)
+}
+
+pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
+    let cells = app.snapshot.results.as_slice();
+    let tasks = tasks(cells);
+    let dims: BTreeSet<usize> = cells.iter().map(|c| c.dim).collect();
+    let rich = area.width >= 140;
+    let cell_w: u16 = if rich { 10 } else { 6 };
+    let [table_area, detail] = Layout::vertical([
+        Constraint::Length(dims.len() as u16 + 5),
+        Constraint::Min(0),
+    ])
+    .areas(area);
+    let mut top = vec![Span::styled("dim ", theme.style(Role::Muted))];
+    for t in &tasks {
+        let w = (cell_w as usize + 1) * 4;
+        top.push(Span::styled(
+            format!("│{:^w$}", t, w = w - 1),
+            theme.style(Role::Title),
+        ));
+    }
+    let mut header = vec![String::new()];
+    for _ in &tasks {
+        header.extend(VARIANTS.iter().map(|v| v.2.to_string()));
+    }
+    let rows: Vec<Row> = dims
+        .iter()
+        .map(|&d| {
+            let mut r = vec![ratatui::widgets::Cell::from(d.to_string())];
+            for t in &tasks {
+                for (arch, te, _) in VARIANTS {
+                    let c = find(cells, t, arch, te, d);
+                    let text = match c {
+                        Some(c) if c.trials > 0 => {
+                            let rate = 100.0 * c.successes as f64 / c.trials as f64;
+                            if rich {
+                                format!("{rate:.1} ({})", c.trials)
+                            } else {
+                                format!("{rate:.1}")
+                            }
+                        }
+                        _ => "_".to_string(),
+                    };
+                    r.push(ratatui::widgets::Cell::from(text).style(theme.style(Role::Text)));
+                }
+            }
+            Row::new(r)
+        })
+        .collect();
+    let mut widths = vec![Constraint::Length(4)];
+    widths.extend(std::iter::repeat_n(
+        Constraint::Length(cell_w),
+        tasks.len() * 4,
+    ));
+    let block = panel("Accuracy (% success; _ = no trials)", theme);
+    let inner = block.inner(table_area);
+    f.render_widget(block, table_area);
+    let [head, body] = Layout::vertical([Constraint::Length(1), Constraint::Min(0)]).areas(inner);
+    f.render_widget(Paragraph::new(Line::from(top)), head);
+    if dims.is_empty() {
+        f.render_widget(
+            Paragraph::new("No trials scored yet: run a policy (6) and score each trial.")
+                .style(theme.style(Role::Muted)),
+            body,
+        );
+    } else {
+        f.render_widget(
+            Table::new(rows, widths)
+                .header(Row::new(header).style(theme.style(Role::Muted)))
+                .column_spacing(1),
+            body,
+        );
+    }
+    if detail.height < 3 {
+        return;
+    }
+    let lines: Vec<Line> = cells
+        .iter()
+        .map(|c| {
+            let ci = wilson95(c.successes, c.trials)
+                .map(|(lo, hi)| format!("95% CI {:.1}–{:.1}", lo * 100.0, hi * 100.0))
+                .unwrap_or_default();
+            Line::from(vec![
+                Span::styled(
+                    format!(
+                        "{:<9} {:<4} d={:<4} {:<6}",
+                        c.task,
+                        c.arch.to_uppercase(),
+                        c.dim,
+                        if c.te { "TE" } else { "no TE" }
+                    ),
+                    theme.style(Role::Text),
+                ),
+                Span::styled(
+                    format!(
+                        " {}/{} success, {} partial  ",
+                        c.successes, c.trials, c.partials
+                    ),
+                    theme.style(Role::Title),
+                ),
+                Span::styled(ci, theme.style(Role::Muted)),
+            ])
+        })
+        .collect();
+    f.render_widget(Paragraph::new(lines).block(panel("Tallies", theme)), detail);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_known_values() {
+        // 9/10: 0.596..0.982 (standard Wilson 95 % interval)
+        let (lo, hi) = wilson95(9, 10).unwrap();
+        assert!(
+            (lo - 0.5958).abs() < 1e-3 && (hi - 0.9821).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = wilson95(0, 5).unwrap();
+        assert!(lo == 0.0 && (hi - 0.4345).abs() < 1e-3, "{hi}");
+        assert_eq!(wilson95(0, 0), None);
+    }
+}

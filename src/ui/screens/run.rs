@@ -1,0 +1,106 @@
+//! Autonomous run: the loaded policy and its effective execution settings (TE or chunked,
+//! queue depth, inference time against the period), phase clock, traces, trial tallies.
+
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::Paragraph;
+use ratatui::Frame;
+
+use crate::control::snapshot::Snapshot;
+use crate::ui::app::App;
+use crate::ui::theme::{Role, Theme};
+use crate::ui::widgets::{counters, panel::panel, phase_clock, traces};
+
+/// Lines describing the loaded policy (or how to load one).
+pub fn policy_lines<'a>(snap: &Snapshot, theme: &Theme) -> Vec<Line<'a>> {
+    let m = theme.style(Role::Muted);
+    let t = theme.style(Role::Text);
+    let Some(p) = &snap.policy else {
+        return vec![Line::styled(
+            "no policy loaded: pick a checkpoint on the Models screen (5)",
+            theme.style(Role::Warn),
+        )];
+    };
+    let exec = if p.temporal_ensemble {
+        Span::styled(
+            format!(
+                "TE on (coeff {})",
+                p.te_coeff
+                    .map(|c| format!("{c}"))
+                    .unwrap_or_else(|| "—".into())
+            ),
+            theme.style(Role::JointOk),
+        )
+    } else {
+        Span::styled(
+            format!("chunked, {} steps per inference", p.n_action_steps),
+            theme.style(Role::Warn),
+        )
+    };
+    let period = if snap.stats.nominal_hz > 0.0 {
+        1000.0 / snap.stats.nominal_hz
+    } else {
+        0.0
+    };
+    let inf = match (snap.stats.inference_p50_ms, snap.stats.inference_p99_ms) {
+        (Some(a), Some(b)) => format!("{a:.1} / {b:.1} ms (period {period:.1} ms)"),
+        _ => "no inference yet".to_string(),
+    };
+    vec![
+        Line::from(vec![
+            Span::styled(p.name.clone(), theme.style(Role::Title)),
+            Span::styled(format!("  {} d={}", p.arch.to_uppercase(), p.dim), t),
+        ]),
+        Line::from(vec![Span::styled("execution ", m), exec]),
+        Line::from(vec![
+            Span::styled("chunk ", m),
+            Span::styled(p.chunk_size.to_string(), t),
+            Span::styled("  queue ", m),
+            Span::styled(p.queue_depth.to_string(), t),
+            Span::styled("  overruns ", m),
+            Span::styled(
+                snap.stats.inference_overruns.to_string(),
+                theme.style(if snap.stats.inference_overruns > 0 {
+                    Role::Warn
+                } else {
+                    Role::Text
+                }),
+            ),
+        ]),
+        Line::from(vec![
+            Span::styled("inference p50/p99 ", m),
+            Span::styled(inf, t),
+        ]),
+    ]
+}
+
+pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
+    let snap = &app.snapshot;
+    let rich = super::is_rich(area);
+    let [top, phase, rest] = Layout::vertical([
+        Constraint::Length(6),
+        Constraint::Length(if rich { 5 } else { 4 }),
+        Constraint::Min(0),
+    ])
+    .areas(area);
+    let [pol, count] =
+        Layout::horizontal([Constraint::Percentage(55), Constraint::Percentage(45)]).areas(top);
+    f.render_widget(
+        Paragraph::new(policy_lines(snap, theme)).block(panel("Policy", theme)),
+        pol,
+    );
+    counters::draw(f, count, &snap.episode, theme);
+    phase_clock::draw(f, phase, &snap.phase, snap.stats.nominal_hz, theme);
+    if rest.height < 4 {
+        return;
+    }
+    if rich {
+        let [tr, cams] =
+            Layout::horizontal([Constraint::Percentage(58), Constraint::Percentage(42)])
+                .areas(rest);
+        traces::draw(f, tr, &snap.traces, app.selected_joint, theme);
+        super::draw_cameras(f, cams, app, theme);
+    } else {
+        traces::draw(f, rest, &snap.traces, app.selected_joint, theme);
+    }
+}

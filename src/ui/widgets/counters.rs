@@ -1,0 +1,65 @@
+//! Episode counters: episode k / N, frame, elapsed, record phase and countdown, trial tallies
+//! this session and the dataset totals.
+
+use ratatui::layout::Rect;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::Paragraph;
+use ratatui::Frame;
+
+use crate::control::snapshot::{EpisodeView, RecordPhase};
+use crate::ui::theme::{Role, Theme};
+
+use super::panel::panel;
+
+/// The counter lines.
+pub fn lines<'a>(e: &EpisodeView, theme: &Theme) -> Vec<Line<'a>> {
+    let m = theme.style(Role::Muted);
+    let t = theme.style(Role::Text);
+    let mut out = vec![Line::from(vec![
+        Span::styled("episode ", m),
+        Span::styled(
+            format!("{} / {}", e.index + 1, e.total),
+            theme.style(Role::Title),
+        ),
+        Span::styled("  frame ", m),
+        Span::styled(e.frame.to_string(), t),
+        Span::styled("  elapsed ", m),
+        Span::styled(format!("{:.1} s", e.elapsed_s), t),
+    ])];
+    if let Some(phase) = e.record_phase {
+        let (name, role) = match phase {
+            RecordPhase::Episode => (" REC ", Role::Recording),
+            RecordPhase::Reset => (" RESET ", Role::Warn),
+        };
+        out.push(Line::from(vec![
+            Span::styled(name, theme.style(role)),
+            Span::styled(format!(" {:.1} s left", e.remaining_s.max(0.0)), t),
+        ]));
+    }
+    out.push(Line::from(vec![
+        Span::styled("success ", m),
+        Span::styled(e.successes.to_string(), theme.style(Role::JointOk)),
+        Span::styled("  partial ", m),
+        Span::styled(e.partials.to_string(), theme.style(Role::Warn)),
+        Span::styled("  fail ", m),
+        Span::styled(e.failures.to_string(), theme.style(Role::Error)),
+    ]));
+    out.push(Line::from(vec![
+        Span::styled("dataset ", m),
+        Span::styled(
+            format!(
+                "{} episodes, {} frames",
+                e.dataset_episodes, e.dataset_frames
+            ),
+            t,
+        ),
+    ]));
+    out
+}
+
+pub fn draw(f: &mut Frame, area: Rect, e: &EpisodeView, theme: &Theme) {
+    f.render_widget(
+        Paragraph::new(lines(e, theme)).block(panel("Session", theme)),
+        area,
+    );
+}

@@ -1,0 +1,116 @@
+//! The status line: an unmistakable E-STOP / ARMED / DISARMED badge, mode, backend, loop rate,
+//! inference p50/p99 against the control period, bus errors and the e-stop latency.
+
+use ratatui::layout::Rect;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::Paragraph;
+use ratatui::Frame;
+
+use crate::control::snapshot::{ArmedMode, SafetyState, Snapshot};
+use crate::ui::theme::{Role, Theme};
+
+/// Label of an armed mode.
+pub fn mode_name(m: ArmedMode) -> &'static str {
+    match m {
+        ArmedMode::Teleop => "TELEOP",
+        ArmedMode::Record => "RECORD",
+        ArmedMode::Replay => "REPLAY",
+        ArmedMode::Policy => "POLICY",
+    }
+}
+
+/// The safety badge text and role.
+pub fn badge(state: &SafetyState) -> (String, Role) {
+    match state {
+        SafetyState::EStopped { acknowledged, .. } => (
+            if *acknowledged {
+                " ■ E-STOP (ack) ".to_string()
+            } else {
+                " ■ E-STOP ".to_string()
+            },
+            Role::EStop,
+        ),
+        SafetyState::Armed(m) => (format!(" ● ARMED {} ", mode_name(*m)), Role::Armed),
+        SafetyState::Arming(m) => (format!(" ◌ ARMING {} ", mode_name(*m)), Role::Warn),
+        SafetyState::Parking => (" ◐ PARKING ".to_string(), Role::Warn),
+        SafetyState::Disarmed => (" ○ DISARMED ".to_string(), Role::Disarmed),
+    }
+}
+
+/// Draw the status line into a one-row area.
+pub fn draw(f: &mut Frame, area: Rect, snap: &Snapshot, screen_title: &str, theme: &Theme) {
+    let (text, role) = badge(&snap.safety);
+    let sep = Span::styled(" │ ", theme.style(Role::Muted));
+    let mut spans = vec![Span::styled(text, theme.style(role)), Span::raw(" ")];
+    let period_ms = if snap.stats.nominal_hz > 0.0 {
+        1000.0 / snap.stats.nominal_hz
+    } else {
+        0.0
+    };
+    let hz_role = if snap.stats.nominal_hz > 0.0
+        && snap.stats.achieved_hz < 0.9 * snap.stats.nominal_hz
+        && snap.safety.is_armed()
+    {
+        Role::Warn
+    } else {
+        Role::Text
+    };
+    spans.push(Span::styled(
+        screen_title.to_string(),
+        theme.style(Role::Title),
+    ));
+    spans.push(sep.clone());
+    spans.push(Span::styled(snap.backend.clone(), theme.style(Role::Text)));
+    spans.push(sep.clone());
+    spans.push(Span::styled(
+        format!(
+            "{:.1}/{:.0} Hz",
+            snap.stats.achieved_hz, snap.stats.nominal_hz
+        ),
+        theme.style(hz_role),
+    ));
+    if let (Some(p50), Some(p99)) = (snap.stats.inference_p50_ms, snap.stats.inference_p99_ms) {
+        let role = if period_ms > 0.0 && p99 > period_ms {
+            Role::Warn
+        } else {
+            Role::Text
+        };
+        spans.push(sep.clone());
+        spans.push(Span::styled(
+            format!("inf {p50:.1}/{p99:.1} ms of {period_ms:.1}"),
+            theme.style(role),
+        ));
+    }
+    spans.push(sep.clone());
+    spans.push(Span::styled(
+        format!("bus err {}", snap.stats.bus_errors),
+        theme.style(if snap.stats.bus_errors > 0 {
+            Role::Warn
+        } else {
+            Role::Text
+        }),
+    ));
+    if snap.stats.missed_deadlines > 0 || snap.stats.inference_overruns > 0 {
+        spans.push(sep.clone());
+        spans.push(Span::styled(
+            format!(
+                "missed {} overrun {}",
+                snap.stats.missed_deadlines, snap.stats.inference_overruns
+            ),
+            theme.style(Role::Warn),
+        ));
+    }
+    if let Some(ms) = snap.stats.estop_latency_ms {
+        spans.push(sep.clone());
+        spans.push(Span::styled(
+            format!("e-stop→torque off {ms:.1} ms"),
+            theme.style(Role::Error),
+        ));
+    }
+    spans.push(sep);
+    spans.push(Span::styled(
+        format!("{} t={:.1}s", snap.session_name, snap.t),
+        theme.style(Role::Muted),
+    ));
+    f.render_widget(Paragraph::new(Line::from(spans)), area);
+}
