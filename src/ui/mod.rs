@@ -9,7 +9,9 @@ pub mod app;
 pub mod fixture;
 pub mod keymap;
 mod reducer;
+pub mod run;
 pub mod screens;
+pub mod terminal;
 pub mod theme;
 pub mod widgets;
 

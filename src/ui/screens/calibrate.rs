@@ -74,14 +74,14 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         table,
     );
     let steps = [
-        "Calibration writes LeRobot-compatible files; run it on a disarmed arm:",
+        "Calibrate a disarmed arm (writes LeRobot-compatible files):",
         "  pact calibrate --port /dev/serial/by-id/<arm> --id <name>",
-        "1. Torque goes off. Move every joint to the middle of its range and confirm: the",
-        "   homing offset makes that pose read 2048 ticks.",
-        "2. Move each joint through its whole range; the minimum and maximum ticks are",
-        "   recorded and written to the servo's position limits.",
-        "3. The file <id>.json is saved next to LeRobot's calibration files.",
-        "Up/down select a joint; its ticks should change smoothly as you move it by hand.",
+        "1. Torque goes off. Put every joint in the middle of its range and",
+        "   confirm: the homing offset makes that pose read 2048 ticks.",
+        "2. Move each joint through its whole range: the min and max ticks",
+        "   are recorded and written to the servo's position limits.",
+        "3. <id>.json is saved next to LeRobot's calibration files.",
+        "Up/down select a joint; its ticks must change smoothly by hand.",
     ];
     f.render_widget(
         Paragraph::new(

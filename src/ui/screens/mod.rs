@@ -37,7 +37,7 @@ pub fn draw(f: &mut Frame, app: &App, theme: &Theme) {
     let area = f.area();
     let snap = &app.snapshot;
     let show_tabs = area.height >= 30;
-    let estop_rows = if snap.safety.is_estopped() { 3 } else { 0 };
+    let estop_rows = if snap.safety.is_estopped() { 4 } else { 0 };
     let preflight_rows = if snap.preflight_failures.is_empty() {
         0
     } else {
@@ -178,7 +178,17 @@ pub fn draw_cameras(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     if n == 0 || area.height < 4 {
         return;
     }
-    let stacked = area.width < 50 && area.height >= 10;
+    // stack them when that gives the larger picture (cells are twice as tall as wide)
+    let (fw, fh) = snap
+        .cameras
+        .first()
+        .map(|c| (c.width.max(1) as f64, c.height.max(1) as f64))
+        .unwrap_or((4.0, 3.0));
+    let scale = |cw: f64, ch: f64| (cw / fw).min(2.0 * ch / fh);
+    let (w, h) = (area.width as f64 - 2.0, area.height as f64 - 2.0);
+    let side = scale(w / n as f64, h);
+    let stack = scale(w, h / n as f64 - 2.0);
+    let stacked = stack > side;
     let parts = if stacked {
         Layout::vertical(vec![Constraint::Ratio(1, n as u32); n]).split(area)
     } else {

@@ -66,23 +66,32 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     let tasks = tasks(cells);
     let dims: BTreeSet<usize> = cells.iter().map(|c| c.dim).collect();
     let rich = area.width >= 140;
-    let cell_w: u16 = if rich { 10 } else { 6 };
+    let cell_w: u16 = if rich { 10 } else { 5 };
     let [table_area, detail] = Layout::vertical([
         Constraint::Length(dims.len() as u16 + 5),
         Constraint::Min(0),
     ])
     .areas(area);
-    let mut top = vec![Span::styled("dim ", theme.style(Role::Muted))];
+    // the task names centred over their four columns (dim column 4 + spacing 1)
+    let mut top = vec![Span::styled("dim  ", theme.style(Role::Muted))];
     for t in &tasks {
         let w = (cell_w as usize + 1) * 4;
-        top.push(Span::styled(
-            format!("│{:^w$}", t, w = w - 1),
-            theme.style(Role::Title),
-        ));
+        top.push(Span::styled(format!("{t:^w$}"), theme.style(Role::Title)));
     }
     let mut header = vec![String::new()];
     for _ in &tasks {
-        header.extend(VARIANTS.iter().map(|v| v.2.to_string()));
+        header.extend(VARIANTS.iter().map(|v| {
+            if rich {
+                v.2.to_string()
+            } else {
+                // ACT, A+TE, PACT, P+TE fit five cells
+                match v.2 {
+                    "ACT+TE" => "A+TE".to_string(),
+                    "PACT+TE" => "P+TE".to_string(),
+                    other => other.to_string(),
+                }
+            }
+        }));
     }
     let rows: Vec<Row> = dims
         .iter()

@@ -43,7 +43,7 @@ pub fn policy_lines<'a>(snap: &Snapshot, theme: &Theme) -> Vec<Line<'a>> {
         0.0
     };
     let inf = match (snap.stats.inference_p50_ms, snap.stats.inference_p99_ms) {
-        (Some(a), Some(b)) => format!("{a:.1} / {b:.1} ms (period {period:.1} ms)"),
+        (Some(a), Some(b)) => format!("{a:.1}/{b:.1} ms, period {period:.1}"),
         _ => "no inference yet".to_string(),
     };
     vec![

@@ -79,7 +79,7 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
             if p.editing_note {
                 "typing a note · enter ends it · Space is always E-STOP"
             } else {
-                "s success · p partial · f fail · n note · enter submit · esc later"
+                "s success · p partial · f fail · n note · enter ok · esc later"
             },
             m,
         ),

@@ -21,9 +21,9 @@ pub fn lines<'a>(e: &EpisodeView, theme: &Theme) -> Vec<Line<'a>> {
             format!("{} / {}", e.index + 1, e.total),
             theme.style(Role::Title),
         ),
-        Span::styled("  frame ", m),
+        Span::styled(" · frame ", m),
         Span::styled(e.frame.to_string(), t),
-        Span::styled("  elapsed ", m),
+        Span::styled(" · ", m),
         Span::styled(format!("{:.1} s", e.elapsed_s), t),
     ])];
     if let Some(phase) = e.record_phase {

@@ -37,16 +37,20 @@ pub fn badge(state: &SafetyState) -> (String, Role) {
     }
 }
 
-/// Draw the status line into a one-row area.
+/// Draw the status line into a one-row area. Segments are added in priority order (badge,
+/// screen, rate, inference, bus errors, …) and those that do not fit are dropped.
 pub fn draw(f: &mut Frame, area: Rect, snap: &Snapshot, screen_title: &str, theme: &Theme) {
     let (text, role) = badge(&snap.safety);
-    let sep = Span::styled(" │ ", theme.style(Role::Muted));
-    let mut spans = vec![Span::styled(text, theme.style(role)), Span::raw(" ")];
+    let narrow = area.width < 120;
     let period_ms = if snap.stats.nominal_hz > 0.0 {
         1000.0 / snap.stats.nominal_hz
     } else {
         0.0
     };
+    let mut segments: Vec<(String, Role)> = vec![(screen_title.to_string(), Role::Title)];
+    if !narrow {
+        segments.push((snap.backend.clone(), Role::Text));
+    }
     let hz_role = if snap.stats.nominal_hz > 0.0
         && snap.stats.achieved_hz < 0.9 * snap.stats.nominal_hz
         && snap.safety.is_armed()
@@ -55,19 +59,12 @@ pub fn draw(f: &mut Frame, area: Rect, snap: &Snapshot, screen_title: &str, them
     } else {
         Role::Text
     };
-    spans.push(Span::styled(
-        screen_title.to_string(),
-        theme.style(Role::Title),
-    ));
-    spans.push(sep.clone());
-    spans.push(Span::styled(snap.backend.clone(), theme.style(Role::Text)));
-    spans.push(sep.clone());
-    spans.push(Span::styled(
+    segments.push((
         format!(
             "{:.1}/{:.0} Hz",
             snap.stats.achieved_hz, snap.stats.nominal_hz
         ),
-        theme.style(hz_role),
+        hz_role,
     ));
     if let (Some(p50), Some(p99)) = (snap.stats.inference_p50_ms, snap.stats.inference_p99_ms) {
         let role = if period_ms > 0.0 && p99 > period_ms {
@@ -75,42 +72,53 @@ pub fn draw(f: &mut Frame, area: Rect, snap: &Snapshot, screen_title: &str, them
         } else {
             Role::Text
         };
-        spans.push(sep.clone());
-        spans.push(Span::styled(
-            format!("inf {p50:.1}/{p99:.1} ms of {period_ms:.1}"),
-            theme.style(role),
-        ));
+        let text = if narrow {
+            format!("inf {p50:.0}/{p99:.0}/{period_ms:.0}ms")
+        } else {
+            format!("inference p50 {p50:.1} p99 {p99:.1} of {period_ms:.1} ms")
+        };
+        segments.push((text, role));
     }
-    spans.push(sep.clone());
-    spans.push(Span::styled(
+    segments.push((
         format!("bus err {}", snap.stats.bus_errors),
-        theme.style(if snap.stats.bus_errors > 0 {
+        if snap.stats.bus_errors > 0 {
             Role::Warn
         } else {
             Role::Text
-        }),
+        },
     ));
+    if let Some(ms) = snap.stats.estop_latency_ms {
+        segments.push((format!("stop {ms:.1} ms"), Role::Error));
+    }
     if snap.stats.missed_deadlines > 0 || snap.stats.inference_overruns > 0 {
-        spans.push(sep.clone());
-        spans.push(Span::styled(
+        segments.push((
             format!(
                 "missed {} overrun {}",
                 snap.stats.missed_deadlines, snap.stats.inference_overruns
             ),
-            theme.style(Role::Warn),
+            Role::Warn,
         ));
     }
-    if let Some(ms) = snap.stats.estop_latency_ms {
-        spans.push(sep.clone());
-        spans.push(Span::styled(
-            format!("e-stop→torque off {ms:.1} ms"),
-            theme.style(Role::Error),
-        ));
+    if narrow {
+        segments.push((snap.backend.clone(), Role::Text));
     }
-    spans.push(sep);
-    spans.push(Span::styled(
+    segments.push((
         format!("{} t={:.1}s", snap.session_name, snap.t),
-        theme.style(Role::Muted),
+        Role::Muted,
     ));
+    let mut used = text.chars().count() + 1;
+    let mut spans = vec![Span::styled(text, theme.style(role)), Span::raw(" ")];
+    for (i, (seg, role)) in segments.into_iter().enumerate() {
+        let sep = if i == 0 { 0 } else { 3 };
+        let w = seg.chars().count() + sep;
+        if used + w > area.width as usize {
+            continue;
+        }
+        used += w;
+        if sep > 0 {
+            spans.push(Span::styled(" │ ", theme.style(Role::Muted)));
+        }
+        spans.push(Span::styled(seg, theme.style(role)));
+    }
     f.render_widget(Paragraph::new(Line::from(spans)), area);
 }

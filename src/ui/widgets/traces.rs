@@ -72,15 +72,54 @@ pub fn draw(
 ) {
     let s = series(samples, joint);
     let name = JOINT_NAMES.get(joint).copied().unwrap_or("?");
-    let title = format!("Traces: {name}");
+    let narrow = area.width < 70;
+    let title = if narrow {
+        name.to_string()
+    } else {
+        format!("Traces: {name}")
+    };
+    let (raw, exec, meas, seam) = if narrow {
+        (" raw ", "exec ", "meas ", "┆ ")
+    } else {
+        (
+            " raw policy ",
+            "executed (TE/chunk) ",
+            "measured ",
+            "┆ chunk seam ",
+        )
+    };
     let legend = Line::from(vec![
-        Span::styled(" raw ", theme.style(Role::TraceRaw)),
-        Span::styled("smoothed ", theme.style(Role::TraceSmoothed)),
-        Span::styled("measured ", theme.style(Role::TraceMeasured)),
-        Span::styled("┆seam ", theme.style(Role::Seam)),
+        Span::styled(raw, theme.style(Role::TraceRaw)),
+        Span::styled(exec, theme.style(Role::TraceSmoothed)),
+        Span::styled(meas, theme.style(Role::TraceMeasured)),
+        Span::styled(seam, theme.style(Role::Seam)),
     ])
     .right_aligned();
     let block = panel(&title, theme).title(legend);
+    if area.height < 6 {
+        // too short for a chart: the newest values as text
+        let last = samples.back();
+        let v = |x: Option<f32>| x.map(|v| format!("{v:.1}")).unwrap_or_else(|| "—".into());
+        let text = Line::from(vec![
+            Span::styled(
+                format!("raw {} ", v(last.and_then(|l| l.raw.map(|r| r[joint])))),
+                theme.style(Role::TraceRaw),
+            ),
+            Span::styled(
+                format!(
+                    "exec {} ",
+                    v(last.and_then(|l| l.smoothed.map(|r| r[joint])))
+                ),
+                theme.style(Role::TraceSmoothed),
+            ),
+            Span::styled(
+                format!("meas {}", v(last.map(|l| l.measured[joint]))),
+                theme.style(Role::TraceMeasured),
+            ),
+        ]);
+        f.render_widget(ratatui::widgets::Paragraph::new(text).block(block), area);
+        return;
+    }
     let seam_pts: Vec<(f64, f64)> = s
         .seams
         .iter()

@@ -1,0 +1,319 @@
+//! Key-sequence tests in helix style: (state, keys, expected state + commands), no rendering.
+//! Cover mode changes, model selection, the TE toggle, trial scoring, the two-step e-stop
+//! reset, and Space → E-STOP from every screen and popup.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use pact::control::snapshot::{ArmedMode, Command, PendingTrial, SafetyState, TrialOutcome};
+use pact::control::Snapshot;
+use pact::ui::app::Popup;
+use pact::ui::fixture::{demo_snapshot, estopped_snapshot};
+use pact::ui::{App, Key, Keymap, ScreenId};
+
+fn app(snapshot: Snapshot) -> App {
+    App::new(Arc::new(snapshot), Keymap::defaults())
+}
+
+fn disarmed() -> Snapshot {
+    let mut s = demo_snapshot(1);
+    s.safety = SafetyState::Disarmed;
+    s
+}
+
+/// Press space-separated key names (`space` is Space, `_` types a literal space-free `_`).
+fn press(app: &mut App, keys: &str) -> Vec<Command> {
+    let mut out = Vec::new();
+    for name in keys.split_whitespace() {
+        let key = Key::parse(name).unwrap_or_else(|| panic!("bad key name {name}"));
+        out.extend(app.handle_key(key));
+    }
+    out
+}
+
+fn type_text(app: &mut App, text: &str) -> Vec<Command> {
+    let mut out = Vec::new();
+    for c in text.chars() {
+        out.extend(app.handle_key(Key::ch(c)));
+    }
+    out
+}
+
+#[test]
+fn mode_changes_by_number_tab_and_esc() {
+    let mut a = app(disarmed());
+    let cases: &[(&str, ScreenId)] = &[
+        ("2", ScreenId::Teleop),
+        ("tab", ScreenId::Record),
+        ("tab tab tab", ScreenId::Run),
+        ("backtab", ScreenId::Models),
+        ("7", ScreenId::Results),
+        ("?", ScreenId::Help),
+        ("tab", ScreenId::Dashboard),
+        ("backtab", ScreenId::Help),
+        ("8", ScreenId::Calibrate),
+        ("esc", ScreenId::Dashboard),
+    ];
+    for (keys, screen) in cases {
+        assert!(press(&mut a, keys).is_empty(), "{keys}");
+        assert_eq!(a.screen, *screen, "after {keys}");
+    }
+}
+
+#[test]
+fn arm_uses_the_screen_mode_and_never_from_estop() {
+    for (keys, mode) in [
+        ("2 a", ArmedMode::Teleop),
+        ("3 a", ArmedMode::Record),
+        ("4 a", ArmedMode::Replay),
+        ("6 a", ArmedMode::Policy),
+    ] {
+        let mut a = app(disarmed());
+        assert_eq!(press(&mut a, keys), vec![Command::Arm(mode)], "{keys}");
+    }
+    let mut a = app(disarmed());
+    assert!(press(&mut a, "1 a").is_empty(), "dashboard has no arm key");
+    let mut a = app(estopped_snapshot(1));
+    assert!(
+        press(&mut a, "2 a").is_empty(),
+        "latched e-stop must not arm"
+    );
+}
+
+#[test]
+fn recording_keys_send_their_commands() {
+    let mut a = app(demo_snapshot(1));
+    assert_eq!(
+        press(&mut a, "3 n r m d x"),
+        vec![
+            Command::NextEpisode,
+            Command::ReRecord,
+            Command::MarkFailed,
+            Command::DiscardEpisode,
+            Command::StopRecording
+        ]
+    );
+    assert_eq!(press(&mut a, "p"), vec![Command::Park]);
+    let mut a = app(disarmed());
+    assert!(
+        press(&mut a, "p").is_empty(),
+        "nothing to park when disarmed"
+    );
+}
+
+#[test]
+fn model_selection_loads_the_checkpoint_under_the_cursor() {
+    let mut a = app(disarmed());
+    // the cursor starts on the loaded model (index 1)
+    assert_eq!(a.model_cursor, 1);
+    let cmds = press(&mut a, "5 down enter");
+    assert_eq!(
+        cmds,
+        vec![Command::LoadPolicy(PathBuf::from(
+            "models/act-d128-feeding"
+        ))]
+    );
+    let cmds = press(&mut a, "up up up enter");
+    assert_eq!(
+        cmds,
+        vec![Command::LoadPolicy(PathBuf::from("models/act-d64-feeding"))]
+    );
+    assert_eq!(press(&mut a, "down down down down down"), vec![]);
+    assert_eq!(a.model_cursor, 3, "cursor stops at the last model");
+    assert_eq!(press(&mut a, "r"), vec![Command::RefreshModels]);
+}
+
+#[test]
+fn replay_picker_selects_episodes() {
+    let mut a = app(disarmed());
+    assert_eq!(
+        press(&mut a, "4 j j enter"),
+        vec![Command::SelectReplayEpisode(2)]
+    );
+    assert_eq!(a.replay_cursor, 2);
+}
+
+#[test]
+fn te_toggle_flips_the_loaded_policy_setting() {
+    let mut a = app(disarmed());
+    assert_eq!(
+        press(&mut a, "5 t"),
+        vec![Command::SetTemporalEnsemble(false)]
+    );
+    let mut s = disarmed();
+    if let Some(p) = s.policy.as_mut() {
+        p.temporal_ensemble = false;
+    }
+    a.set_snapshot(Arc::new(s));
+    assert_eq!(
+        press(&mut a, "6 t"),
+        vec![Command::SetTemporalEnsemble(true)]
+    );
+    let mut s = disarmed();
+    s.policy = None;
+    a.set_snapshot(Arc::new(s));
+    assert!(
+        press(&mut a, "t").is_empty(),
+        "no policy, nothing to toggle"
+    );
+}
+
+fn with_pending(auto: Option<TrialOutcome>) -> Snapshot {
+    let mut s = disarmed();
+    s.pending_trial = Some(PendingTrial {
+        trial: 4,
+        auto_outcome: auto,
+        stages_reached: vec!["reach bowl".into()],
+    });
+    s
+}
+
+#[test]
+fn scoring_popup_opens_for_a_finished_trial_and_sends_the_score() {
+    let mut a = app(disarmed());
+    press(&mut a, "6");
+    a.set_snapshot(Arc::new(with_pending(Some(TrialOutcome::Success))));
+    assert!(a.scoring().is_some(), "popup opens when a trial ends");
+    // override the detector, write a note with a backspace, submit
+    let mut cmds = press(&mut a, "f n");
+    cmds.extend(type_text(&mut a, "spilledx"));
+    cmds.extend(press(&mut a, "backspace enter enter"));
+    assert_eq!(
+        cmds,
+        vec![Command::ScoreTrial {
+            outcome: TrialOutcome::Fail,
+            note: "spilled".into()
+        }]
+    );
+    assert!(a.popup.is_none());
+    // the same pending trial does not reopen the popup on the next snapshot
+    a.set_snapshot(Arc::new(with_pending(Some(TrialOutcome::Success))));
+    assert!(a.popup.is_none());
+}
+
+#[test]
+fn scoring_defaults_to_the_detector_and_can_be_postponed() {
+    let mut a = app(with_pending(Some(TrialOutcome::Partial)));
+    assert!(press(&mut a, "esc").is_empty());
+    assert!(a.popup.is_none(), "esc scores later");
+    assert_eq!(
+        a.screen,
+        ScreenId::Dashboard,
+        "esc closed the popup, not the screen"
+    );
+    press(&mut a, "6 o");
+    assert!(a.scoring().is_some(), "o reopens it");
+    assert_eq!(
+        press(&mut a, "enter"),
+        vec![Command::ScoreTrial {
+            outcome: TrialOutcome::Partial,
+            note: String::new()
+        }]
+    );
+    // on hardware there is no detector: enter alone does nothing until s/p/f
+    let mut a = app(with_pending(None));
+    assert!(press(&mut a, "enter").is_empty());
+    assert!(a.scoring().is_some());
+    assert_eq!(
+        press(&mut a, "s enter"),
+        vec![Command::ScoreTrial {
+            outcome: TrialOutcome::Success,
+            note: String::new()
+        }]
+    );
+    // the popup closes by itself once the loop reports the trial scored
+    let mut a = app(with_pending(None));
+    a.set_snapshot(Arc::new(disarmed()));
+    assert!(a.popup.is_none());
+}
+
+#[test]
+fn space_estops_from_every_screen_and_popup() {
+    for screen in ScreenId::ALL {
+        for snap in [demo_snapshot(1), disarmed(), estopped_snapshot(1)] {
+            let mut a = app(snap);
+            a.screen = screen;
+            assert_eq!(press(&mut a, "space"), vec![Command::EStop], "{screen:?}");
+            assert_eq!(a.screen, screen, "e-stop does not change the screen");
+            assert!(!a.should_quit);
+        }
+        // with the scoring popup open
+        let mut a = app(with_pending(Some(TrialOutcome::Success)));
+        a.screen = screen;
+        assert_eq!(
+            press(&mut a, "space"),
+            vec![Command::EStop],
+            "{screen:?} popup"
+        );
+        // and while typing a note: Space is never text
+        let mut a = app(with_pending(Some(TrialOutcome::Success)));
+        a.screen = screen;
+        press(&mut a, "n");
+        type_text(&mut a, "ok");
+        assert_eq!(
+            press(&mut a, "space"),
+            vec![Command::EStop],
+            "{screen:?} note"
+        );
+        match &a.popup {
+            Some(Popup::Scoring(p)) => assert_eq!(p.note, "ok"),
+            None => panic!("popup closed by e-stop"),
+        }
+    }
+}
+
+#[test]
+fn estop_reset_takes_two_deliberate_steps() {
+    let mut a = app(estopped_snapshot(1));
+    assert!(
+        press(&mut a, "E").is_empty(),
+        "reset before acknowledge is ignored"
+    );
+    assert_eq!(press(&mut a, "e"), vec![Command::AcknowledgeEStop]);
+    let mut s = estopped_snapshot(1);
+    s.safety = SafetyState::EStopped {
+        reason: "operator".into(),
+        acknowledged: true,
+    };
+    a.set_snapshot(Arc::new(s));
+    assert!(press(&mut a, "e").is_empty(), "already acknowledged");
+    assert_eq!(press(&mut a, "E"), vec![Command::ResetEStop]);
+    let mut a = app(disarmed());
+    assert!(press(&mut a, "e E").is_empty(), "nothing to reset");
+}
+
+#[test]
+fn ctrl_c_estops_then_exits_and_q_parks_then_exits() {
+    let mut a = app(demo_snapshot(1));
+    assert_eq!(
+        press(&mut a, "ctrl-c"),
+        vec![Command::EStop, Command::Shutdown]
+    );
+    assert!(a.should_quit);
+    let mut a = app(demo_snapshot(1));
+    assert_eq!(press(&mut a, "q"), vec![Command::Shutdown]);
+    assert!(a.should_quit);
+}
+
+#[test]
+fn joint_selection_cycles() {
+    let mut a = app(disarmed());
+    press(&mut a, "[");
+    assert_eq!(a.selected_joint, 5);
+    press(&mut a, "] ] ]");
+    assert_eq!(a.selected_joint, 2);
+}
+
+#[test]
+fn user_keymap_rebinding_is_used_by_the_reducer() {
+    let mut km = Keymap::defaults();
+    km.apply_overrides("[models]\nL = \"select\"\n", "keys.toml")
+        .expect("valid override");
+    let mut a = App::new(Arc::new(disarmed()), km);
+    assert_eq!(
+        press(&mut a, "5 L"),
+        vec![Command::LoadPolicy(PathBuf::from(
+            "models/pact-d64-feeding"
+        ))]
+    );
+}
