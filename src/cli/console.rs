@@ -8,7 +8,9 @@ use std::sync::Arc;
 
 use anyhow::Context;
 
-use pact::session::Session;
+use pact::control::Command;
+use pact::robot::bench::Bench;
+use pact::session::{BackendKind, Session};
 use pact::ui::run::{run_console, ConsoleLink};
 use pact::ui::{App, Keymap, Theme};
 
@@ -84,12 +86,16 @@ pub fn load_keymap(session: &Session) -> anyhow::Result<Keymap> {
     }
 }
 
-/// Build the bench for the session and start the control loop on it.
-fn start_control(session: &Session) -> anyhow::Result<ConsoleLink> {
-    let _ = session;
-    anyhow::bail!(
-        "the console's control loop is not part of this build yet; use the headless subcommands (`pact --help`)"
-    )
+/// The bench the session describes.
+fn build_bench(session: &Session) -> anyhow::Result<Bench> {
+    match session.session.backend {
+        BackendKind::Sim => pact::robot::sim::build_bench(session).map_err(anyhow::Error::new),
+        other => anyhow::bail!(
+            "{}: key `session.backend`: the console cannot drive a `{}` arm in this build yet; use `backend = \"sim\"`",
+            session.source.display(),
+            other.label()
+        ),
+    }
 }
 
 pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
@@ -101,11 +107,23 @@ pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
             "the console needs an interactive terminal (stdout is not a tty); run it in a terminal, or use the headless subcommands (`pact --help`)"
         );
     }
-    let link = start_control(&session)?;
+    let bench = build_bench(&session)?;
+    let handle = pact::control::spawn(bench, session.clone())
+        .with_context(|| format!("{}: starting the control loop", session.source.display()))?;
+    let link = ConsoleLink {
+        snapshots: handle.snapshots.clone(),
+        commands: handle.commands.clone(),
+    };
+    let commands = handle.commands.clone();
     let first = link.snapshots.borrow().clone();
     let mut app = App::new(Arc::clone(&first), keymap);
     app.camera_names = session.cameras.iter().map(|c| c.name.clone()).collect();
-    run_console(link, app, &theme).context("console")?;
+    let result = run_console(link, app, &theme);
+    // The loop parks (or stays e-stopped) and ends on Shutdown; wait for it.
+    let _ = commands.send(Command::Shutdown);
+    let joined = handle.join();
+    result.context("console")?;
+    joined.context("control loop")?;
     Ok(())
 }
 

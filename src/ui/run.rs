@@ -2,15 +2,19 @@
 //! snapshot is taken from a watch channel (older ones are simply skipped); commands go out on
 //! an unbounded channel, so the UI never blocks the control loop. Input is handled as soon as
 //! it arrives (Space is sent before anything is drawn); drawing happens at most ~30 times a
-//! second. SIGTERM / SIGHUP / SIGINT and a lost terminal send E-STOP, then exit restored.
+//! second. Every E-STOP is stamped with the instant its key event arrived, so the loop's
+//! measured latency starts at the key press. SIGTERM / SIGHUP / SIGINT (the control module's
+//! signal watcher) and a lost terminal send E-STOP, then the console exits restored; a panic
+//! e-stops and waits briefly for the loop's confirmation before the terminal is restored.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError, Sender};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event};
 
+use crate::control::signals::{install_panic_estop, install_signal_estop};
 use crate::control::snapshot::{Command, Snapshot};
 
 use super::app::App;
@@ -43,8 +47,22 @@ pub enum ConsoleError {
 }
 
 enum Input {
-    Event(Event),
+    /// An event and the instant the input thread read it.
+    Event(Event, Instant),
     Lost(String),
+}
+
+/// How long a panicking console waits for the loop to confirm the e-stop.
+pub const PANIC_ESTOP_WAIT: Duration = Duration::from_millis(300);
+
+/// Stamp e-stops with the key's arrival time (the loop measures latency from it).
+pub fn stamp_estops(cmds: Vec<Command>, at: Instant) -> Vec<Command> {
+    cmds.into_iter()
+        .map(|c| match c {
+            Command::EStop => Command::EStopAt(at),
+            other => other,
+        })
+        .collect()
 }
 
 /// Sends E-STOP when dropped unless disarmed: covers every early return and unwind.
@@ -56,7 +74,7 @@ struct EStopOnDrop {
 impl Drop for EStopOnDrop {
     fn drop(&mut self) {
         if self.armed {
-            let _ = self.commands.send(Command::EStop);
+            let _ = self.commands.send(Command::estop_now());
         }
     }
 }
@@ -70,7 +88,7 @@ fn spawn_input_thread(stop: Arc<AtomicBool>) -> mpsc::Receiver<Input> {
                 match event::poll(Duration::from_millis(50)) {
                     Ok(true) => match event::read() {
                         Ok(ev) => {
-                            if tx.send(Input::Event(ev)).is_err() {
+                            if tx.send(Input::Event(ev, Instant::now())).is_err() {
                                 return;
                             }
                         }
@@ -91,19 +109,13 @@ fn spawn_input_thread(stop: Arc<AtomicBool>) -> mpsc::Receiver<Input> {
     rx
 }
 
-fn register_signals() -> Vec<(Arc<AtomicBool>, &'static str)> {
-    let mut flags = Vec::new();
-    for (sig, name) in [
-        (signal_hook::consts::SIGTERM, "SIGTERM"),
-        (signal_hook::consts::SIGHUP, "SIGHUP"),
-        (signal_hook::consts::SIGINT, "SIGINT"),
-    ] {
-        let flag = Arc::new(AtomicBool::new(false));
-        if signal_hook::flag::register(sig, flag.clone()).is_ok() {
-            flags.push((flag, name));
-        }
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        signal_hook::consts::SIGTERM => "SIGTERM",
+        signal_hook::consts::SIGHUP => "SIGHUP",
+        signal_hook::consts::SIGINT => "SIGINT",
+        _ => "a signal",
     }
-    flags
 }
 
 /// Run the console until the operator quits, a signal arrives or the loop stops.
@@ -116,8 +128,17 @@ pub fn run_console(link: ConsoleLink, mut app: App, theme: &Theme) -> Result<(),
         commands: commands.clone(),
         armed: true,
     };
-    let signals = register_signals();
+    let signal: Arc<Mutex<Option<&'static str>>> = Arc::new(Mutex::new(None));
+    let seen = signal.clone();
+    // The watcher sends EStopAt + Shutdown itself, at once; the loop below only exits.
+    let _signals = install_signal_estop(commands.clone(), move |sig| {
+        if let Ok(mut s) = seen.lock() {
+            *s = Some(signal_name(sig));
+        }
+    })?;
     let mut term = TerminalGuard::enter(commands.clone())?;
+    // Installed after the terminal's hook so it runs first: e-stop, wait, then restore.
+    install_panic_estop(commands.clone(), snapshots.clone(), PANIC_ESTOP_WAIT);
     let stop_input = Arc::new(AtomicBool::new(false));
     let input = spawn_input_thread(stop_input.clone());
     let send = |cmds: Vec<Command>| {
@@ -146,25 +167,24 @@ pub fn run_console(link: ConsoleLink, mut app: App, theme: &Theme) -> Result<(),
         let mut lost = None;
         for i in pending {
             match i {
-                Input::Event(Event::Key(k)) => {
+                Input::Event(Event::Key(k), at) => {
                     if let Some(key) = Key::from_event(&k) {
-                        send(app.handle_key(key));
+                        send(stamp_estops(app.handle_key(key), at));
                         dirty = true;
                     }
                 }
-                Input::Event(Event::Resize(_, _)) => {
+                Input::Event(Event::Resize(_, _), _) => {
                     let _ = term.terminal.autoresize();
                     dirty = true;
                 }
-                Input::Event(_) => {}
+                Input::Event(..) => {}
                 Input::Lost(e) => lost = Some(e),
             }
         }
         if let Some(e) = lost {
             break Err(ConsoleError::TerminalLost(e));
         }
-        if let Some((_, name)) = signals.iter().find(|(f, _)| f.load(Ordering::Relaxed)) {
-            send(vec![Command::EStop, Command::Shutdown]);
+        if let Some(name) = signal.lock().ok().and_then(|s| *s) {
             break Err(ConsoleError::Signal(name));
         }
         if app.should_quit {
@@ -189,4 +209,31 @@ pub fn run_console(link: ConsoleLink, mut app: App, theme: &Theme) -> Result<(),
     drop(term);
     drop(guard_estop);
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn estops_carry_the_key_instant_and_nothing_else_changes() {
+        let at = Instant::now();
+        let out = stamp_estops(vec![Command::EStop, Command::Shutdown], at);
+        assert_eq!(out, vec![Command::EStopAt(at), Command::Shutdown]);
+    }
+
+    #[test]
+    fn dropping_the_guard_estops_unless_disarmed() {
+        let (tx, rx) = mpsc::channel();
+        drop(EStopOnDrop {
+            commands: tx.clone(),
+            armed: true,
+        });
+        assert!(matches!(rx.try_recv(), Ok(Command::EStopAt(_))));
+        drop(EStopOnDrop {
+            commands: tx,
+            armed: false,
+        });
+        assert!(rx.try_recv().is_err());
+    }
 }
