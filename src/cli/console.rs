@@ -8,9 +8,8 @@ use std::sync::Arc;
 
 use anyhow::Context;
 
-use pact::control::{Command, ControlOptions};
-use pact::dataset::writer::DatasetWriter;
-use pact::dataset::{DatasetSpec, EpisodeSink};
+use pact::control::wiring::session_options;
+use pact::control::Command;
 use pact::robot::bench::Bench;
 use pact::session::{BackendKind, Session};
 use pact::ui::run::{run_console, ConsoleLink};
@@ -88,36 +87,6 @@ pub fn load_keymap(session: &Session) -> anyhow::Result<Keymap> {
     }
 }
 
-/// The dataset recordings go to (`[dataset]`), opened for appending or created.
-fn dataset_sink(session: &Session) -> anyhow::Result<Option<Box<dyn EpisodeSink>>> {
-    let Some(d) = &session.dataset else {
-        return Ok(None);
-    };
-    let spec = DatasetSpec {
-        fps: session.session.fps,
-        robot_type: session.session.backend.label().to_string(),
-        joint_names: pact::robot::JOINT_NAMES
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
-        cameras: session
-            .cameras
-            .iter()
-            .map(|c| (c.name.clone(), c.height, c.width))
-            .collect(),
-        video: d.video,
-        record_stage: session.sim.is_some(),
-    };
-    let writer = DatasetWriter::open_or_create(&d.root, &d.repo_id, spec).with_context(|| {
-        format!(
-            "{}: key `dataset.root`: cannot open {} for recording",
-            session.source.display(),
-            d.root.display()
-        )
-    })?;
-    Ok(Some(Box::new(writer)))
-}
-
 /// The bench the session describes.
 fn build_bench(session: &Session) -> anyhow::Result<Bench> {
     match session.session.backend {
@@ -140,10 +109,12 @@ pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
         );
     }
     let bench = build_bench(&session)?;
-    let opts = ControlOptions {
-        sink: dataset_sink(&session)?,
-        ..ControlOptions::default()
-    };
+    let mut opts = session_options(&session)
+        .with_context(|| format!("{}: wiring the session", session.source.display()))?;
+    if !session.source.is_file() {
+        // The built-in session: keep the trial log where the session file would be.
+        opts.trials_path = Some(pact::control::trials::trials_path_for(Path::new(DEFAULT_SESSION)));
+    }
     let handle = pact::control::spawn_with(bench, session.clone(), opts)
         .with_context(|| format!("{}: starting the control loop", session.source.display()))?;
     let link = ConsoleLink {
