@@ -1,6 +1,20 @@
 //! Control: the loop that owns the bench, the safety state machine and watchdogs, the modes
 //! (teleop, record, replay, policy), pre-flight checks and trial scoring.
 
+pub mod clamp;
+#[path = "loop.rs"]
+pub mod control_loop;
+pub mod events;
+pub mod guard;
+pub mod modes;
+pub mod preflight;
+pub mod runner;
+pub mod safety;
+pub mod scoring;
+pub mod signals;
 pub mod snapshot;
+pub mod trials;
+pub mod watchdog;
 
+pub use control_loop::{spawn, spawn_with, ControlError, ControlHandle, ControlLoop, ControlOptions};
 pub use snapshot::{Command, Snapshot};
