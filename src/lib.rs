@@ -7,6 +7,7 @@ pub mod camera;
 pub mod control;
 pub mod dataset;
 pub mod policy;
+pub mod report;
 pub mod robot;
 pub mod session;
 pub mod ui;

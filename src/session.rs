@@ -359,7 +359,10 @@ impl Session {
     pub fn validate(&self) -> Result<(), SessionError> {
         let s = &self.session;
         if !(1..=240).contains(&s.fps) {
-            return Err(self.value_err("session.fps", format!("{} is out of range; use 1..=240", s.fps)));
+            return Err(self.value_err(
+                "session.fps",
+                format!("{} is out of range; use 1..=240", s.fps),
+            ));
         }
         if !(1..=240).contains(&s.teleop_fps) {
             return Err(self.value_err(
@@ -374,7 +377,9 @@ impl Session {
             ));
         }
         if !(s.reset_time_s >= 0.0 && s.reset_time_s <= 3600.0) {
-            return Err(self.value_err("session.reset_time_s", "must be between 0 and 3600 seconds"));
+            return Err(
+                self.value_err("session.reset_time_s", "must be between 0 and 3600 seconds")
+            );
         }
         match s.backend {
             BackendKind::Sim => {
@@ -400,25 +405,42 @@ impl Session {
         let mut names = std::collections::HashSet::new();
         for (i, c) in self.cameras.iter().enumerate() {
             let key = format!("cameras[{i}]");
-            if c.name.is_empty() || !c.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_') {
+            if c.name.is_empty()
+                || !c
+                    .name
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+            {
                 return Err(self.value_err(
                     &format!("{key}.name"),
-                    format!("`{}` is not a valid camera name; use letters, digits and _", c.name),
+                    format!(
+                        "`{}` is not a valid camera name; use letters, digits and _",
+                        c.name
+                    ),
                 ));
             }
             if !names.insert(c.name.clone()) {
-                return Err(self.value_err(&format!("{key}.name"), format!("camera `{}` is listed twice", c.name)));
+                return Err(self.value_err(
+                    &format!("{key}.name"),
+                    format!("camera `{}` is listed twice", c.name),
+                ));
             }
             if !(8..=4096).contains(&c.width) || !(8..=4096).contains(&c.height) {
                 return Err(self.value_err(
                     &format!("{key}.width"),
-                    format!("{}x{} is not a usable size; use 8..=4096 per side", c.width, c.height),
+                    format!(
+                        "{}x{} is not a usable size; use 8..=4096 per side",
+                        c.width, c.height
+                    ),
                 ));
             }
         }
         let f = &self.safety;
         if !(f.max_relative_target >= 0.0 && f.max_relative_target <= 180.0) {
-            return Err(self.value_err("safety.max_relative_target", "must be between 0 (off) and 180 degrees"));
+            return Err(self.value_err(
+                "safety.max_relative_target",
+                "must be between 0 (off) and 180 degrees",
+            ));
         }
         if f.deadline_factor < 1.0 {
             return Err(self.value_err("safety.deadline_factor", "must be at least 1.0"));
@@ -441,7 +463,10 @@ impl Session {
         }
         if let Some(p) = &self.policy.temporal_ensemble_coeff {
             if !(0.0..=1.0).contains(p) {
-                return Err(self.value_err("policy.temporal_ensemble_coeff", "must be in [0, 1] (LeRobot uses 0.01)"));
+                return Err(self.value_err(
+                    "policy.temporal_ensemble_coeff",
+                    "must be in [0, 1] (LeRobot uses 0.01)",
+                ));
             }
         }
         Ok(())
@@ -487,7 +512,9 @@ task = "feeding"
     #[test]
     fn unknown_key_names_file_line_and_key() {
         let text = MIN.replace("task = \"feeding\"", "task = \"feeding\"\nspeed = 3");
-        let e = Session::parse(&text, Path::new("bad.toml")).unwrap_err().to_string();
+        let e = Session::parse(&text, Path::new("bad.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("bad.toml:7:"), "{e}");
         assert!(e.contains("speed"), "{e}");
     }
@@ -495,14 +522,18 @@ task = "feeding"
     #[test]
     fn bad_task_lists_allowed_values() {
         let text = MIN.replace("feeding", "cooking");
-        let e = Session::parse(&text, Path::new("bad.toml")).unwrap_err().to_string();
+        let e = Session::parse(&text, Path::new("bad.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("cooking") && e.contains("wiping"), "{e}");
     }
 
     #[test]
     fn out_of_range_value_names_key() {
         let text = format!("{MIN}\n[faults]\ndrop_read_rate = 2.0\n");
-        let e = Session::parse(&text, Path::new("bad.toml")).unwrap_err().to_string();
+        let e = Session::parse(&text, Path::new("bad.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("faults.drop_read_rate"), "{e}");
     }
 }

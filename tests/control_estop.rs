@@ -10,7 +10,10 @@ use common::*;
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::{spawn, ControlLoop};
 
-fn wait_until(rx: &mut tokio::sync::watch::Receiver<std::sync::Arc<pact::control::Snapshot>>, what: impl Fn(&pact::control::Snapshot) -> bool) -> bool {
+fn wait_until(
+    rx: &mut tokio::sync::watch::Receiver<std::sync::Arc<pact::control::Snapshot>>,
+    what: impl Fn(&pact::control::Snapshot) -> bool,
+) -> bool {
     let deadline = Instant::now() + Duration::from_secs(5);
     while Instant::now() < deadline {
         if what(&rx.borrow_and_update()) {
@@ -28,8 +31,12 @@ fn estop_in_the_threaded_loop_cuts_torque_within_one_period_and_latches() {
     b.clock = Box::new(Wall(Instant::now()));
     let handle = spawn(b, session("")).unwrap();
     let mut rx = handle.snapshots.clone();
-    handle.commands.send(Command::Arm(ArmedMode::Teleop)).unwrap();
-    assert!(wait_until(&mut rx, |s| s.safety == SafetyState::Armed(ArmedMode::Teleop)));
+    handle
+        .commands
+        .send(Command::Arm(ArmedMode::Teleop))
+        .unwrap();
+    assert!(wait_until(&mut rx, |s| s.safety
+        == SafetyState::Armed(ArmedMode::Teleop)));
     // Let it run: the leader moves, goals flow.
     st.lock().unwrap().leader = [5.0, 0.0, 0.0, 0.0, 0.0, 50.0];
     std::thread::sleep(Duration::from_millis(150));
@@ -45,14 +52,24 @@ fn estop_in_the_threaded_loop_cuts_torque_within_one_period_and_latches() {
         .find(|(t, c)| *t >= pressed && *c == Call::Torque(false))
         .expect("torque-off write after the e-stop");
     let latency = off_at.duration_since(pressed);
-    assert!(latency < period, "torque off after {latency:?}, period {period:?}");
+    assert!(
+        latency < period,
+        "torque off after {latency:?}, period {period:?}"
+    );
     let snap = rx.borrow().clone();
     let shown = snap.stats.estop_latency_ms.expect("latency shown");
     assert!(shown < period.as_secs_f64() * 1000.0, "{shown} ms");
-    assert!(snap.events.iter().any(|e| e.message.contains("E-STOP") && e.message.contains("ms")));
+    assert!(snap
+        .events
+        .iter()
+        .any(|e| e.message.contains("E-STOP") && e.message.contains("ms")));
 
     // Latched: arming, a one-step reset and parking are refused; no goal is ever sent again.
-    for cmd in [Command::Arm(ArmedMode::Teleop), Command::ResetEStop, Command::Park] {
+    for cmd in [
+        Command::Arm(ArmedMode::Teleop),
+        Command::ResetEStop,
+        Command::Park,
+    ] {
         handle.commands.send(cmd).unwrap();
     }
     std::thread::sleep(Duration::from_millis(120));
@@ -68,7 +85,10 @@ fn estop_in_the_threaded_loop_cuts_torque_within_one_period_and_latches() {
         .iter()
         .filter(|(t, c)| *t >= *off_at && matches!(c, Call::Send(_) | Call::Torque(true)))
         .collect();
-    assert!(sends_after.is_empty(), "goal or torque-on after the e-stop: {sends_after:?}");
+    assert!(
+        sends_after.is_empty(),
+        "goal or torque-on after the e-stop: {sends_after:?}"
+    );
     assert!(!st.lock().unwrap().torque);
 }
 
@@ -81,7 +101,12 @@ fn estop_is_handled_before_other_queued_commands() {
     let before = calls(&st).len();
     lp.handle_all(vec![Command::Park, Command::NextEpisode, Command::EStop]);
     let after = calls(&st);
-    assert_eq!(after[before].1, Call::Torque(false), "{:?}", &after[before..]);
+    assert_eq!(
+        after[before].1,
+        Call::Torque(false),
+        "{:?}",
+        &after[before..]
+    );
     assert!(lp.snapshot().safety.is_estopped());
 }
 
@@ -97,7 +122,12 @@ fn estop_from_every_armed_mode_and_parking_cuts_torque_and_stops_goals() {
         };
         let mut lp = ControlLoop::with_options(bench(&st, true), session(""), opts).unwrap();
         lp.handle(Command::Arm(mode));
-        assert_eq!(lp.snapshot().safety, SafetyState::Armed(mode), "{:?}", lp.snapshot().preflight_failures);
+        assert_eq!(
+            lp.snapshot().safety,
+            SafetyState::Armed(mode),
+            "{:?}",
+            lp.snapshot().preflight_failures
+        );
         for _ in 0..5 {
             lp.tick();
         }
@@ -107,7 +137,10 @@ fn estop_from_every_armed_mode_and_parking_cuts_torque_and_stops_goals() {
             lp.tick();
         }
         let later = &calls(&st)[n..];
-        assert!(later.iter().all(|(_, c)| matches!(c, Call::Read)), "{mode:?}: {later:?}");
+        assert!(
+            later.iter().all(|(_, c)| matches!(c, Call::Read)),
+            "{mode:?}: {later:?}"
+        );
         assert!(!st.lock().unwrap().torque);
     }
     // Parking too.
@@ -127,7 +160,8 @@ fn estop_from_every_armed_mode_and_parking_cuts_torque_and_stops_goals() {
 fn parking_ramps_to_rest_then_cuts_torque() {
     let st = shared();
     st.lock().unwrap().position = [0.0; 6];
-    let mut lp = ControlLoop::new(bench(&st, true), session("[safety]\npark_time_s = 0.5\n")).unwrap();
+    let mut lp =
+        ControlLoop::new(bench(&st, true), session("[safety]\npark_time_s = 0.5\n")).unwrap();
     lp.handle(Command::Arm(ArmedMode::Teleop));
     st.lock().unwrap().leader = [6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     for _ in 0..5 {
@@ -140,7 +174,11 @@ fn parking_ramps_to_rest_then_cuts_torque() {
     }
     assert_eq!(lp.snapshot().safety, SafetyState::Disarmed);
     let s = st.lock().unwrap();
-    assert!(s.position[0].abs() < 1e-3, "parked at the rest pose (where it was armed): {:?}", s.position);
+    assert!(
+        s.position[0].abs() < 1e-3,
+        "parked at the rest pose (where it was armed): {:?}",
+        s.position
+    );
     assert!(!s.torque);
 }
 
@@ -167,7 +205,10 @@ fn preflight_mismatch_shows_the_diff_and_refuses_to_arm() {
             "camera `side`: model does not use it | bench has it",
         ]
     );
-    assert!(snap.events.iter().any(|e| e.message.starts_with("pre-flight refused to arm Policy")));
+    assert!(snap
+        .events
+        .iter()
+        .any(|e| e.message.starts_with("pre-flight refused to arm Policy")));
     assert!(!st.lock().unwrap().torque);
     assert!(!calls(&st).iter().any(|(_, c)| matches!(c, Call::Send(_))));
 
@@ -176,17 +217,28 @@ fn preflight_mismatch_shows_the_diff_and_refuses_to_arm() {
     lp.handle(Command::Arm(ArmedMode::Teleop));
     let snap = lp.snapshot();
     assert_eq!(snap.safety, SafetyState::Disarmed);
-    assert!(snap.preflight_failures[0].starts_with("leader: elbow_flex is 25.0 away"), "{:?}", snap.preflight_failures);
+    assert!(
+        snap.preflight_failures[0].starts_with("leader: elbow_flex is 25.0 away"),
+        "{:?}",
+        snap.preflight_failures
+    );
 }
 
 #[test]
 fn first_teleop_command_is_clamped_from_the_observed_position() {
     let st = shared();
-    let mut lp = ControlLoop::new(bench(&st, true), session("[safety]\narm_distance = 50.0\n")).unwrap();
+    let mut lp =
+        ControlLoop::new(bench(&st, true), session("[safety]\narm_distance = 50.0\n")).unwrap();
     st.lock().unwrap().leader = [40.0, -30.0, 0.0, 0.0, 0.0, 0.0];
     lp.handle(Command::Arm(ArmedMode::Teleop));
     lp.tick();
-    let sent: Vec<_> = calls(&st).into_iter().filter_map(|(_, c)| match c { Call::Send(g) => Some(g), _ => None }).collect();
+    let sent: Vec<_> = calls(&st)
+        .into_iter()
+        .filter_map(|(_, c)| match c {
+            Call::Send(g) => Some(g),
+            _ => None,
+        })
+        .collect();
     assert_eq!(sent[0], [10.0, -10.0, 0.0, 0.0, 0.0, 0.0]);
 }
 

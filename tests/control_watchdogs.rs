@@ -31,13 +31,19 @@ fn armed_teleop(st: &Shared, extra: &str) -> ControlLoop {
 }
 
 fn has_event(lp: &ControlLoop, needle: &str) -> bool {
-    lp.snapshot().events.iter().any(|e| e.message.contains(needle))
+    lp.snapshot()
+        .events
+        .iter()
+        .any(|e| e.message.contains(needle))
 }
 
 #[test]
 fn bus_failures_hold_then_cut_torque() {
     let st = shared();
-    let mut lp = armed_teleop(&st, "[safety]\nbus_failures_to_hold = 2\nbus_failures_to_torque_off = 4\n");
+    let mut lp = armed_teleop(
+        &st,
+        "[safety]\nbus_failures_to_hold = 2\nbus_failures_to_torque_off = 4\n",
+    );
     st.lock().unwrap().fail_reads = u32::MAX;
     let n = calls(&st).len();
     for _ in 0..3 {
@@ -82,7 +88,12 @@ fn stale_camera_frame_holds_while_recording() {
         sink: Some(Box::new(MemorySink::default())),
         ..Default::default()
     };
-    let mut lp = ControlLoop::with_options(bench(&st, true), session("[safety]\nmax_frame_age_ms = 100\n"), opts).unwrap();
+    let mut lp = ControlLoop::with_options(
+        bench(&st, true),
+        session("[safety]\nmax_frame_age_ms = 100\n"),
+        opts,
+    )
+    .unwrap();
     lp.handle(Command::Arm(ArmedMode::Record));
     st.lock().unwrap().leader = [3.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     for _ in 0..3 {
@@ -99,7 +110,10 @@ fn stale_camera_frame_holds_while_recording() {
     let pos = st.lock().unwrap().position;
     assert_eq!(pos[0], 3.0, "arm kept following a stale scene: {pos:?}");
     assert!(has_event(&lp, "StaleFrame"), "{:?}", lp.snapshot().events);
-    assert!(lp.snapshot().safety.is_armed(), "a stale frame holds, it does not stop");
+    assert!(
+        lp.snapshot().safety.is_armed(),
+        "a stale frame holds, it does not stop"
+    );
 }
 
 #[test]
@@ -125,7 +139,9 @@ fn overload_bit_cuts_torque() {
     lp.tick();
     let snap = lp.snapshot();
     match &snap.safety {
-        SafetyState::EStopped { reason, .. } => assert!(reason.contains("shoulder_lift"), "{reason}"),
+        SafetyState::EStopped { reason, .. } => {
+            assert!(reason.contains("shoulder_lift"), "{reason}")
+        }
         other => panic!("expected e-stop, got {other:?}"),
     }
     assert!(!st.lock().unwrap().torque);
@@ -155,7 +171,11 @@ fn inference_overrun_reuses_the_ensemble_or_holds_and_is_counted() {
     };
     let mut lp = ControlLoop::with_options(bench(&st, false), session(""), opts).unwrap();
     lp.handle(Command::Arm(ArmedMode::Policy));
-    assert!(lp.snapshot().safety.is_armed(), "{:?}", lp.snapshot().preflight_failures);
+    assert!(
+        lp.snapshot().safety.is_armed(),
+        "{:?}",
+        lp.snapshot().preflight_failures
+    );
     let mut ticks = 0;
     while lp.snapshot().stats.inference_overruns == 0 && ticks < 200 {
         lp.tick();
@@ -164,8 +184,14 @@ fn inference_overrun_reuses_the_ensemble_or_holds_and_is_counted() {
     }
     let snap = lp.snapshot();
     assert!(snap.stats.inference_overruns > 0);
-    assert!(snap.events.iter().any(|e| e.message.contains("InferenceOverrun")));
-    assert!(snap.safety.is_armed(), "an overrun holds or reuses, it does not stop");
+    assert!(snap
+        .events
+        .iter()
+        .any(|e| e.message.contains("InferenceOverrun")));
+    assert!(
+        snap.safety.is_armed(),
+        "an overrun holds or reuses, it does not stop"
+    );
     // Chunks did arrive and were executed, clamped.
     let p = st.lock().unwrap().position;
     assert!(p[0] > 0.0 && p[0] <= 30.0, "{p:?}");

@@ -52,7 +52,10 @@ impl GoalClamp {
                 *g = safe;
             }
         }
-        Clamped { goal: out, max_clip }
+        Clamped {
+            goal: out,
+            max_clip,
+        }
     }
 }
 
@@ -61,8 +64,14 @@ mod tests {
     use super::*;
 
     fn limits() -> [JointLimit; NUM_JOINTS] {
-        let mut l = [JointLimit { min: -100.0, max: 100.0 }; NUM_JOINTS];
-        l[5] = JointLimit { min: 0.0, max: 100.0 };
+        let mut l = [JointLimit {
+            min: -100.0,
+            max: 100.0,
+        }; NUM_JOINTS];
+        l[5] = JointLimit {
+            min: 0.0,
+            max: 100.0,
+        };
         l
     }
 

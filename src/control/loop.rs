@@ -145,7 +145,11 @@ impl ControlLoop {
     }
 
     /// Connect the bench with a dataset sink, replay source and policy loader.
-    pub fn with_options(bench: Bench, session: Session, mut opts: ControlOptions) -> Result<ControlLoop, ControlError> {
+    pub fn with_options(
+        bench: Bench,
+        session: Session,
+        mut opts: ControlOptions,
+    ) -> Result<ControlLoop, ControlError> {
         let Bench {
             mut follower,
             mut leader,
@@ -158,15 +162,20 @@ impl ControlLoop {
             .connect()
             .map_err(|e| ControlError::Connect(follower.describe(), e))?;
         if let Some(l) = leader.as_mut() {
-            l.connect().map_err(|e| ControlError::Connect(l.describe(), e))?;
+            l.connect()
+                .map_err(|e| ControlError::Connect(l.describe(), e))?;
         }
         let limits = follower.limits();
         let fps = session.session.fps;
-        let virtual_time = clock.is_simulated() && !session.sim.as_ref().is_some_and(|s| s.realtime);
+        let virtual_time =
+            clock.is_simulated() && !session.sim.as_ref().is_some_and(|s| s.realtime);
         let trial_log = opts
             .trials_path
             .clone()
-            .or_else(|| (!session.source.as_os_str().is_empty()).then(|| trials::trials_path_for(&session.source)))
+            .or_else(|| {
+                (!session.source.as_os_str().is_empty())
+                    .then(|| trials::trials_path_for(&session.source))
+            })
             .map(TrialLog::new);
         let mut events = EventLog::new();
         let results = match trial_log.as_ref().map(TrialLog::load) {
@@ -183,7 +192,9 @@ impl ControlLoop {
         };
         let te = session.policy.temporal_ensemble;
         let te_coeff = session.policy.temporal_ensemble_coeff;
-        let spec_coeff = runner.as_ref().and_then(|r| r.spec().temporal_ensemble_coeff);
+        let spec_coeff = runner
+            .as_ref()
+            .and_then(|r| r.spec().temporal_ensemble_coeff);
         let mut lp = ControlLoop {
             follower: TorqueGuard::new(follower),
             leader,
@@ -245,7 +256,9 @@ impl ControlLoop {
 
     /// True once a Shutdown has completed (the arm is parked or e-stopped).
     pub fn finished(&self) -> bool {
-        self.shutdown && !self.safety.state().is_armed() && *self.safety.state() != SafetyState::Parking
+        self.shutdown
+            && !self.safety.state().is_armed()
+            && *self.safety.state() != SafetyState::Parking
     }
 
     /// Control period, seconds.
@@ -275,7 +288,8 @@ impl ControlLoop {
             }
             Command::ResetEStop => {
                 if self.safety_event(SafetyEvent::Reset) {
-                    self.events.info(t, "e-stop reset: disarmed (arm again to move)");
+                    self.events
+                        .info(t, "e-stop reset: disarmed (arm again to move)");
                 }
             }
             Command::Arm(mode) => self.arm(mode),
@@ -289,7 +303,13 @@ impl ControlLoop {
             Command::LoadPolicy(dir) => self.load_policy(dir),
             Command::SetTemporalEnsemble(on) => {
                 self.temporal_ensemble = on;
-                self.events.info(t, format!("temporal ensembling {} (from the next run)", if on { "on" } else { "off" }));
+                self.events.info(
+                    t,
+                    format!(
+                        "temporal ensembling {} (from the next run)",
+                        if on { "on" } else { "off" }
+                    ),
+                );
             }
             Command::ScoreTrial { outcome, note } => self.score_trial(outcome, note, "operator"),
             Command::RefreshModels => self.refresh_models(),
@@ -337,7 +357,10 @@ impl ControlLoop {
     fn torque_off(&mut self) {
         if let Err(e) = self.follower.set_torque(false) {
             let t = self.now();
-            self.events.error(t, format!("torque off failed: {e} (retrying on the next tick)"));
+            self.events.error(
+                t,
+                format!("torque off failed: {e} (retrying on the next tick)"),
+            );
         }
     }
 
@@ -349,8 +372,14 @@ impl ControlLoop {
         let _ = self.safety.apply(SafetyEvent::EStop(reason.clone()));
         self.estop_latency_ms = Some(latency_ms);
         match result {
-            Ok(()) => self.events.error(t, format!("E-STOP ({reason}): torque off in {latency_ms:.2} ms")),
-            Err(e) => self.events.error(t, format!("E-STOP ({reason}): torque-off write failed: {e}; retrying")),
+            Ok(()) => self.events.error(
+                t,
+                format!("E-STOP ({reason}): torque off in {latency_ms:.2} ms"),
+            ),
+            Err(e) => self.events.error(
+                t,
+                format!("E-STOP ({reason}): torque-off write failed: {e}; retrying"),
+            ),
         }
         self.abort_mode();
         self.parking = None;
@@ -390,7 +419,8 @@ impl ControlLoop {
     fn select_replay(&mut self, k: usize) {
         let t = self.now();
         if matches!(self.active, Active::Replay(_)) {
-            self.events.warn(t, "cannot change the episode while replaying");
+            self.events
+                .warn(t, "cannot change the episode while replaying");
             return;
         }
         let Some(src) = self.opts.replay.as_mut() else {
@@ -399,17 +429,27 @@ impl ControlLoop {
         };
         match src.load(k) {
             Ok(ep) => {
-                self.events.info(t, format!("replay: episode {k} ({} frames at {} fps)", ep.actions.len(), ep.fps));
+                self.events.info(
+                    t,
+                    format!(
+                        "replay: episode {k} ({} frames at {} fps)",
+                        ep.actions.len(),
+                        ep.fps
+                    ),
+                );
                 self.replay_episode = Some(ep);
             }
-            Err(e) => self.events.error(t, format!("replay: cannot load episode {k}: {e}")),
+            Err(e) => self
+                .events
+                .error(t, format!("replay: cannot load episode {k}: {e}")),
         }
     }
 
     fn load_policy(&mut self, dir: PathBuf) {
         let t = self.now();
         if matches!(self.active, Active::Policy(_)) {
-            self.events.warn(t, "cannot load a policy while one is running; park first");
+            self.events
+                .warn(t, "cannot load a policy while one is running; park first");
             return;
         }
         let Some(loader) = self.opts.loader.as_mut() else {
@@ -420,7 +460,8 @@ impl ControlLoop {
             Ok(p) => match Runner::spawn(p) {
                 Ok(r) => {
                     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned());
-                    self.events.info(t, format!("loaded policy {}", dir.display()));
+                    self.events
+                        .info(t, format!("loaded policy {}", dir.display()));
                     if let Some(c) = r.spec().temporal_ensemble_coeff {
                         self.te_coeff = self.session.policy.temporal_ensemble_coeff.unwrap_or(c);
                     }
@@ -428,9 +469,13 @@ impl ControlLoop {
                     self.policy_name = name;
                     self.refresh_models();
                 }
-                Err(e) => self.events.error(t, format!("cannot start the inference thread: {e}")),
+                Err(e) => self
+                    .events
+                    .error(t, format!("cannot start the inference thread: {e}")),
             },
-            Err(e) => self.events.error(t, format!("cannot load {}: {e}", dir.display())),
+            Err(e) => self
+                .events
+                .error(t, format!("cannot load {}: {e}", dir.display())),
         }
     }
 
@@ -438,7 +483,10 @@ impl ControlLoop {
         if let Some(list) = self.opts.models.as_mut() {
             let mut m = list();
             for entry in &mut m {
-                let trials = self.results.iter().filter(|c| c.arch == entry.arch && c.dim == entry.dim);
+                let trials = self
+                    .results
+                    .iter()
+                    .filter(|c| c.arch == entry.arch && c.dim == entry.dim);
                 let (s, n) = trials.fold((0, 0), |(s, n), c| (s + c.successes, n + c.trials));
                 if n > 0 {
                     entry.trial_score = Some((s, n));
@@ -471,7 +519,8 @@ impl ControlLoop {
     fn arm(&mut self, mode: ArmedMode) {
         let t = self.now();
         if self.pending_trial.is_some() && mode == ArmedMode::Policy && self.oracle.is_none() {
-            self.events.warn(t, "score the last trial before starting another");
+            self.events
+                .warn(t, "score the last trial before starting another");
             return;
         }
         if !self.safety_event(SafetyEvent::Arm(mode)) {
@@ -490,7 +539,10 @@ impl ControlLoop {
             sink_ready: self.opts.sink.is_some(),
         };
         if let Err(lines) = preflight::check(&input) {
-            self.events.warn(t, format!("pre-flight refused to arm {mode:?}: {}", lines.join("; ")));
+            self.events.warn(
+                t,
+                format!("pre-flight refused to arm {mode:?}: {}", lines.join("; ")),
+            );
             self.preflight_failures = lines;
             self.safety_event(SafetyEvent::PreflightFailed);
             return;
@@ -511,7 +563,10 @@ impl ControlLoop {
         self.dogs.reset_streaks();
         self.hold_next = false;
         self.goal = None;
-        self.pending_trial = self.pending_trial.take().filter(|_| mode != ArmedMode::Policy);
+        self.pending_trial = self
+            .pending_trial
+            .take()
+            .filter(|_| mode != ArmedMode::Policy);
         self.start_mode(mode);
         if matches!(self.active, Active::None) {
             // The mode could not start (reported); back off safely.
@@ -545,7 +600,8 @@ impl ControlLoop {
             ArmedMode::Policy => match self.runner.take() {
                 Some(r) => {
                     let te = self.temporal_ensemble.then_some(self.te_coeff);
-                    let seed = self.session.sim.as_ref().map_or(0, |x| x.seed) + self.trial_index as u64;
+                    let seed =
+                        self.session.sim.as_ref().map_or(0, |x| x.seed) + self.trial_index as u64;
                     if let Some(o) = self.oracle.as_mut() {
                         o.reset_episode(seed);
                         self.read_inputs();
@@ -581,7 +637,10 @@ impl ControlLoop {
             }
             other => {
                 if why == "operator" {
-                    self.events.warn(t, format!("nothing to park while {}", super::safety::describe(&other)));
+                    self.events.warn(
+                        t,
+                        format!("nothing to park while {}", super::safety::describe(&other)),
+                    );
                 }
             }
         }
@@ -606,20 +665,34 @@ impl ControlLoop {
         let t = self.now();
         let spec = mode.runner().spec().clone();
         let frames = mode.frame();
-        let te = matches!(mode.selector().execution(), crate::policy::ensemble::Execution::TemporalEnsemble { .. });
+        let te = matches!(
+            mode.selector().execution(),
+            crate::policy::ensemble::Execution::TemporalEnsemble { .. }
+        );
         let status = self.status.clone();
         let auto = status
             .as_ref()
             .map(|s| trials::auto_outcome(s.success, s.stages_reached.len(), s.progress));
-        let stages = status.as_ref().map(|s| s.stages_reached.clone()).unwrap_or_default();
+        let stages = status
+            .as_ref()
+            .map(|s| s.stages_reached.clone())
+            .unwrap_or_default();
         let task = status
             .as_ref()
             .map(|s| s.task.clone())
             .or_else(|| self.session.sim.as_ref().map(|s| s.task.name().to_string()))
             .unwrap_or_else(|| self.session.task_string());
-        let seed = self.session.sim.as_ref().map(|s| s.seed + self.trial_index as u64);
+        let seed = self
+            .session
+            .sim
+            .as_ref()
+            .map(|s| s.seed + self.trial_index as u64);
         let record = TrialRecord {
-            trial_id: format!("{}/{}", self.session.session.name, trials::unix_now() as u64 * 1000 + self.trial_index as u64),
+            trial_id: format!(
+                "{}/{}",
+                self.session.session.name,
+                trials::unix_now() as u64 * 1000 + self.trial_index as u64
+            ),
             model: self.policy_name.clone().unwrap_or_else(|| "policy".into()),
             task,
             arch: spec.arch.clone(),
@@ -634,7 +707,13 @@ impl ControlLoop {
             stages_reached: stages.clone(),
             wall_time: trials::unix_now(),
         };
-        self.events.info(t, format!("trial {} ended ({end:?}) after {frames} frames; auto score {auto:?}", self.trial_index));
+        self.events.info(
+            t,
+            format!(
+                "trial {} ended ({end:?}) after {frames} frames; auto score {auto:?}",
+                self.trial_index
+            ),
+        );
         let pending = PendingTrial {
             trial: self.trial_index,
             auto_outcome: auto,
@@ -653,11 +732,14 @@ impl ControlLoop {
         let mut all: Vec<TrialRecord> = Vec::new();
         if let Some(log) = &self.trial_log {
             if let Err(e) = log.append(&rec) {
-                self.events.error(t, format!("cannot save the trial score: {e}"));
+                self.events
+                    .error(t, format!("cannot save the trial score: {e}"));
             }
             match log.load() {
                 Ok(v) => all = v,
-                Err(e) => self.events.error(t, format!("cannot reload trial scores: {e}")),
+                Err(e) => self
+                    .events
+                    .error(t, format!("cannot reload trial scores: {e}")),
             }
         } else {
             all.push(rec);
@@ -683,7 +765,10 @@ impl ControlLoop {
         rec.note = note;
         rec.scored_by = by.to_string();
         rec.wall_time = trials::unix_now();
-        self.events.info(t, format!("trial {} scored {outcome:?} by the {by}", pending.trial));
+        self.events.info(
+            t,
+            format!("trial {} scored {outcome:?} by the {by}", pending.trial),
+        );
         self.write_trial(rec);
     }
 
@@ -758,7 +843,11 @@ impl ControlLoop {
             let dt = t - prev;
             if dt > 0.0 {
                 let hz = 1.0 / dt;
-                self.achieved_hz = if self.achieved_hz == 0.0 { hz } else { 0.9 * self.achieved_hz + 0.1 * hz };
+                self.achieved_hz = if self.achieved_hz == 0.0 {
+                    hz
+                } else {
+                    0.9 * self.achieved_hz + 0.1 * hz
+                };
             }
         }
         self.last_tick_t = Some(t);
@@ -772,7 +861,10 @@ impl ControlLoop {
             }
         }
         let (obs, bus_err) = self.read_inputs();
-        let moving = matches!(self.safety.state(), SafetyState::Armed(_) | SafetyState::Parking);
+        let moving = matches!(
+            self.safety.state(),
+            SafetyState::Armed(_) | SafetyState::Parking
+        );
         if !moving {
             if self.safety.state().is_estopped() && self.follower.torque_enabled() {
                 // Keep insisting until the torque-off write gets through.
@@ -800,7 +892,13 @@ impl ControlLoop {
         }
         if matches!(self.active, Active::Record(_) | Active::Policy(_)) {
             let needed: Vec<String> = match &self.active {
-                Active::Policy(p) => p.runner().spec().cameras.iter().map(|(n, _)| n.clone()).collect(),
+                Active::Policy(p) => p
+                    .runner()
+                    .spec()
+                    .cameras
+                    .iter()
+                    .map(|(n, _)| n.clone())
+                    .collect(),
                 _ => self.cameras.iter().map(|c| c.name().to_string()).collect(),
             };
             let frames: Vec<(String, Option<&Frame>)> = needed
@@ -844,7 +942,8 @@ impl ControlLoop {
         let mut trace: Option<TraceSample> = None;
         let mut finished_trial: Option<TrialEnd> = None;
         let proposal = if let Some(p) = &self.parking {
-            let s = ((t - p.start_t) / self.session.safety.park_time_s.max(1e-3)).clamp(0.0, 1.0) as f32;
+            let s = ((t - p.start_t) / self.session.safety.park_time_s.max(1e-3)).clamp(0.0, 1.0)
+                as f32;
             let mut g = p.from;
             for (i, v) in g.iter_mut().enumerate() {
                 *v = p.from[i] + (p.to[i] - p.from[i]) * s;
@@ -896,7 +995,8 @@ impl ControlLoop {
                         None if out.raw.is_some() => self.dogs.inference_ok(),
                         None => {}
                     }
-                    self.last_policy_latency = (m.latency.percentile(50.0), m.latency.percentile(99.0));
+                    self.last_policy_latency =
+                        (m.latency.percentile(50.0), m.latency.percentile(99.0));
                     self.phase_view.frame = m.frame();
                     self.phase_view.max_frames = m.max_frames();
                     self.phase_view.phase = m.phase();
@@ -990,7 +1090,10 @@ impl ControlLoop {
 
     /// Deadline watchdog and publishing after a tick's work.
     fn after_step(&mut self, work: Duration) {
-        let moving = matches!(self.safety.state(), SafetyState::Armed(_) | SafetyState::Parking);
+        let moving = matches!(
+            self.safety.state(),
+            SafetyState::Armed(_) | SafetyState::Parking
+        );
         if moving {
             if let Some(trip) = self.dogs.check_deadline(work.as_secs_f64()) {
                 match self.on_trip(&trip) {
@@ -1003,10 +1106,19 @@ impl ControlLoop {
     }
 
     fn update_views(&mut self) {
-        let totals = self.opts.sink.as_ref().map(|s| s.totals()).unwrap_or((0, 0));
+        let totals = self
+            .opts
+            .sink
+            .as_ref()
+            .map(|s| s.totals())
+            .unwrap_or((0, 0));
         match &self.active {
             Active::Record(r) => {
-                let keep = (self.episode.successes, self.episode.failures, self.episode.partials);
+                let keep = (
+                    self.episode.successes,
+                    self.episode.failures,
+                    self.episode.partials,
+                );
                 self.episode = r.view(totals);
                 let _ = keep;
             }
@@ -1023,7 +1135,8 @@ impl ControlLoop {
                 self.episode.frame = p.frame();
                 self.episode.record_phase = None;
                 self.episode.elapsed_s = p.frame() as f64 / self.fps.max(1) as f64;
-                self.episode.remaining_s = p.max_frames().saturating_sub(p.frame()) as f64 / self.fps.max(1) as f64;
+                self.episode.remaining_s =
+                    p.max_frames().saturating_sub(p.frame()) as f64 / self.fps.max(1) as f64;
             }
             _ => {
                 self.episode.dataset_episodes = totals.0;
@@ -1045,7 +1158,11 @@ impl ControlLoop {
             temporal_ensemble: self.temporal_ensemble,
             te_coeff: self.temporal_ensemble.then_some(self.te_coeff),
             chunk_size: spec.chunk_size,
-            n_action_steps: if self.temporal_ensemble { 1 } else { spec.n_action_steps },
+            n_action_steps: if self.temporal_ensemble {
+                1
+            } else {
+                spec.n_action_steps
+            },
             queue_depth: match &self.active {
                 Active::Policy(p) => p.selector().queue_depth(),
                 _ => 0,
@@ -1084,7 +1201,12 @@ impl ControlLoop {
             events: self.events.shared(),
             pending_trial: self.pending_trial.as_ref().map(|(p, _)| p.clone()),
             preflight_failures: self.preflight_failures.clone(),
-            replay_episodes: self.opts.replay.as_ref().map(|r| r.episodes()).unwrap_or_default(),
+            replay_episodes: self
+                .opts
+                .replay
+                .as_ref()
+                .map(|r| r.episodes())
+                .unwrap_or_default(),
             models: Arc::clone(&self.models),
             selected_model: self
                 .policy_name
@@ -1109,7 +1231,8 @@ impl ControlLoop {
         let t = self.now();
         if let Some(sink) = self.opts.sink.as_mut() {
             if let Err(e) = sink.finish() {
-                self.events.error(t, format!("finishing the dataset failed: {e}"));
+                self.events
+                    .error(t, format!("finishing the dataset failed: {e}"));
             }
         }
         if let Err(e) = self.follower.disconnect() {
@@ -1125,7 +1248,11 @@ impl ControlLoop {
     /// Run until Shutdown (or the command channel closes), publishing every tick. Between
     /// ticks wait on the command channel until the next period starts; on an unpaced
     /// simulated clock only drain it.
-    pub fn run(mut self, commands: mpsc::Receiver<Command>, snapshots: watch::Sender<Arc<Snapshot>>) {
+    pub fn run(
+        mut self,
+        commands: mpsc::Receiver<Command>,
+        snapshots: watch::Sender<Arc<Snapshot>>,
+    ) {
         let period = Duration::from_secs_f64(self.period());
         let mut next_wall = Instant::now();
         loop {
@@ -1284,7 +1411,11 @@ pub fn spawn(bench: Bench, session: Session) -> Result<ControlHandle, ControlErr
 }
 
 /// Connect the bench and run the loop on its own thread.
-pub fn spawn_with(bench: Bench, session: Session, opts: ControlOptions) -> Result<ControlHandle, ControlError> {
+pub fn spawn_with(
+    bench: Bench,
+    session: Session,
+    opts: ControlOptions,
+) -> Result<ControlHandle, ControlError> {
     let lp = ControlLoop::with_options(bench, session, opts)?;
     let (tx, rx) = mpsc::channel();
     let (snap_tx, snap_rx) = watch::channel(lp.snapshot());

@@ -16,5 +16,7 @@ pub mod snapshot;
 pub mod trials;
 pub mod watchdog;
 
-pub use control_loop::{spawn, spawn_with, ControlError, ControlHandle, ControlLoop, ControlOptions};
+pub use control_loop::{
+    spawn, spawn_with, ControlError, ControlHandle, ControlLoop, ControlOptions,
+};
 pub use snapshot::{Command, Snapshot};

@@ -81,7 +81,9 @@ pub fn check(input: &PreflightInput<'_>) -> Result<(), Vec<String>> {
             }
         }
         ArmedMode::Policy => match input.policy {
-            None => lines.push("policy: no checkpoint loaded (load one on the models screen)".into()),
+            None => {
+                lines.push("policy: no checkpoint loaded (load one on the models screen)".into())
+            }
             Some(spec) => check_features(spec, b, &mut lines),
         },
     }
@@ -159,7 +161,9 @@ pub fn check_features(spec: &PolicySpec, b: &BenchFacts, lines: &mut Vec<String>
     }
     for name in &bench_names {
         if !model_names.contains(name) {
-            lines.push(format!("camera `{name}`: model does not use it | bench has it"));
+            lines.push(format!(
+                "camera `{name}`: model does not use it | bench has it"
+            ));
         }
     }
 }
@@ -230,11 +234,17 @@ pub fn calibration_status(session: &Session) -> CalibrationStatus {
 /// non-empty raw range each.
 pub fn check_calibration_file(path: &Path) -> Result<(), Vec<String>> {
     let p = path.display();
-    let text = std::fs::read_to_string(path).map_err(|e| vec![format!("calibration {p}: cannot read: {e}")])?;
-    let value: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| vec![format!("calibration {p}: not valid JSON: {e}; run `pact calibrate` again")])?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| vec![format!("calibration {p}: cannot read: {e}")])?;
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        vec![format!(
+            "calibration {p}: not valid JSON: {e}; run `pact calibrate` again"
+        )]
+    })?;
     let Some(map) = value.as_object() else {
-        return Err(vec![format!("calibration {p}: expected an object keyed by motor name")]);
+        return Err(vec![format!(
+            "calibration {p}: expected an object keyed by motor name"
+        )]);
     };
     let mut lines = Vec::new();
     for (i, name) in JOINT_NAMES.iter().enumerate() {
@@ -316,7 +326,10 @@ mod tests {
     #[test]
     fn feature_mismatch_gives_a_readable_diff() {
         let mut s = spec();
-        s.cameras = vec![("top".into(), [3, 480, 640]), ("wrist".into(), [3, 96, 128])];
+        s.cameras = vec![
+            ("top".into(), [3, 480, 640]),
+            ("wrist".into(), [3, 96, 128]),
+        ];
         s.fps = Some(50);
         s.state_dim = 7;
         let lines = run(ArmedMode::Policy, &bench(), Some(&s)).unwrap_err();
@@ -338,7 +351,11 @@ mod tests {
         b.leader = Some([0.0, 0.0, 30.0, 0.0, 0.0, 0.0]);
         let lines = run(ArmedMode::Teleop, &b, None).unwrap_err();
         assert_eq!(lines.len(), 1);
-        assert!(lines[0].starts_with("leader: elbow_flex is 30.0 away"), "{}", lines[0]);
+        assert!(
+            lines[0].starts_with("leader: elbow_flex is 30.0 away"),
+            "{}",
+            lines[0]
+        );
     }
 
     #[test]
@@ -354,7 +371,10 @@ mod tests {
         }
         std::fs::write(&path, serde_json::Value::Object(obj.clone()).to_string()).unwrap();
         assert_eq!(check_calibration_file(&path), Ok(()));
-        obj.insert("gripper".into(), serde_json::json!({"id": 9, "range_min": 5, "range_max": 5}));
+        obj.insert(
+            "gripper".into(),
+            serde_json::json!({"id": 9, "range_min": 5, "range_max": 5}),
+        );
         obj.remove("wrist_roll");
         std::fs::write(&path, serde_json::Value::Object(obj).to_string()).unwrap();
         let lines = check_calibration_file(&path).unwrap_err();

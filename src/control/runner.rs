@@ -36,20 +36,22 @@ impl Runner {
         let spec = policy.spec().clone();
         let (req_tx, req_rx) = mpsc::channel::<Request>();
         let (rep_tx, rep_rx) = mpsc::channel::<Reply>();
-        thread::Builder::new().name("pact-inference".into()).spawn(move || {
-            while let Ok(req) = req_rx.recv() {
-                let t0 = Instant::now();
-                let chunk = policy.predict_chunk(&req.input).map_err(|e| e.to_string());
-                let reply = Reply {
-                    tick: req.tick,
-                    chunk,
-                    elapsed: t0.elapsed(),
-                };
-                if rep_tx.send(reply).is_err() {
-                    break;
+        thread::Builder::new()
+            .name("pact-inference".into())
+            .spawn(move || {
+                while let Ok(req) = req_rx.recv() {
+                    let t0 = Instant::now();
+                    let chunk = policy.predict_chunk(&req.input).map_err(|e| e.to_string());
+                    let reply = Reply {
+                        tick: req.tick,
+                        chunk,
+                        elapsed: t0.elapsed(),
+                    };
+                    if rep_tx.send(reply).is_err() {
+                        break;
+                    }
                 }
-            }
-        })?;
+            })?;
         Ok(Runner {
             spec,
             requests: req_tx,

@@ -73,8 +73,13 @@ pub fn describe(state: &SafetyState) -> String {
         SafetyState::Arming(m) => format!("arming {m:?}"),
         SafetyState::Armed(m) => format!("armed in {m:?}"),
         SafetyState::Parking => "parking".into(),
-        SafetyState::EStopped { acknowledged: false, .. } => "e-stopped".into(),
-        SafetyState::EStopped { acknowledged: true, .. } => "e-stopped (acknowledged)".into(),
+        SafetyState::EStopped {
+            acknowledged: false,
+            ..
+        } => "e-stopped".into(),
+        SafetyState::EStopped {
+            acknowledged: true, ..
+        } => "e-stopped (acknowledged)".into(),
     }
 }
 
@@ -132,14 +137,25 @@ impl SafetyMachine {
                 },
                 Effect::EmergencyTorqueOff,
             ),
-            (S::EStopped { reason, acknowledged: false }, E::Acknowledge) => (
+            (
+                S::EStopped {
+                    reason,
+                    acknowledged: false,
+                },
+                E::Acknowledge,
+            ) => (
                 S::EStopped {
                     reason: reason.clone(),
                     acknowledged: true,
                 },
                 Effect::None,
             ),
-            (S::EStopped { acknowledged: true, .. }, E::Reset) => (S::Disarmed, Effect::None),
+            (
+                S::EStopped {
+                    acknowledged: true, ..
+                },
+                E::Reset,
+            ) => (S::Disarmed, Effect::None),
             (S::Disarmed, E::Arm(m)) => (S::Arming(*m), Effect::RunPreflight),
             (S::Arming(m), E::PreflightPassed) => (S::Armed(*m), Effect::StartMode),
             (S::Arming(_), E::PreflightFailed) => (S::Disarmed, Effect::TorqueOff),
@@ -176,31 +192,79 @@ mod tests {
         use SafetyState as S;
         let stop = || E::EStop("key".into());
         let mut rows = vec![
-            (S::Disarmed, E::Arm(Teleop), Some((S::Arming(Teleop), Effect::RunPreflight))),
-            (S::Disarmed, E::Arm(Policy), Some((S::Arming(Policy), Effect::RunPreflight))),
+            (
+                S::Disarmed,
+                E::Arm(Teleop),
+                Some((S::Arming(Teleop), Effect::RunPreflight)),
+            ),
+            (
+                S::Disarmed,
+                E::Arm(Policy),
+                Some((S::Arming(Policy), Effect::RunPreflight)),
+            ),
             (S::Disarmed, E::PreflightPassed, None),
             (S::Disarmed, E::Park, None),
             (S::Disarmed, E::ParkDone, None),
             (S::Disarmed, E::Acknowledge, None),
             (S::Disarmed, E::Reset, None),
-            (S::Disarmed, stop(), Some((estopped(false), Effect::EmergencyTorqueOff))),
-            (S::Arming(Record), E::PreflightPassed, Some((S::Armed(Record), Effect::StartMode))),
-            (S::Arming(Record), E::PreflightFailed, Some((S::Disarmed, Effect::TorqueOff))),
-            (S::Arming(Record), E::Park, Some((S::Disarmed, Effect::TorqueOff))),
+            (
+                S::Disarmed,
+                stop(),
+                Some((estopped(false), Effect::EmergencyTorqueOff)),
+            ),
+            (
+                S::Arming(Record),
+                E::PreflightPassed,
+                Some((S::Armed(Record), Effect::StartMode)),
+            ),
+            (
+                S::Arming(Record),
+                E::PreflightFailed,
+                Some((S::Disarmed, Effect::TorqueOff)),
+            ),
+            (
+                S::Arming(Record),
+                E::Park,
+                Some((S::Disarmed, Effect::TorqueOff)),
+            ),
             (S::Arming(Record), E::Arm(Teleop), None),
             (S::Arming(Record), E::Reset, None),
-            (S::Arming(Record), stop(), Some((estopped(false), Effect::EmergencyTorqueOff))),
-            (S::Armed(Replay), E::Park, Some((S::Parking, Effect::StartParking))),
+            (
+                S::Arming(Record),
+                stop(),
+                Some((estopped(false), Effect::EmergencyTorqueOff)),
+            ),
+            (
+                S::Armed(Replay),
+                E::Park,
+                Some((S::Parking, Effect::StartParking)),
+            ),
             (S::Armed(Replay), E::Arm(Teleop), None),
             (S::Armed(Replay), E::PreflightPassed, None),
             (S::Armed(Replay), E::Acknowledge, None),
             (S::Armed(Replay), E::Reset, None),
-            (S::Armed(Replay), stop(), Some((estopped(false), Effect::EmergencyTorqueOff))),
-            (S::Parking, E::ParkDone, Some((S::Disarmed, Effect::TorqueOff))),
+            (
+                S::Armed(Replay),
+                stop(),
+                Some((estopped(false), Effect::EmergencyTorqueOff)),
+            ),
+            (
+                S::Parking,
+                E::ParkDone,
+                Some((S::Disarmed, Effect::TorqueOff)),
+            ),
             (S::Parking, E::Arm(Teleop), None),
             (S::Parking, E::Park, None),
-            (S::Parking, stop(), Some((estopped(false), Effect::EmergencyTorqueOff))),
-            (estopped(false), E::Acknowledge, Some((estopped(true), Effect::None))),
+            (
+                S::Parking,
+                stop(),
+                Some((estopped(false), Effect::EmergencyTorqueOff)),
+            ),
+            (
+                estopped(false),
+                E::Acknowledge,
+                Some((estopped(true), Effect::None)),
+            ),
             // Latched: no shortcut out of the e-stop, and never straight into motion.
             (estopped(false), E::Reset, None),
             (estopped(false), E::Arm(Teleop), None),
@@ -211,16 +275,26 @@ mod tests {
             (estopped(true), E::Arm(Teleop), None),
             (estopped(true), E::Acknowledge, None),
             (estopped(true), E::PreflightPassed, None),
-            (estopped(true), stop(), Some((estopped(false), Effect::EmergencyTorqueOff))),
+            (
+                estopped(true),
+                stop(),
+                Some((estopped(false), Effect::EmergencyTorqueOff)),
+            ),
         ];
-        rows.push((estopped(false), stop(), Some((estopped(false), Effect::EmergencyTorqueOff))));
+        rows.push((
+            estopped(false),
+            stop(),
+            Some((estopped(false), Effect::EmergencyTorqueOff)),
+        ));
         rows
     }
 
     #[test]
     fn every_transition_matches_the_table() {
         for (from, ev, expected) in table() {
-            let mut m = SafetyMachine { state: from.clone() };
+            let mut m = SafetyMachine {
+                state: from.clone(),
+            };
             let got = m.apply(ev.clone());
             match expected {
                 Some((to, effect)) => {
@@ -228,7 +302,10 @@ mod tests {
                     assert_eq!(m.state(), &to, "{from:?} + {ev:?}");
                 }
                 None => {
-                    assert!(got.is_err(), "{from:?} + {ev:?} should be refused, got {got:?}");
+                    assert!(
+                        got.is_err(),
+                        "{from:?} + {ev:?} should be refused, got {got:?}"
+                    );
                     assert_eq!(m.state(), &from, "refusal must not change the state");
                 }
             }
@@ -262,6 +339,9 @@ mod tests {
         assert_eq!(m.state(), &SafetyState::Disarmed);
         assert_eq!(m.mode(), None);
         let e = m.apply(E::PreflightPassed).unwrap_err();
-        assert_eq!(e.to_string(), "pre-flight passed is not allowed while disarmed");
+        assert_eq!(
+            e.to_string(),
+            "pre-flight passed is not allowed while disarmed"
+        );
     }
 }

@@ -121,7 +121,10 @@ pub fn render_accuracy_table(cells: &[ResultCell], tasks: &[&str]) -> String {
                 .iter()
                 .map(|(arch, te, _)| {
                     cells.iter().find(|c| {
-                        &c.task == t && c.arch.eq_ignore_ascii_case(arch) && c.te == *te && c.dim == dim
+                        &c.task == t
+                            && c.arch.eq_ignore_ascii_case(arch)
+                            && c.te == *te
+                            && c.dim == dim
                     })
                 })
                 .collect();
@@ -195,14 +198,20 @@ mod tests {
         ]);
         assert_eq!(cells.len(), 2);
         assert_eq!(cells[1].arch, "pact");
-        assert_eq!((cells[1].trials, cells[1].successes, cells[1].partials), (3, 2, 1));
+        assert_eq!(
+            (cells[1].trials, cells[1].successes, cells[1].partials),
+            (3, 2, 1)
+        );
         assert_eq!(cells[0].successes, 0);
     }
 
     #[test]
     fn accuracy_table_has_the_paper_layout() {
         use TrialOutcome::*;
-        let mut trials = vec![trial("act", 32, true, Success), trial("act", 32, true, Fail)];
+        let mut trials = vec![
+            trial("act", 32, true, Success),
+            trial("act", 32, true, Fail),
+        ];
         trials.push(trial("pact", 32, true, Success));
         trials.push(trial("pact", 128, false, Fail));
         let md = render_accuracy_table(&tally(&trials), &["feeding", "wiping"]);
@@ -211,8 +220,14 @@ mod tests {
             lines[0],
             "| Dim | Feeding ACT | Feeding ACT+TE | Feeding PACT | Feeding PACT+TE | Wiping ACT | Wiping ACT+TE | Wiping PACT | Wiping PACT+TE |"
         );
-        assert_eq!(lines[2], "| 32 | — | 50.0 (n=2) | — | **100.0 (n=1)** | — | — | — | — |");
-        assert_eq!(lines[3], "| 128 | — | — | **0.0 (n=1)** | — | — | — | — | — |");
+        assert_eq!(
+            lines[2],
+            "| 32 | — | 50.0 (n=2) | — | **100.0 (n=1)** | — | — | — | — |"
+        );
+        assert_eq!(
+            lines[3],
+            "| 128 | — | — | **0.0 (n=1)** | — | — | — | — | — |"
+        );
         assert_eq!(lines.len(), 4);
     }
 }

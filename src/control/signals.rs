@@ -60,7 +60,11 @@ pub fn wait_for_estop(snapshots: &mut watch::Receiver<Arc<Snapshot>>, timeout: D
 
 /// Install a panic hook that e-stops the loop and waits up to `wait` for the confirmation,
 /// then runs the previous hook (the report). Only the first panic e-stops.
-pub fn install_panic_estop(commands: Sender<Command>, snapshots: watch::Receiver<Arc<Snapshot>>, wait: Duration) {
+pub fn install_panic_estop(
+    commands: Sender<Command>,
+    snapshots: watch::Receiver<Arc<Snapshot>>,
+    wait: Duration,
+) {
     let state = Mutex::new(Some((commands, snapshots)));
     let previous = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {

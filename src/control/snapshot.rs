@@ -254,7 +254,10 @@ pub enum Command {
     LoadPolicy(std::path::PathBuf),
     SetTemporalEnsemble(bool),
     /// Score the pending trial.
-    ScoreTrial { outcome: TrialOutcome, note: String },
+    ScoreTrial {
+        outcome: TrialOutcome,
+        note: String,
+    },
     /// Rescan the checkpoint search paths.
     RefreshModels,
     /// Stop the loop (parks first if armed).

@@ -194,7 +194,8 @@ mod tests {
         let log = TrialLog::new(trials_path_for(&dir.path().join("s.toml")));
         assert_eq!(log.path().file_name().unwrap(), "s.trials.jsonl");
         log.append(&rec("r/0", TrialOutcome::Fail, "auto")).unwrap();
-        log.append(&rec("r/1", TrialOutcome::Success, "auto")).unwrap();
+        log.append(&rec("r/1", TrialOutcome::Success, "auto"))
+            .unwrap();
         let mut o = rec("r/0", TrialOutcome::Partial, "operator");
         o.note = "spilled at the mouth".into();
         log.append(&o).unwrap();
@@ -203,7 +204,10 @@ mod tests {
         assert_eq!(all[0].outcome, TrialOutcome::Partial);
         assert_eq!(all[0].note, "spilled at the mouth");
         let cells = result_cells(&all);
-        assert_eq!((cells[0].trials, cells[0].successes, cells[0].partials), (2, 1, 1));
+        assert_eq!(
+            (cells[0].trials, cells[0].successes, cells[0].partials),
+            (2, 1, 1)
+        );
     }
 
     #[test]

@@ -253,7 +253,11 @@ impl Watchdogs {
     /// supplied an action (the caller lets it through); otherwise the response is a hold.
     pub fn inference_overrun(&mut self, reused: bool) -> Trip {
         self.inference_overruns += 1;
-        let what = if reused { "reusing the ensemble" } else { "holding" };
+        let what = if reused {
+            "reusing the ensemble"
+        } else {
+            "holding"
+        };
         self.trip(
             TripKind::InferenceOverrun,
             Response::Hold,
@@ -311,7 +315,13 @@ mod tests {
             .collect();
         assert_eq!(
             responses,
-            vec![Response::Hold, Response::Hold, Response::Hold, Response::Hold, Response::EStop]
+            vec![
+                Response::Hold,
+                Response::Hold,
+                Response::Hold,
+                Response::Hold,
+                Response::EStop
+            ]
         );
         assert_eq!(w.check_bus(None), None);
         assert_eq!(w.bus_errors, 6);
@@ -330,7 +340,11 @@ mod tests {
         assert_eq!(w.check_frames(1.2, &[("top".into(), Some(&f))]), None);
         let t = w.check_frames(1.3, &[("top".into(), Some(&f))]).unwrap();
         assert_eq!(t.response, Response::Hold);
-        assert!(t.cause.contains("`top`") && t.cause.contains("300 ms"), "{}", t.cause);
+        assert!(
+            t.cause.contains("`top`") && t.cause.contains("300 ms"),
+            "{}",
+            t.cause
+        );
         assert!(w.check_frames(1.0, &[("side".into(), None)]).is_some());
     }
 
@@ -340,7 +354,10 @@ mod tests {
         let mut h = [MotorHealth::default(); NUM_JOINTS];
         h[2].temperature_c = 70.0;
         let t = w.check_health(&h).unwrap();
-        assert_eq!((t.kind, t.response), (TripKind::Temperature, Response::Park));
+        assert_eq!(
+            (t.kind, t.response),
+            (TripKind::Temperature, Response::Park)
+        );
         assert!(t.cause.starts_with("elbow_flex"), "{}", t.cause);
         h[1].error_bits = ServoErrorBits::OVERLOAD;
         let t = w.check_health(&h).unwrap();

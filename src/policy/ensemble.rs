@@ -62,13 +62,22 @@ impl TemporalEnsembler {
     /// Absorb a new chunk predicted at the current tick (`chunk.len() == chunk_size`) and
     /// return the action to execute now.
     pub fn update(&mut self, chunk: &[Vec<f32>]) -> Vec<f32> {
-        assert_eq!(chunk.len(), self.chunk_size, "chunk length must equal chunk_size");
+        assert_eq!(
+            chunk.len(),
+            self.chunk_size,
+            "chunk length must equal chunk_size"
+        );
         if self.means.is_empty() {
             self.means = chunk.iter().cloned().collect();
             self.counts = std::iter::repeat_n(1, self.chunk_size).collect();
         } else {
             // Here means.len() == chunk_size - 1: step k of the history is step k of the chunk.
-            for (k, (mean, count)) in self.means.iter_mut().zip(self.counts.iter_mut()).enumerate() {
+            for (k, (mean, count)) in self
+                .means
+                .iter_mut()
+                .zip(self.counts.iter_mut())
+                .enumerate()
+            {
                 let n = *count;
                 let old_w = self.cumsum[n - 1];
                 let new_w = self.weights[n.min(self.chunk_size - 1)];
@@ -124,7 +133,9 @@ pub struct ActionSelector {
 impl ActionSelector {
     pub fn new(execution: Execution, chunk_size: usize) -> Self {
         let ensembler = match execution {
-            Execution::TemporalEnsemble { coeff } => Some(TemporalEnsembler::new(coeff, chunk_size)),
+            Execution::TemporalEnsemble { coeff } => {
+                Some(TemporalEnsembler::new(coeff, chunk_size))
+            }
             Execution::Chunked { .. } => None,
         };
         ActionSelector {

@@ -9,7 +9,9 @@ use pact::camera::{Camera, Frame};
 use pact::dataset::{DatasetError, EpisodeSink, FrameRecord};
 use pact::policy::{Policy, PolicyError, PolicyInput, PolicySpec};
 use pact::robot::bench::{Bench, BenchClock};
-use pact::robot::{Follower, JointLimit, Joints, Leader, MotorHealth, Observation, RobotError, NUM_JOINTS};
+use pact::robot::{
+    Follower, JointLimit, Joints, Leader, MotorHealth, Observation, RobotError, NUM_JOINTS,
+};
 use pact::session::Session;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -56,7 +58,10 @@ impl Follower for MockFollower {
             if s.fail_reads != u32::MAX {
                 s.fail_reads -= 1;
             }
-            return Err(RobotError::Timeout { id: 3, waited: Duration::from_millis(50) });
+            return Err(RobotError::Timeout {
+                id: 3,
+                waited: Duration::from_millis(50),
+            });
         }
         Ok(Observation {
             position: s.position,
@@ -83,8 +88,14 @@ impl Follower for MockFollower {
         self.0.lock().unwrap().torque
     }
     fn limits(&self) -> [JointLimit; NUM_JOINTS] {
-        let mut l = [JointLimit { min: -150.0, max: 150.0 }; NUM_JOINTS];
-        l[5] = JointLimit { min: 0.0, max: 100.0 };
+        let mut l = [JointLimit {
+            min: -150.0,
+            max: 150.0,
+        }; NUM_JOINTS];
+        l[5] = JointLimit {
+            min: 0.0,
+            max: 100.0,
+        };
         l
     }
     fn disconnect(&mut self) -> Result<(), RobotError> {
@@ -187,7 +198,12 @@ pub fn shared() -> Shared {
         calls: Vec::new(),
         fail_reads: 0,
         read_delay: Duration::ZERO,
-        health: [MotorHealth { temperature_c: 30.0, load_pct: 5.0, voltage_v: 12.0, error_bits: 0 }; NUM_JOINTS],
+        health: [MotorHealth {
+            temperature_c: 30.0,
+            load_pct: 5.0,
+            voltage_v: 12.0,
+            error_bits: 0,
+        }; NUM_JOINTS],
         leader: [0.0; NUM_JOINTS],
         time: 0.0,
         camera_stall_after: None,
@@ -201,9 +217,18 @@ pub fn bench(state: &Shared, simulated: bool) -> Bench {
         leader: Some(Box::new(MockLeader(state.clone()))),
         cameras: ["top", "side"]
             .iter()
-            .map(|n| Box::new(MockCamera { name: n.to_string(), state: state.clone(), seq: 0 }) as Box<dyn Camera>)
+            .map(|n| {
+                Box::new(MockCamera {
+                    name: n.to_string(),
+                    state: state.clone(),
+                    seq: 0,
+                }) as Box<dyn Camera>
+            })
             .collect(),
-        clock: Box::new(MockClock { state: state.clone(), simulated }),
+        clock: Box::new(MockClock {
+            state: state.clone(),
+            simulated,
+        }),
         oracle: None,
         backend: "mock".into(),
     }

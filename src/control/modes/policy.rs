@@ -198,7 +198,10 @@ impl PolicyMode {
             }
         }
         if let Some(input) = pending_input {
-            let te = matches!(self.selector.execution(), Execution::TemporalEnsemble { .. });
+            let te = matches!(
+                self.selector.execution(),
+                Execution::TemporalEnsemble { .. }
+            );
             // Chunked: ask one tick ahead so the next chunk is there when the queue runs dry.
             if !self.runner.busy() && (te || self.selector.queue_depth() <= 1) {
                 self.runner.submit(tick, input);

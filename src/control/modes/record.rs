@@ -124,10 +124,12 @@ impl RecordMode {
         match sink.save_episode() {
             Ok(k) => {
                 self.saved += 1;
-                ctx.events.info(ctx.t, format!("saved episode {k} ({} frames)", self.frames));
+                ctx.events
+                    .info(ctx.t, format!("saved episode {k} ({} frames)", self.frames));
             }
             Err(e) => {
-                ctx.events.error(ctx.t, format!("saving the episode failed: {e}"));
+                ctx.events
+                    .error(ctx.t, format!("saving the episode failed: {e}"));
                 self.done = true;
             }
         }
@@ -138,10 +140,17 @@ impl RecordMode {
         if self.open {
             if let Some(sink) = ctx.sink.as_deref_mut() {
                 if let Err(e) = sink.discard_episode() {
-                    ctx.events.error(ctx.t, format!("discarding the episode failed: {e}"));
+                    ctx.events
+                        .error(ctx.t, format!("discarding the episode failed: {e}"));
                 }
             }
-            ctx.events.info(ctx.t, format!("discarded the episode in progress ({} frames): {why}", self.frames));
+            ctx.events.info(
+                ctx.t,
+                format!(
+                    "discarded the episode in progress ({} frames): {why}",
+                    self.frames
+                ),
+            );
         }
         self.open = false;
         self.frames = 0;
@@ -172,7 +181,10 @@ impl RecordMode {
             (RecordControl::Stop, _) => {
                 self.save(ctx);
                 self.done = true;
-                ctx.events.info(ctx.t, format!("recording stopped after {} episodes", self.saved));
+                ctx.events.info(
+                    ctx.t,
+                    format!("recording stopped after {} episodes", self.saved),
+                );
             }
             (RecordControl::MarkFailed, RecordPhase::Episode) => {
                 self.discard(ctx, "marked failed");
@@ -183,9 +195,9 @@ impl RecordMode {
                 self.discard(ctx, "discarded by the operator");
                 self.start_next_episode(ctx);
             }
-            (RecordControl::MarkFailed | RecordControl::Discard, RecordPhase::Reset) => {
-                ctx.events.warn(ctx.t, "no episode is recording (reset phase)")
-            }
+            (RecordControl::MarkFailed | RecordControl::Discard, RecordPhase::Reset) => ctx
+                .events
+                .warn(ctx.t, "no episode is recording (reset phase)"),
         }
     }
 
@@ -206,7 +218,8 @@ impl RecordMode {
                             self.phase_ticks = 0;
                         }
                         Some(Err(e)) => {
-                            ctx.events.error(ctx.t, format!("cannot start an episode: {e}"));
+                            ctx.events
+                                .error(ctx.t, format!("cannot start an episode: {e}"));
                             self.done = true;
                             return Proposal::finished();
                         }
@@ -235,7 +248,13 @@ impl RecordMode {
 
     /// Store the tick just sent (recording phase only). `state` is the position before the
     /// action; `sent` the clamped goal; `leader_raw` the leader's command.
-    pub fn after_send(&mut self, ctx: &mut ModeCtx<'_>, state: &[f32], sent: &[f32], leader_raw: &[f32]) {
+    pub fn after_send(
+        &mut self,
+        ctx: &mut ModeCtx<'_>,
+        state: &[f32],
+        sent: &[f32],
+        leader_raw: &[f32],
+    ) {
         if !self.open || self.phase != RecordPhase::Episode || self.begin_next {
             return;
         }
@@ -253,7 +272,8 @@ impl RecordMode {
         match sink.push_frame(record) {
             Ok(()) => self.frames += 1,
             Err(e) => {
-                ctx.events.error(ctx.t, format!("recording a frame failed: {e}; stopping"));
+                ctx.events
+                    .error(ctx.t, format!("recording a frame failed: {e}; stopping"));
                 self.open = false;
                 self.done = true;
             }
