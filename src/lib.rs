@@ -6,6 +6,7 @@
 pub mod camera;
 pub mod control;
 pub mod dataset;
+pub mod experiment;
 pub mod policy;
 pub mod report;
 pub mod robot;

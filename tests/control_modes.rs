@@ -26,7 +26,11 @@ fn record_stores_clamped_sent_and_raw_leader_actions_per_episode() {
     // 1 s episodes at 30 fps, 0.2 s reset, 2 episodes.
     let mut lp = ControlLoop::with_options(bench(&st, true), session(""), opts).unwrap();
     lp.handle(Command::Arm(ArmedMode::Record));
-    assert!(lp.snapshot().safety.is_armed(), "{:?}", lp.snapshot().preflight_failures);
+    assert!(
+        lp.snapshot().safety.is_armed(),
+        "{:?}",
+        lp.snapshot().preflight_failures
+    );
     st.lock().unwrap().leader = [7.0, 0.0, 0.0, 0.0, 0.0, 0.0]; // within arm_distance
     let mut saw_reset = false;
     for _ in 0..200 {
@@ -37,7 +41,11 @@ fn record_stores_clamped_sent_and_raw_leader_actions_per_episode() {
         }
     }
     assert!(saw_reset);
-    assert_eq!(lp.snapshot().safety, SafetyState::Disarmed, "parked after the last episode");
+    assert_eq!(
+        lp.snapshot().safety,
+        SafetyState::Disarmed,
+        "parked after the last episode"
+    );
     let eps = saved.lock().unwrap();
     assert_eq!(eps.len(), 2);
     assert_eq!(eps[0].len(), 30);
@@ -52,7 +60,10 @@ fn record_stores_clamped_sent_and_raw_leader_actions_per_episode() {
     let st = shared();
     let sink = MemorySink::default();
     let saved = Arc::clone(&sink.saved);
-    let opts = ControlOptions { sink: Some(Box::new(sink)), ..Default::default() };
+    let opts = ControlOptions {
+        sink: Some(Box::new(sink)),
+        ..Default::default()
+    };
     let mut lp = ControlLoop::with_options(bench(&st, true), session(""), opts).unwrap();
     lp.handle(Command::Arm(ArmedMode::Record));
     lp.tick();
@@ -62,8 +73,14 @@ fn record_stores_clamped_sent_and_raw_leader_actions_per_episode() {
     lp.handle(Command::StopRecording);
     let eps = saved.lock().unwrap();
     let f = &eps[0];
-    assert_eq!((f[1].leader_action[0], f[1].action[0], f[1].state[0]), (40.0, 10.0, 0.0));
-    assert_eq!((f[2].leader_action[0], f[2].action[0], f[2].state[0]), (40.0, 20.0, 10.0));
+    assert_eq!(
+        (f[1].leader_action[0], f[1].action[0], f[1].state[0]),
+        (40.0, 10.0, 0.0)
+    );
+    assert_eq!(
+        (f[2].leader_action[0], f[2].action[0], f[2].state[0]),
+        (40.0, 20.0, 10.0)
+    );
 }
 
 #[test]
@@ -72,7 +89,10 @@ fn rerecord_mark_failed_and_discard_drop_the_buffer() {
     let sink = MemorySink::default();
     let saved = Arc::clone(&sink.saved);
     let discarded = Arc::clone(&sink.discarded);
-    let opts = ControlOptions { sink: Some(Box::new(sink)), ..Default::default() };
+    let opts = ControlOptions {
+        sink: Some(Box::new(sink)),
+        ..Default::default()
+    };
     let mut lp = ControlLoop::with_options(bench(&st, true), session(""), opts).unwrap();
     lp.handle(Command::Arm(ArmedMode::Record));
     for _ in 0..5 {
@@ -98,22 +118,43 @@ fn rerecord_mark_failed_and_discard_drop_the_buffer() {
     assert_eq!(*discarded.lock().unwrap(), 3);
     let eps = saved.lock().unwrap();
     assert_eq!(eps.len(), 1);
-    assert_eq!(eps[0].len(), 4, "restarted between ticks: the scene resets before the next reading");
+    assert_eq!(
+        eps[0].len(),
+        4,
+        "restarted between ticks: the scene resets before the next reading"
+    );
 }
 
 #[test]
 fn replay_follows_the_recorded_fps_through_the_clamps() {
     let st = shared();
     // 10 fps recording (the loop runs at 30): each action is held for 3 ticks.
-    let actions: Vec<[f32; 6]> = (0..5).map(|i| [i as f32 * 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
+    let actions: Vec<[f32; 6]> = (0..5)
+        .map(|i| [i as f32 * 4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        .collect();
     let mut src = MemoryEpisodes::default();
-    src.0.push(ReplayEpisode { index: 3, fps: 10, actions });
-    src.0.push(ReplayEpisode { index: 4, fps: 10, actions: vec![[90.0, 0.0, 0.0, 0.0, 0.0, 0.0]] });
-    let opts = ControlOptions { replay: Some(Box::new(src)), ..Default::default() };
+    src.0.push(ReplayEpisode {
+        index: 3,
+        fps: 10,
+        actions,
+    });
+    src.0.push(ReplayEpisode {
+        index: 4,
+        fps: 10,
+        actions: vec![[90.0, 0.0, 0.0, 0.0, 0.0, 0.0]],
+    });
+    let opts = ControlOptions {
+        replay: Some(Box::new(src)),
+        ..Default::default()
+    };
     let mut lp = ControlLoop::with_options(bench(&st, true), session(""), opts).unwrap();
     assert_eq!(lp.snapshot().replay_episodes, vec![(3, 5), (4, 1)]);
     lp.handle(Command::Arm(ArmedMode::Replay));
-    assert_eq!(lp.snapshot().safety, SafetyState::Disarmed, "no episode selected yet");
+    assert_eq!(
+        lp.snapshot().safety,
+        SafetyState::Disarmed,
+        "no episode selected yet"
+    );
     lp.handle(Command::SelectReplayEpisode(3));
     lp.handle(Command::Arm(ArmedMode::Replay));
     let n = calls(&st).len();
@@ -122,9 +163,15 @@ fn replay_follows_the_recorded_fps_through_the_clamps() {
     }
     let sent: Vec<f32> = calls(&st)[n..]
         .iter()
-        .filter_map(|(_, c)| match c { Call::Send(g) => Some(g[0]), _ => None })
+        .filter_map(|(_, c)| match c {
+            Call::Send(g) => Some(g[0]),
+            _ => None,
+        })
         .collect();
-    assert_eq!(&sent[..15], &[0., 0., 0., 4., 4., 4., 8., 8., 8., 12., 12., 12., 16., 16., 16.]);
+    assert_eq!(
+        &sent[..15],
+        &[0., 0., 0., 4., 4., 4., 8., 8., 8., 12., 12., 12., 16., 16., 16.]
+    );
     // Then it parks.
     for _ in 0..80 {
         lp.tick();
@@ -152,31 +199,59 @@ fn policy_trial_runs_with_phase_ends_and_is_scored_and_overridden() {
         ..Default::default()
     };
     // 1 s episodes at 30 fps: 30 frames per trial; simulated unpaced clock (waits on inference).
-    let mut lp = ControlLoop::with_options(bench(&st, true), session("[policy]\ntemporal_ensemble = true\n"), opts).unwrap();
+    let mut lp = ControlLoop::with_options(
+        bench(&st, true),
+        session("[policy]\ntemporal_ensemble = true\n"),
+        opts,
+    )
+    .unwrap();
     lp.handle(Command::Arm(ArmedMode::Policy));
-    assert!(lp.snapshot().safety.is_armed(), "{:?}", lp.snapshot().preflight_failures);
+    assert!(
+        lp.snapshot().safety.is_armed(),
+        "{:?}",
+        lp.snapshot().preflight_failures
+    );
     let p = lp.snapshot().policy.clone().unwrap();
     assert!(p.temporal_ensemble && p.n_action_steps == 1 && p.chunk_size == 5);
     for _ in 0..31 {
         lp.tick();
     }
     let snap = lp.snapshot();
-    let pending = snap.pending_trial.clone().expect("trial waiting for a score");
+    let pending = snap
+        .pending_trial
+        .clone()
+        .expect("trial waiting for a score");
     assert_eq!(pending.trial, 0);
-    assert_eq!(pending.auto_outcome, None, "no success detector on this bench");
+    assert_eq!(
+        pending.auto_outcome, None,
+        "no success detector on this bench"
+    );
     assert_eq!(snap.stats.inference_overruns, 0);
-    assert!(snap.traces.iter().all(|s| s.raw.is_some() && s.smoothed.is_some()));
+    assert!(snap
+        .traces
+        .iter()
+        .all(|s| s.raw.is_some() && s.smoothed.is_some()));
     let ph = phases.lock().unwrap().clone();
     assert_eq!(ph.len(), 30, "TE: one inference per tick");
     assert_eq!(ph[0], 0.0);
     assert!((ph[15] - 0.5).abs() < 1e-6);
     // The arm approached 25 in clamped steps.
     assert_eq!(st.lock().unwrap().position[0], 25.0);
-    lp.handle(Command::ScoreTrial { outcome: TrialOutcome::Partial, note: "dropped spoon".into() });
+    lp.handle(Command::ScoreTrial {
+        outcome: TrialOutcome::Partial,
+        note: "dropped spoon".into(),
+    });
     let snap = lp.snapshot();
     assert!(snap.pending_trial.is_none());
     assert_eq!(snap.results.len(), 1);
-    assert_eq!((snap.results[0].arch.as_str(), snap.results[0].dim, snap.results[0].te), ("pact", 32, true));
+    assert_eq!(
+        (
+            snap.results[0].arch.as_str(),
+            snap.results[0].dim,
+            snap.results[0].te
+        ),
+        ("pact", 32, true)
+    );
     assert_eq!((snap.results[0].trials, snap.results[0].partials), (1, 1));
     let recs = TrialLog::new(path).load().unwrap();
     assert_eq!(recs.len(), 1);
@@ -195,7 +270,12 @@ fn chunked_execution_runs_the_model_every_n_steps() {
         trials_path: Some(tempfile::tempdir().unwrap().keep().join("t.jsonl")),
         ..Default::default()
     };
-    let mut lp = ControlLoop::with_options(bench(&st, true), session("[policy]\ntemporal_ensemble = false\n"), opts).unwrap();
+    let mut lp = ControlLoop::with_options(
+        bench(&st, true),
+        session("[policy]\ntemporal_ensemble = false\n"),
+        opts,
+    )
+    .unwrap();
     lp.handle(Command::Arm(ArmedMode::Policy));
     for _ in 0..20 {
         lp.tick();

@@ -1,0 +1,421 @@
+//! The bench grid: which (task, arch, dim) models to train, which (…, TE) cells to evaluate,
+//! with how many demos / steps / trials, and the seeds. Recording, training and evaluation
+//! seeds live in disjoint ranges, so no evaluation episode repeats a demonstration or a
+//! training draw.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::ExperimentError;
+use crate::report::table::Arch;
+
+/// Which temporal-ensembling settings to evaluate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TeMode {
+    On,
+    Off,
+    Both,
+}
+
+impl TeMode {
+    pub fn parse(s: &str) -> Option<TeMode> {
+        match s {
+            "on" | "true" => Some(TeMode::On),
+            "off" | "false" => Some(TeMode::Off),
+            "both" => Some(TeMode::Both),
+            _ => None,
+        }
+    }
+    /// The settings, raw first (the paper's column order).
+    pub fn settings(self) -> &'static [bool] {
+        match self {
+            TeMode::On => &[true],
+            TeMode::Off => &[false],
+            TeMode::Both => &[false, true],
+        }
+    }
+}
+
+/// Default settings of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Profile {
+    /// The whole table (sized for ≤ 3 h on a 2-core CPU with the small backbone).
+    Full,
+    /// Fewer cells, steps and trials (sized for ≤ 20 min): dims 32 and 128.
+    Quick,
+}
+
+impl Profile {
+    pub fn dims(self) -> Vec<usize> {
+        match self {
+            Profile::Full => vec![32, 64, 128, 256, 512],
+            Profile::Quick => vec![32, 128],
+        }
+    }
+    pub fn demos(self) -> usize {
+        match self {
+            Profile::Full => 50,
+            Profile::Quick => 10,
+        }
+    }
+    pub fn trials(self) -> usize {
+        match self {
+            Profile::Full => 50,
+            Profile::Quick => 10,
+        }
+    }
+    /// Training steps for a model of width `dim` (batch 8).
+    pub fn train_steps(self, dim: usize) -> usize {
+        match self {
+            // Wider models cost more per step; keep the per-model time roughly level.
+            Profile::Full => match dim {
+                0..=64 => 1500,
+                65..=128 => 1200,
+                129..=256 => 1000,
+                _ => 800,
+            },
+            Profile::Quick => 200,
+        }
+    }
+}
+
+/// Seed ranges (disjoint by construction: every seed is `base + index` below the next base).
+pub const RECORD_SEED_BASE: u64 = 1_000_000;
+pub const TRAIN_SEED_BASE: u64 = 2_000_000;
+pub const EVAL_SEED_BASE: u64 = 3_000_000;
+/// Room for this many seeds per (task, cell) in each range.
+pub const SEEDS_PER_SLOT: u64 = 10_000;
+
+/// The full description of a bench run (what the state file fingerprints).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchPlan {
+    pub tasks: Vec<String>,
+    pub dims: Vec<usize>,
+    pub archs: Vec<Arch>,
+    pub te: TeMode,
+    pub demos: usize,
+    pub trials: usize,
+    /// Training steps per dim (same order as `dims`).
+    pub train_steps: Vec<usize>,
+    pub batch: usize,
+    #[serde(skip)]
+    pub out: PathBuf,
+}
+
+/// One model to train.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct TrainJob {
+    pub task: String,
+    pub arch: Arch,
+    pub dim: usize,
+    pub steps: usize,
+    pub batch: usize,
+    pub seed: u64,
+}
+
+impl TrainJob {
+    /// `feeding-pact-32`: the model's directory name and state key.
+    pub fn key(&self) -> String {
+        format!("{}-{}-{}", self.task, self.arch, self.dim)
+    }
+}
+
+impl std::fmt::Display for TrainJob {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} {} dim {}",
+            self.task,
+            self.arch.label(false),
+            self.dim
+        )
+    }
+}
+
+/// One evaluation cell.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EvalJob {
+    pub train: TrainJob,
+    pub te: bool,
+    pub trials: usize,
+    /// One environment seed per trial.
+    pub seeds: Vec<u64>,
+}
+
+impl EvalJob {
+    pub fn key(&self) -> String {
+        format!(
+            "{}-{}",
+            self.train.key(),
+            if self.te { "te" } else { "raw" }
+        )
+    }
+}
+
+impl std::fmt::Display for EvalJob {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} {} dim {}",
+            self.train.task,
+            self.train.arch.label(self.te),
+            self.train.dim
+        )
+    }
+}
+
+impl BenchPlan {
+    /// A plan from the CLI's lists, filled in from `profile` where `steps` is not given.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        tasks: Vec<String>,
+        dims: Vec<usize>,
+        archs: Vec<Arch>,
+        te: TeMode,
+        demos: usize,
+        trials: usize,
+        steps: Option<usize>,
+        profile: Profile,
+        out: &Path,
+    ) -> Result<BenchPlan, ExperimentError> {
+        let bad = |m: String| Err(ExperimentError::Plan(m));
+        if tasks.is_empty() || dims.is_empty() || archs.is_empty() {
+            return bad("--tasks, --dims and --archs each need at least one value".into());
+        }
+        if let Some(d) = dims.iter().find(|d| **d < 8 || **d % 8 != 0) {
+            return bad(format!(
+                "dim {d}: dims must be multiples of 8 (the paper uses 32, 64, 128, 256, 512)"
+            ));
+        }
+        if let Some(t) = tasks
+            .iter()
+            .find(|t| t.is_empty() || t.contains(['/', '\\', '.']))
+        {
+            return bad(format!(
+                "task name {t:?} is not a plain name (feeding, wiping, fetching)"
+            ));
+        }
+        if demos < 2 {
+            return bad(format!(
+                "--demos {demos}: training needs at least 2 demonstrations (one is held out)"
+            ));
+        }
+        if trials == 0 {
+            return bad("--trials must be at least 1".into());
+        }
+        if steps == Some(0) {
+            return bad("--steps must be at least 1".into());
+        }
+        let dedup = |v: &mut Vec<String>| {
+            let mut seen = Vec::new();
+            v.retain(|x| {
+                let new = !seen.contains(x);
+                seen.push(x.clone());
+                new
+            })
+        };
+        let mut tasks = tasks;
+        dedup(&mut tasks);
+        let mut dims = dims;
+        dims.sort_unstable();
+        dims.dedup();
+        let mut archs = archs;
+        archs.sort();
+        archs.dedup();
+        let train_steps = dims
+            .iter()
+            .map(|d| steps.unwrap_or_else(|| profile.train_steps(*d)))
+            .collect();
+        Ok(BenchPlan {
+            tasks,
+            dims,
+            archs,
+            te,
+            demos,
+            trials,
+            train_steps,
+            batch: 8,
+            out: out.to_path_buf(),
+        })
+    }
+
+    fn task_index(&self, task: &str) -> u64 {
+        self.tasks.iter().position(|t| t == task).unwrap_or(0) as u64
+    }
+
+    /// Seed of the recording of `task`'s demos (demo k uses `seed + k`).
+    pub fn record_seed(&self, task: &str) -> u64 {
+        RECORD_SEED_BASE + self.task_index(task) * SEEDS_PER_SLOT
+    }
+
+    /// The models, in run order: task by task, small dims first, ACT before PACT.
+    pub fn train_jobs(&self) -> Vec<TrainJob> {
+        let mut jobs = Vec::new();
+        for task in &self.tasks {
+            let ti = self.task_index(task);
+            for (di, (dim, steps)) in self.dims.iter().zip(&self.train_steps).enumerate() {
+                for arch in &self.archs {
+                    let ai = *arch as u64;
+                    jobs.push(TrainJob {
+                        task: task.clone(),
+                        arch: *arch,
+                        dim: *dim,
+                        steps: *steps,
+                        batch: self.batch,
+                        seed: TRAIN_SEED_BASE + ti * SEEDS_PER_SLOT + di as u64 * 10 + ai,
+                    });
+                }
+            }
+        }
+        jobs
+    }
+
+    /// The evaluation cells of one model. Both TE settings of a model use the same trial
+    /// seeds (a paired comparison); different models of a task share them too.
+    pub fn eval_jobs(&self, job: &TrainJob) -> Vec<EvalJob> {
+        let base = EVAL_SEED_BASE + self.task_index(&job.task) * SEEDS_PER_SLOT;
+        let seeds: Vec<u64> = (0..self.trials as u64).map(|k| base + k).collect();
+        self.te
+            .settings()
+            .iter()
+            .map(|te| EvalJob {
+                train: job.clone(),
+                te: *te,
+                trials: self.trials,
+                seeds: seeds.clone(),
+            })
+            .collect()
+    }
+
+    /// Environment seed of the TE vs raw trace episode: in the evaluation range, after the
+    /// trial seeds.
+    pub fn trace_seed(&self, task: &str) -> u64 {
+        EVAL_SEED_BASE + self.task_index(task) * SEEDS_PER_SLOT + self.trials as u64
+    }
+
+    /// Units of work, for the overall progress: datasets + models + evaluation cells.
+    pub fn total_units(&self) -> usize {
+        let models = self.train_jobs().len();
+        self.tasks.len() + models + models * self.te.settings().len()
+    }
+
+    pub fn dataset_dir(&self, task: &str) -> PathBuf {
+        self.out.join("datasets").join(task)
+    }
+    pub fn model_dir(&self, job: &TrainJob) -> PathBuf {
+        self.out.join("models").join(job.key())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(profile: Profile) -> BenchPlan {
+        BenchPlan::new(
+            vec!["feeding".into(), "wiping".into(), "fetching".into()],
+            profile.dims(),
+            vec![Arch::Pact, Arch::Act],
+            TeMode::Both,
+            profile.demos(),
+            profile.trials(),
+            None,
+            profile,
+            Path::new("results"),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_full_grid_is_the_papers() {
+        let p = plan(Profile::Full);
+        let jobs = p.train_jobs();
+        assert_eq!(jobs.len(), 3 * 5 * 2);
+        assert_eq!(jobs[0].key(), "feeding-act-32");
+        assert_eq!(jobs[1].key(), "feeding-pact-32");
+        assert_eq!(jobs[29].key(), "fetching-pact-512");
+        let evals = p.eval_jobs(&jobs[1]);
+        assert_eq!(
+            evals.iter().map(|e| e.key()).collect::<Vec<_>>(),
+            ["feeding-pact-32-raw", "feeding-pact-32-te"]
+        );
+        assert_eq!(evals[0].seeds, evals[1].seeds);
+        assert_eq!(evals[0].seeds.len(), 50);
+        assert_eq!(p.total_units(), 3 + 30 + 60);
+    }
+
+    #[test]
+    fn seed_ranges_are_disjoint_and_training_seeds_unique() {
+        let p = plan(Profile::Full);
+        let mut record: Vec<u64> = Vec::new();
+        for t in &p.tasks {
+            record.extend((0..p.demos as u64).map(|k| p.record_seed(t) + k));
+        }
+        let train: Vec<u64> = p.train_jobs().iter().map(|j| j.seed).collect();
+        let mut eval: Vec<u64> = Vec::new();
+        for j in p.train_jobs() {
+            for e in p.eval_jobs(&j) {
+                eval.extend(e.seeds);
+            }
+        }
+        for s in &eval {
+            assert!(
+                !record.contains(s) && !train.contains(s),
+                "eval seed {s} reused"
+            );
+        }
+        for s in &train {
+            assert!(!record.contains(s));
+        }
+        let mut uniq = train.clone();
+        uniq.sort_unstable();
+        uniq.dedup();
+        assert_eq!(uniq.len(), train.len());
+    }
+
+    #[test]
+    fn bad_plans_are_explained() {
+        let e = |dims: Vec<usize>, demos, trials, steps| {
+            BenchPlan::new(
+                vec!["feeding".into()],
+                dims,
+                vec![Arch::Act],
+                TeMode::On,
+                demos,
+                trials,
+                steps,
+                Profile::Quick,
+                Path::new("r"),
+            )
+            .unwrap_err()
+            .to_string()
+        };
+        assert!(e(vec![30], 10, 10, None).contains("dim 30"));
+        assert!(e(vec![32], 1, 10, None).contains("--demos 1"));
+        assert!(e(vec![32], 10, 0, None).contains("--trials"));
+        assert!(e(vec![32], 10, 10, Some(0)).contains("--steps"));
+        let p = BenchPlan::new(
+            vec!["a".into(), "a".into()],
+            vec![64, 32, 64],
+            vec![Arch::Pact, Arch::Act, Arch::Pact],
+            TeMode::On,
+            5,
+            5,
+            Some(7),
+            Profile::Full,
+            Path::new("r"),
+        )
+        .unwrap();
+        assert_eq!(
+            (
+                p.tasks.len(),
+                p.dims.clone(),
+                p.archs.clone(),
+                p.train_steps.clone()
+            ),
+            (1, vec![32, 64], vec![Arch::Act, Arch::Pact], vec![7, 7])
+        );
+    }
+}

@@ -1,0 +1,593 @@
+//! Drives a bench run: record each task's demonstrations, train each model, evaluate each
+//! cell with TE on and off, and after every cell rewrite `table.md`, `results.json` and
+//! `paper_comparison.md`; at the end draw the success-vs-dim plots and the TE vs raw trace.
+//! Every finished unit is recorded in the state file first, so a rerun skips it.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::plan::{BenchPlan, TrainJob};
+use super::stages::{ActionTrace, Evaluator, Recorder, Trainer};
+use super::state::{BenchState, DatasetDone, ModelDone};
+use super::ExperimentError;
+use crate::report::table::{render_table_md, write_atomic, write_results_json, Arch, BenchCell};
+use crate::report::{line_plot, paper::render_comparison_md, success_vs_dim, Series};
+
+/// Progress of a run, for the front end. `done`/`total` count units (datasets, models,
+/// evaluation cells) over the whole run.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BenchEvent {
+    /// Already finished in an earlier run.
+    Skipped {
+        done: usize,
+        total: usize,
+        what: String,
+    },
+    Started {
+        done: usize,
+        total: usize,
+        what: String,
+    },
+    TrainStep {
+        what: String,
+        step: usize,
+        steps: usize,
+    },
+    Finished {
+        done: usize,
+        total: usize,
+        what: String,
+        seconds: f64,
+        cell: Option<BenchCell>,
+    },
+    Wrote {
+        path: PathBuf,
+    },
+}
+
+/// Run (or resume) the bench described by `plan`, writing into `plan.out`. Returns the
+/// finished cells in `results.json` order.
+pub fn run_bench(
+    plan: &BenchPlan,
+    recorder: &mut dyn Recorder,
+    trainer: &mut dyn Trainer,
+    evaluator: &mut dyn Evaluator,
+    on_event: &mut dyn FnMut(BenchEvent),
+) -> Result<Vec<BenchCell>, ExperimentError> {
+    std::fs::create_dir_all(&plan.out).map_err(|e| ExperimentError::State {
+        path: plan.out.clone(),
+        message: format!("cannot create the results directory: {e}"),
+    })?;
+    let mut st = BenchState::open(plan)?;
+    let total = plan.total_units();
+    let mut done = 0usize;
+
+    for task in &plan.tasks {
+        let what = format!("record {} demos of {task}", plan.demos);
+        let root = plan.dataset_dir(task);
+        if st.datasets.contains_key(task) && root.exists() {
+            done += 1;
+            on_event(BenchEvent::Skipped { done, total, what });
+            continue;
+        }
+        on_event(BenchEvent::Started {
+            done,
+            total,
+            what: what.clone(),
+        });
+        // A directory without a state entry is a recording that was cut short.
+        remove_partial(&root)?;
+        let t0 = Instant::now();
+        let seed = plan.record_seed(task);
+        let frames = recorder
+            .record(task, plan.demos, seed, &root)
+            .map_err(|source| ExperimentError::Record {
+                task: task.clone(),
+                root: root.clone(),
+                source,
+            })?;
+        let seconds = t0.elapsed().as_secs_f64();
+        st.datasets.insert(
+            task.clone(),
+            DatasetDone {
+                demos: plan.demos,
+                frames,
+                seed,
+                seconds,
+            },
+        );
+        st.save()?;
+        done += 1;
+        on_event(BenchEvent::Finished {
+            done,
+            total,
+            what,
+            seconds,
+            cell: None,
+        });
+    }
+
+    for job in plan.train_jobs() {
+        let dir = plan.model_dir(&job);
+        let what = format!("train {job} ({} steps)", job.steps);
+        if st.models.contains_key(&job.key()) && dir.exists() {
+            done += 1;
+            on_event(BenchEvent::Skipped { done, total, what });
+        } else {
+            on_event(BenchEvent::Started {
+                done,
+                total,
+                what: what.clone(),
+            });
+            let t0 = Instant::now();
+            let label = job.to_string();
+            let summary = trainer
+                .train(
+                    &job,
+                    &plan.dataset_dir(&job.task),
+                    &dir,
+                    &mut |step, steps| {
+                        on_event(BenchEvent::TrainStep {
+                            what: label.clone(),
+                            step,
+                            steps,
+                        })
+                    },
+                )
+                .map_err(|source| ExperimentError::Train {
+                    job: job.to_string(),
+                    out: dir.clone(),
+                    source,
+                })?;
+            let seconds = t0.elapsed().as_secs_f64();
+            st.models.insert(
+                job.key(),
+                ModelDone {
+                    steps: summary.steps,
+                    seed: job.seed,
+                    seconds,
+                    val_loss: summary.val_loss,
+                },
+            );
+            st.save()?;
+            done += 1;
+            on_event(BenchEvent::Finished {
+                done,
+                total,
+                what,
+                seconds,
+                cell: None,
+            });
+        }
+
+        for ev in plan.eval_jobs(&job) {
+            let what = format!("evaluate {ev} ({} trials)", ev.trials);
+            if st.cells.contains_key(&ev.key()) {
+                done += 1;
+                on_event(BenchEvent::Skipped { done, total, what });
+                continue;
+            }
+            on_event(BenchEvent::Started {
+                done,
+                total,
+                what: what.clone(),
+            });
+            let t0 = Instant::now();
+            let r = evaluator
+                .evaluate(&ev, &dir)
+                .map_err(|source| ExperimentError::Eval {
+                    job: ev.to_string(),
+                    checkpoint: dir.clone(),
+                    source,
+                })?;
+            let steps = st.models.get(&job.key()).map_or(job.steps, |m| m.steps);
+            let cell = BenchCell::new(
+                &job.task,
+                job.arch,
+                job.dim,
+                ev.te,
+                r.trials,
+                r.successes,
+                steps,
+                job.seed,
+            );
+            let seconds = t0.elapsed().as_secs_f64();
+            st.cells.insert(ev.key(), (cell.clone(), seconds));
+            st.save()?;
+            write_tables(plan, &st.results())?;
+            done += 1;
+            on_event(BenchEvent::Finished {
+                done,
+                total,
+                what,
+                seconds,
+                cell: Some(cell),
+            });
+        }
+    }
+
+    let cells = st.results();
+    for p in write_tables(plan, &cells)? {
+        on_event(BenchEvent::Wrote { path: p });
+    }
+    for task in &plan.tasks {
+        if cells.iter().any(|c| &c.task == task) {
+            let p = plan
+                .out
+                .join("plots")
+                .join(format!("success_vs_dim_{task}.png"));
+            success_vs_dim(&p, task, &cells)?;
+            on_event(BenchEvent::Wrote { path: p });
+        }
+    }
+    if let Some(job) = trace_job(plan) {
+        let p = plan
+            .out
+            .join("plots")
+            .join(format!("te_vs_raw_{}.png", job.key()));
+        if !st.trace_done || !p.exists() {
+            let dir = plan.model_dir(&job);
+            let trace = evaluator
+                .action_trace(&job, &dir, plan.trace_seed(&job.task))
+                .map_err(|source| ExperimentError::Eval {
+                    job: format!("{job} (TE vs raw trace)"),
+                    checkpoint: dir.clone(),
+                    source,
+                })?;
+            plot_trace(&p, &job, &trace)?;
+            st.trace_done = true;
+            st.save()?;
+        }
+        on_event(BenchEvent::Wrote { path: p });
+    }
+    Ok(cells)
+}
+
+/// The model whose TE vs raw trace is drawn: the smallest PACT model of the first task
+/// (ACT when PACT is not in the plan).
+pub fn trace_job(plan: &BenchPlan) -> Option<TrainJob> {
+    let jobs = plan.train_jobs();
+    let first = plan.tasks.first()?;
+    let min_dim = *plan.dims.first()?;
+    let of = |a: Arch| {
+        jobs.iter()
+            .find(|j| &j.task == first && j.dim == min_dim && j.arch == a)
+            .cloned()
+    };
+    of(Arch::Pact).or_else(|| of(Arch::Act))
+}
+
+/// Write `table.md`, `results.json` and `paper_comparison.md`; returns their paths.
+fn write_tables(plan: &BenchPlan, cells: &[BenchCell]) -> Result<Vec<PathBuf>, ExperimentError> {
+    let tasks: Vec<&str> = plan.tasks.iter().map(|s| s.as_str()).collect();
+    let json = plan.out.join("results.json");
+    write_results_json(&json, cells)?;
+    let table = plan.out.join("table.md");
+    write_atomic(&table, render_table_md(cells, &tasks).as_bytes())?;
+    let cmp = plan.out.join("paper_comparison.md");
+    write_atomic(&cmp, render_comparison_md(cells, &tasks).as_bytes())?;
+    Ok(vec![json, table, cmp])
+}
+
+fn plot_trace(path: &Path, job: &TrainJob, trace: &ActionTrace) -> Result<(), ExperimentError> {
+    let fps = if trace.fps > 0.0 { trace.fps } else { 1.0 };
+    let at = |v: &[f32]| {
+        v.iter()
+            .enumerate()
+            .map(|(i, y)| (i as f64 / fps, *y as f64))
+            .collect()
+    };
+    let title = format!(
+        "{job}: {} command, raw chunk vs temporal ensemble",
+        trace.joint
+    );
+    line_plot(
+        path,
+        &title,
+        "time (s)",
+        &format!("{} (deg)", trace.joint),
+        &[
+            Series::new("raw (first action of each chunk)", at(&trace.raw)),
+            Series::new("temporal ensemble", at(&trace.ensembled)),
+        ],
+        &[],
+    )?;
+    Ok(())
+}
+
+fn remove_partial(root: &Path) -> Result<(), ExperimentError> {
+    if root.exists() {
+        std::fs::remove_dir_all(root).map_err(|e| ExperimentError::State {
+            path: root.to_path_buf(),
+            message: format!("cannot remove the unfinished recording: {e}"),
+        })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::plan::{EvalJob, Profile, TeMode};
+    use crate::experiment::stages::{EvalSummary, StageError, TrainSummary};
+    use std::collections::HashSet;
+
+    #[derive(Default)]
+    struct FakeRecorder {
+        calls: Vec<(String, u64)>,
+    }
+    impl Recorder for FakeRecorder {
+        fn record(
+            &mut self,
+            task: &str,
+            demos: usize,
+            seed: u64,
+            root: &Path,
+        ) -> Result<usize, StageError> {
+            std::fs::create_dir_all(root)?;
+            std::fs::write(root.join("info.json"), format!("{demos}"))?;
+            self.calls.push((task.into(), seed));
+            Ok(demos * 100)
+        }
+    }
+
+    #[derive(Default)]
+    struct FakeTrainer {
+        calls: Vec<String>,
+        seeds: Vec<u64>,
+        fail_on: Option<String>,
+    }
+    impl Trainer for FakeTrainer {
+        fn train(
+            &mut self,
+            job: &TrainJob,
+            dataset: &Path,
+            out: &Path,
+            progress: &mut dyn FnMut(usize, usize),
+        ) -> Result<TrainSummary, StageError> {
+            if self.fail_on.as_deref() == Some(job.key().as_str()) {
+                return Err("simulated crash".into());
+            }
+            assert!(
+                dataset.join("info.json").exists(),
+                "trained before its dataset was recorded"
+            );
+            std::fs::create_dir_all(out)?;
+            progress(job.steps, job.steps);
+            self.calls.push(job.key());
+            self.seeds.push(job.seed);
+            Ok(TrainSummary {
+                steps: job.steps,
+                seconds: 0.0,
+                val_loss: Some(0.1),
+            })
+        }
+    }
+
+    /// Success count grows with dim; PACT and TE help: a table with a known shape.
+    #[derive(Default)]
+    struct FakeEvaluator {
+        calls: Vec<String>,
+        seeds: HashSet<u64>,
+    }
+    impl Evaluator for FakeEvaluator {
+        fn evaluate(
+            &mut self,
+            job: &EvalJob,
+            checkpoint: &Path,
+        ) -> Result<EvalSummary, StageError> {
+            assert!(checkpoint.exists());
+            self.calls.push(job.key());
+            self.seeds.extend(job.seeds.iter().copied());
+            let base = (job.train.dim as f64).log2() as usize; // 5..9
+            let bonus = usize::from(job.train.arch == Arch::Pact) + usize::from(job.te);
+            Ok(EvalSummary {
+                trials: job.trials,
+                successes: (base - 4 + bonus).min(job.trials),
+            })
+        }
+        fn action_trace(
+            &mut self,
+            _job: &TrainJob,
+            _checkpoint: &Path,
+            seed: u64,
+        ) -> Result<ActionTrace, StageError> {
+            self.seeds.insert(seed);
+            let raw: Vec<f32> = (0..120)
+                .map(|i| (i as f32 / 10.0).sin() * 20.0 + if i % 7 == 0 { 6.0 } else { 0.0 })
+                .collect();
+            let ensembled = (0..120).map(|i| (i as f32 / 10.0).sin() * 20.0).collect();
+            Ok(ActionTrace {
+                joint: "shoulder_lift".into(),
+                fps: 30.0,
+                raw,
+                ensembled,
+            })
+        }
+    }
+
+    fn plan(out: &Path) -> BenchPlan {
+        BenchPlan::new(
+            vec!["feeding".into(), "wiping".into()],
+            vec![32, 128],
+            vec![Arch::Act, Arch::Pact],
+            TeMode::Both,
+            4,
+            8,
+            Some(3),
+            Profile::Quick,
+            out,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_run_records_trains_evaluates_and_writes_every_output() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = plan(&dir.path().join("results"));
+        let (mut r, mut t, mut e) = (
+            FakeRecorder::default(),
+            FakeTrainer::default(),
+            FakeEvaluator::default(),
+        );
+        let mut events = Vec::new();
+        let cells = run_bench(&p, &mut r, &mut t, &mut e, &mut |ev| events.push(ev)).unwrap();
+        assert_eq!(r.calls.len(), 2);
+        assert_eq!(
+            t.calls,
+            [
+                "feeding-act-32",
+                "feeding-pact-32",
+                "feeding-act-128",
+                "feeding-pact-128",
+                "wiping-act-32",
+                "wiping-pact-32",
+                "wiping-act-128",
+                "wiping-pact-128"
+            ]
+        );
+        assert_eq!(e.calls.len(), 16);
+        assert_eq!(cells.len(), 16);
+        // Evaluation seeds never coincide with training or recording seeds.
+        for s in t.seeds.iter().chain(r.calls.iter().map(|(_, s)| s)) {
+            assert!(!e.seeds.contains(s));
+        }
+        let c = cells
+            .iter()
+            .find(|c| c.task == "feeding" && c.arch == Arch::Pact && c.dim == 128 && c.te)
+            .unwrap();
+        assert_eq!((c.trials, c.successes, c.train_steps), (8, 5, 3));
+        let json: Vec<BenchCell> =
+            serde_json::from_str(&std::fs::read_to_string(p.out.join("results.json")).unwrap())
+                .unwrap();
+        assert_eq!(json, cells);
+        let md = std::fs::read_to_string(p.out.join("table.md")).unwrap();
+        // feeding dim 128: ACT 3/8, ACT+TE 4/8, PACT 4/8, PACT+TE 5/8.
+        assert!(
+            md.contains("| 128 | 38 % [14–69] | 50 % [22–78] | 50 % [22–78] | **62 % [31–86]** |"),
+            "{md}"
+        );
+        assert!(md.contains("### Wiping"));
+        for f in [
+            "plots/success_vs_dim_feeding.png",
+            "plots/success_vs_dim_wiping.png",
+            "plots/te_vs_raw_feeding-pact-32.png",
+            "paper_comparison.md",
+        ] {
+            assert!(p.out.join(f).exists(), "{f} missing");
+        }
+        use crate::report::testutil::assert_png_legible;
+        assert_png_legible(
+            &p.out.join("plots/te_vs_raw_feeding-pact-32.png"),
+            1000,
+            560,
+        );
+        assert_png_legible(&p.out.join("plots/success_vs_dim_wiping.png"), 900, 600);
+        let finished = events
+            .iter()
+            .filter(|e| matches!(e, BenchEvent::Finished { .. }))
+            .count();
+        assert_eq!(finished, p.total_units());
+        assert!(matches!(
+            events
+                .iter()
+                .rev()
+                .find(|e| matches!(e, BenchEvent::Finished { .. })),
+            Some(BenchEvent::Finished {
+                done: 26,
+                total: 26,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn a_rerun_skips_finished_work_and_resumes_after_a_crash() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = plan(&dir.path().join("results"));
+        let (mut r, mut e) = (FakeRecorder::default(), FakeEvaluator::default());
+        let mut t = FakeTrainer {
+            fail_on: Some("wiping-act-32".into()),
+            ..Default::default()
+        };
+        let err = run_bench(&p, &mut r, &mut t, &mut e, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("training wiping ACT dim 32") && err.contains("simulated crash"),
+            "{err}"
+        );
+        assert_eq!(e.calls.len(), 8);
+        // The partial table is already on disk.
+        let partial: Vec<BenchCell> =
+            serde_json::from_str(&std::fs::read_to_string(p.out.join("results.json")).unwrap())
+                .unwrap();
+        assert_eq!(partial.len(), 8);
+
+        let (mut r2, mut t2, mut e2) = (
+            FakeRecorder::default(),
+            FakeTrainer::default(),
+            FakeEvaluator::default(),
+        );
+        let mut skipped = 0;
+        let cells = run_bench(&p, &mut r2, &mut t2, &mut e2, &mut |ev| {
+            if matches!(ev, BenchEvent::Skipped { .. }) {
+                skipped += 1
+            }
+        })
+        .unwrap();
+        assert!(r2.calls.is_empty(), "datasets re-recorded: {:?}", r2.calls);
+        assert_eq!(
+            t2.calls,
+            [
+                "wiping-act-32",
+                "wiping-pact-32",
+                "wiping-act-128",
+                "wiping-pact-128"
+            ]
+        );
+        assert_eq!(e2.calls.len(), 8);
+        assert_eq!(skipped, 2 + 4 + 8);
+        assert_eq!(cells.len(), 16);
+
+        // A third run does nothing new.
+        let (mut r3, mut t3, mut e3) = (
+            FakeRecorder::default(),
+            FakeTrainer::default(),
+            FakeEvaluator::default(),
+        );
+        run_bench(&p, &mut r3, &mut t3, &mut e3, &mut |_| {}).unwrap();
+        assert!(r3.calls.is_empty() && t3.calls.is_empty() && e3.calls.is_empty());
+    }
+
+    #[test]
+    fn a_results_dir_from_other_settings_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = plan(&dir.path().join("results"));
+        let (mut r, mut t, mut e) = (
+            FakeRecorder::default(),
+            FakeTrainer::default(),
+            FakeEvaluator::default(),
+        );
+        run_bench(&p, &mut r, &mut t, &mut e, &mut |_| {}).unwrap();
+        let mut other = p.clone();
+        other.trials = 9;
+        let err = run_bench(&other, &mut r, &mut t, &mut e, &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("trials 8 vs 9") && err.contains("bench_state.json"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn the_trace_uses_the_smallest_pact_model() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = plan(dir.path());
+        assert_eq!(trace_job(&p).unwrap().key(), "feeding-pact-32");
+        let mut act_only = p.clone();
+        act_only.archs = vec![Arch::Act];
+        assert_eq!(trace_job(&act_only).unwrap().key(), "feeding-act-32");
+    }
+}

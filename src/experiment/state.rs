@@ -1,0 +1,136 @@
+//! The resumable progress file of a bench run (`OUT/bench_state.json`): the plan it belongs
+//! to, the finished datasets and models, and the finished cells. Written atomically after
+//! every unit of work, so a killed run resumes where it stopped.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::plan::BenchPlan;
+use super::ExperimentError;
+use crate::report::table::BenchCell;
+
+pub const STATE_FILE: &str = "bench_state.json";
+
+/// A finished dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetDone {
+    pub demos: usize,
+    pub frames: usize,
+    pub seed: u64,
+    pub seconds: f64,
+}
+
+/// A finished model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelDone {
+    pub steps: usize,
+    pub seed: u64,
+    pub seconds: f64,
+    pub val_loss: Option<f32>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchState {
+    pub plan: BenchPlan,
+    pub datasets: BTreeMap<String, DatasetDone>,
+    pub models: BTreeMap<String, ModelDone>,
+    /// Finished evaluation cells by `EvalJob::key()`, with their wall time.
+    pub cells: BTreeMap<String, (BenchCell, f64)>,
+    /// Set once the TE vs raw trace was written.
+    pub trace_done: bool,
+}
+
+impl BenchState {
+    pub fn path(out: &Path) -> PathBuf {
+        out.join(STATE_FILE)
+    }
+
+    /// Load the state in `plan.out`, or a fresh one. A state from a different plan is an
+    /// error naming what differs (a finished cell must never be mixed with other settings).
+    pub fn open(plan: &BenchPlan) -> Result<BenchState, ExperimentError> {
+        let path = Self::path(&plan.out);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(BenchState {
+                    plan: plan.clone(),
+                    datasets: BTreeMap::new(),
+                    models: BTreeMap::new(),
+                    cells: BTreeMap::new(),
+                    trace_done: false,
+                })
+            }
+            Err(e) => {
+                return Err(ExperimentError::State {
+                    path,
+                    message: e.to_string(),
+                })
+            }
+        };
+        let mut st: BenchState =
+            serde_json::from_str(&text).map_err(|e| ExperimentError::State {
+                path: path.clone(),
+                message: format!("{e}; the progress file is damaged — delete it to start over"),
+            })?;
+        st.plan.out = plan.out.clone();
+        if st.plan != *plan {
+            return Err(ExperimentError::StateMismatch {
+                path,
+                detail: describe_difference(&st.plan, plan),
+            });
+        }
+        Ok(st)
+    }
+
+    pub fn save(&self) -> Result<(), ExperimentError> {
+        let path = Self::path(&self.plan.out);
+        let text = serde_json::to_string_pretty(self).map_err(|e| ExperimentError::State {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        crate::report::table::write_atomic(&path, text.as_bytes()).map_err(|e| {
+            ExperimentError::State {
+                path,
+                message: e.to_string(),
+            }
+        })
+    }
+
+    /// The finished cells, in `results.json` order.
+    pub fn results(&self) -> Vec<BenchCell> {
+        let mut cells: Vec<BenchCell> = self.cells.values().map(|(c, _)| c.clone()).collect();
+        crate::report::table::sort_cells(&mut cells);
+        cells
+    }
+}
+
+fn describe_difference(old: &BenchPlan, new: &BenchPlan) -> String {
+    let mut d = Vec::new();
+    if old.tasks != new.tasks {
+        d.push(format!("tasks {:?} vs {:?}", old.tasks, new.tasks));
+    }
+    if old.dims != new.dims {
+        d.push(format!("dims {:?} vs {:?}", old.dims, new.dims));
+    }
+    if old.archs != new.archs {
+        d.push(format!("archs {:?} vs {:?}", old.archs, new.archs));
+    }
+    if old.te != new.te {
+        d.push(format!("te {:?} vs {:?}", old.te, new.te));
+    }
+    if old.demos != new.demos {
+        d.push(format!("demos {} vs {}", old.demos, new.demos));
+    }
+    if old.trials != new.trials {
+        d.push(format!("trials {} vs {}", old.trials, new.trials));
+    }
+    if old.train_steps != new.train_steps || old.batch != new.batch {
+        d.push(format!(
+            "steps {:?} vs {:?}",
+            old.train_steps, new.train_steps
+        ));
+    }
+    format!("was {}", d.join(", "))
+}
