@@ -42,6 +42,8 @@ enum Cmd {
     Models(cli::models::Args),
     /// Evaluate a policy on the simulated bench.
     Eval(cli::eval::Args),
+    /// Benchmarks: reproduce the paper's accuracy table in the simulator.
+    Bench(cli::bench::Args),
     /// Calibrate a real arm (LeRobot calibration files).
     Calibrate(cli::calibrate::Args),
     /// List serial ports and the arms on them.
@@ -68,6 +70,7 @@ fn main() -> ExitCode {
         Some(Cmd::Policy(a)) => cli::policy::run(a),
         Some(Cmd::Models(a)) => cli::models::run(a),
         Some(Cmd::Eval(a)) => cli::eval::run(a),
+        Some(Cmd::Bench(a)) => cli::bench::run(a),
         Some(Cmd::Calibrate(a)) => cli::calibrate::run(a),
         Some(Cmd::Ports(a)) => cli::ports::run(a),
         Some(Cmd::Emulate(a)) => cli::emulate::run(a),

@@ -1,6 +1,7 @@
 //! Subcommand front ends: argument parsing, progress output and error context. The work
 //! itself lives in the library modules.
 
+pub mod bench;
 pub mod calibrate;
 pub mod cameras;
 pub mod console;

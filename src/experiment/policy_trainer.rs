@@ -88,3 +88,99 @@ impl Trainer for PolicyTrainer {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Frame;
+    use crate::dataset::writer::DatasetWriter;
+    use crate::dataset::{DatasetSpec, EpisodeSink, FrameRecord};
+    use std::sync::Arc;
+
+    fn tiny_dataset(root: &Path) {
+        let spec = DatasetSpec {
+            fps: 30,
+            robot_type: "so101_follower".into(),
+            joint_names: crate::robot::JOINT_NAMES
+                .iter()
+                .map(|j| format!("{j}.pos"))
+                .collect(),
+            cameras: vec![("top".into(), 64, 64)],
+            video: false,
+            record_stage: false,
+        };
+        let mut w = DatasetWriter::create(root, "local/bench-test", spec).unwrap();
+        for ep in 0..3usize {
+            w.begin_episode("feeding").unwrap();
+            for i in 0..16usize {
+                let v: Vec<f32> = (0..6).map(|j| (ep * 5 + i + j) as f32).collect();
+                let rgb: Vec<u8> = (0..64 * 64 * 3)
+                    .map(|k| ((k + i * 7 + ep * 31) % 256) as u8)
+                    .collect();
+                w.push_frame(FrameRecord {
+                    state: v.clone(),
+                    action: v.iter().map(|x| x + 0.5).collect(),
+                    leader_action: v.clone(),
+                    images: vec![(
+                        "top".into(),
+                        Frame {
+                            width: 64,
+                            height: 64,
+                            rgb: Arc::new(rgb),
+                            captured_at: i as f64 / 30.0,
+                            seq: i as u64,
+                        },
+                    )],
+                    wall_time: i as f64 / 30.0,
+                    stage: None,
+                })
+                .unwrap();
+            }
+            w.save_episode().unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn trains_a_loadable_checkpoint_and_resumes_a_longer_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("ds");
+        tiny_dataset(&data);
+        let out = dir.path().join("model");
+        let mut job = TrainJob {
+            task: "feeding".into(),
+            arch: Arch::Pact,
+            dim: 32,
+            steps: 2,
+            batch: 2,
+            seed: 2_000_001,
+        };
+        let mut t = PolicyTrainer {
+            save_every: 1,
+            chunk: 4,
+        };
+        let mut seen = Vec::new();
+        let s = t
+            .train(&job, &data, &out, &mut |k, n| seen.push((k, n)))
+            .unwrap();
+        assert_eq!((s.steps, seen), (2, vec![(1, 2), (2, 2)]));
+        assert!(s.val_loss.is_some_and(|v| v.is_finite()));
+        let policy = crate::policy::load_policy(&out).unwrap();
+        assert_eq!(
+            (policy.spec().arch.as_str(), policy.spec().dim),
+            ("pact", 32)
+        );
+        // A longer run of the same job continues from step 2 instead of starting over.
+        job.steps = 3;
+        let mut seen = Vec::new();
+        let s = t
+            .train(&job, &data, &out, &mut |k, _| seen.push(k))
+            .unwrap();
+        assert_eq!((s.steps, seen), (3, vec![3]));
+        let err = t
+            .train(&job, &dir.path().join("missing"), &out, &mut |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing"), "{err}");
+    }
+}
