@@ -48,7 +48,7 @@ pub struct TableArgs {
     /// Training steps for every model (default: per dim from the profile).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// The quick profile: fewer dims, demos, steps and trials (about 20 minutes).
+    /// The quick profile: dims 32,128, 10 demos, 10 trials, 100 steps per model.
     #[arg(long)]
     pub quick: bool,
     /// Print the grid, the seeds and what is already done, then stop.
@@ -186,7 +186,16 @@ fn print_plan(plan: &BenchPlan) -> anyhow::Result<()> {
 }
 
 /// The headless sim recorder (issue C) and the sim evaluator (issue E) this command runs.
-/// They plug in here as `Box<dyn Recorder>` / `Box<dyn Evaluator>`.
+/// They plug in here as `Box<dyn Recorder>` / `Box<dyn Evaluator>`:
+/// - `Recorder::record(task, demos, seed, root)`: the loop of `pact record` —
+///   `Session::load("sessions/sim-<task>.toml")` with `session.episodes = demos`, the `[sim]`
+///   seed = `seed`, `realtime = false`; `robot::sim::build_bench`,
+///   `control::wiring::open_sink(&s, Some(root), true)`, `control::spawn_with`,
+///   `Command::Arm(ArmedMode::Record)`, wait for Disarmed; return the dataset's frame count.
+/// - `Evaluator::evaluate(job, checkpoint)`: `pact eval` — `policy::load_policy(checkpoint)`,
+///   TE per `job.te`, one scored trial per `job.seeds[k]` on the task's sim bench.
+/// - `Evaluator::action_trace`: one TE episode logging, per step, one joint of the newest
+///   chunk's first action (raw) and of the `TemporalEnsembler` output.
 fn sim_stages(_out: &Path) -> anyhow::Result<(Box<dyn Recorder>, Box<dyn Evaluator>)> {
     bail!(
         "this build has no headless sim recorder / evaluator for `pact bench table` yet \

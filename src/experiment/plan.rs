@@ -41,9 +41,17 @@ impl TeMode {
 /// Default settings of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {
-    /// The whole table (sized for ≤ 3 h on a 2-core CPU with the small backbone).
+    /// The whole table: 5 dims, 50 demos, 50 trials, 800–1500 steps per model.
+    ///
+    /// Measured training speed (two 96×128 cameras, chunk 50, batch 8, small backbone, this
+    /// 2-core machine shared with other builds; `sizing_train_step_seconds`): 1.1 s/step at
+    /// dim 32, 1.5 s at 128, 7.6 s at 512. At those speeds these step counts need about 24 h
+    /// for the 30 models, far over the 3 h goal; a 3 h budget allows only about 250 steps
+    /// at dim 32 and 35 at dim 512. The step counts stay where the models can learn
+    /// until the trainer is faster; see the bench report.
     Full,
-    /// Fewer cells, steps and trials (sized for ≤ 20 min): dims 32 and 128.
+    /// Fewer cells, steps and trials: dims 32 and 128, 10 demos, 10 trials, 100 steps
+    /// (about 12 models × 100 steps × 1.3 s ≈ 26 min of training at the measured speeds).
     Quick,
 }
 
@@ -76,7 +84,7 @@ impl Profile {
                 129..=256 => 1000,
                 _ => 800,
             },
-            Profile::Quick => 200,
+            Profile::Quick => 100,
         }
     }
 }

@@ -98,6 +98,11 @@ mod tests {
     use std::sync::Arc;
 
     fn tiny_dataset(root: &Path) {
+        dataset(root, &[("top", 64, 64)], 3, 16);
+    }
+
+    /// `cams`: (name, height, width).
+    fn dataset(root: &Path, cams: &[(&str, u32, u32)], episodes: usize, len: usize) {
         let spec = DatasetSpec {
             fps: 30,
             robot_type: "so101_follower".into(),
@@ -105,32 +110,39 @@ mod tests {
                 .iter()
                 .map(|j| format!("{j}.pos"))
                 .collect(),
-            cameras: vec![("top".into(), 64, 64)],
+            cameras: cams
+                .iter()
+                .map(|(n, h, w)| (n.to_string(), *h, *w))
+                .collect(),
             video: false,
             record_stage: false,
         };
         let mut w = DatasetWriter::create(root, "local/bench-test", spec).unwrap();
-        for ep in 0..3usize {
+        for ep in 0..episodes {
             w.begin_episode("feeding").unwrap();
-            for i in 0..16usize {
+            for i in 0..len {
                 let v: Vec<f32> = (0..6).map(|j| (ep * 5 + i + j) as f32).collect();
-                let rgb: Vec<u8> = (0..64 * 64 * 3)
-                    .map(|k| ((k + i * 7 + ep * 31) % 256) as u8)
+                let images = cams
+                    .iter()
+                    .map(|(n, h, wd)| {
+                        let rgb: Vec<u8> = (0..(h * wd * 3) as usize)
+                            .map(|k| ((k + i * 7 + ep * 31) % 256) as u8)
+                            .collect();
+                        let f = Frame {
+                            width: *wd,
+                            height: *h,
+                            rgb: Arc::new(rgb),
+                            captured_at: i as f64 / 30.0,
+                            seq: i as u64,
+                        };
+                        (n.to_string(), f)
+                    })
                     .collect();
                 w.push_frame(FrameRecord {
                     state: v.clone(),
                     action: v.iter().map(|x| x + 0.5).collect(),
                     leader_action: v.clone(),
-                    images: vec![(
-                        "top".into(),
-                        Frame {
-                            width: 64,
-                            height: 64,
-                            rgb: Arc::new(rgb),
-                            captured_at: i as f64 / 30.0,
-                            seq: i as u64,
-                        },
-                    )],
+                    images,
                     wall_time: i as f64 / 30.0,
                     stage: None,
                 })
@@ -182,5 +194,46 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("missing"), "{err}");
+    }
+
+    /// Sizing for `Profile::train_steps`: seconds per step (batch 8) at each dim with the
+    /// sim's two 96x128 cameras. Slow (about a minute): run with
+    /// `cargo test --lib sizing_train_step_seconds -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn sizing_train_step_seconds() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("ds");
+        dataset(&data, &[("top", 96, 128), ("side", 96, 128)], 3, 60);
+        for dim in [32usize, 128, 512] {
+            let out = dir.path().join(format!("m{dim}"));
+            let job = TrainJob {
+                task: "feeding".into(),
+                arch: Arch::Pact,
+                dim,
+                steps: 4,
+                batch: 8,
+                seed: 1,
+            };
+            let mut t = PolicyTrainer {
+                save_every: 0,
+                chunk: 50,
+            };
+            let mut times = Vec::new();
+            let mut last = Instant::now();
+            t.train(&job, &data, &out, &mut |_, _| {
+                times.push(last.elapsed().as_secs_f64());
+                last = Instant::now();
+            })
+            .unwrap();
+            // The first step includes warm-up; report the median of the rest.
+            let mut rest = times[1..].to_vec();
+            rest.sort_by(f64::total_cmp);
+            println!(
+                "dim {dim}: {:.3} s/step (batch 8), first step {:.3} s",
+                rest[rest.len() / 2],
+                times[0]
+            );
+        }
     }
 }
