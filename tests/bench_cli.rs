@@ -1,0 +1,64 @@
+//! `pact bench table` front end: the plan it prints and the errors for bad flags.
+
+use std::process::Command;
+
+fn pact(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(args)
+        .output()
+        .expect("pact runs")
+}
+
+#[test]
+fn plan_only_prints_the_papers_grid_and_the_quick_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results");
+    let o = pact(&[
+        "bench",
+        "table",
+        "--plan-only",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains(
+            "3 tasks × 5 dims × 2 archs = 30 models, 60 cells (50 demos/task, 50 trials/cell)"
+        ),
+        "{text}"
+    );
+    assert!(text.contains("dim 512: 800 training steps"), "{text}");
+    assert!(
+        text.contains("already done: 0 datasets, 0 models, 0 cells"),
+        "{text}"
+    );
+    let o = pact(&[
+        "bench",
+        "table",
+        "--plan-only",
+        "--quick",
+        "--tasks",
+        "wiping",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains(
+            "1 tasks × 2 dims × 2 archs = 4 models, 8 cells (10 demos/task, 10 trials/cell)"
+        ),
+        "{text}"
+    );
+}
+
+#[test]
+fn bad_flags_are_explained() {
+    let o = pact(&["bench", "table", "--plan-only", "--archs", "act,xact"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("\"xact\" is not act or pact"));
+    let o = pact(&["bench", "table", "--plan-only", "--te", "sometimes"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("use on, off or both"));
+    let o = pact(&["bench", "table", "--plan-only", "--dims", "32,30"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("dim 30"));
+}
