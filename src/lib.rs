@@ -6,7 +6,9 @@
 pub mod camera;
 pub mod control;
 pub mod dataset;
+pub mod experiment;
 pub mod policy;
+pub mod report;
 pub mod robot;
 pub mod session;
 pub mod ui;

@@ -1,0 +1,239 @@
+//! The real [`Trainer`] stage: ACT / PACT training in candle
+//! ([`crate::policy::train::Trainer`]) on a recorded LeRobotDataset, with the small
+//! sim-sized backbone, periodic checkpoints and resume of a partial run.
+
+use std::path::Path;
+use std::time::Instant;
+
+use super::plan::TrainJob;
+use super::stages::{StageError, TrainSummary, Trainer};
+use crate::dataset::reader::DatasetReader;
+use crate::policy::train::trainer::TRAINING_STATE;
+use crate::policy::train::{TrainOptions, Trainer as ModelTrainer};
+use crate::report::table::Arch;
+
+/// Trains with the project's defaults (LeRobot's ACT recipe, small backbone).
+#[derive(Debug, Clone)]
+pub struct PolicyTrainer {
+    /// Save a resumable checkpoint every this many steps (0: only at the end).
+    pub save_every: usize,
+    /// Action chunk length.
+    pub chunk: usize,
+}
+
+impl Default for PolicyTrainer {
+    fn default() -> Self {
+        PolicyTrainer {
+            save_every: 250,
+            chunk: 50,
+        }
+    }
+}
+
+impl PolicyTrainer {
+    /// The options for a job (what `pact train --arch A --dim D --steps S --seed X` would use).
+    pub fn options(&self, job: &TrainJob, dataset: &Path) -> TrainOptions {
+        TrainOptions {
+            pact: job.arch == Arch::Pact,
+            dim: job.dim,
+            steps: job.steps,
+            batch: job.batch.max(1),
+            chunk: self.chunk.max(1),
+            seed: job.seed,
+            small_backbone: true,
+            dataset: dataset.display().to_string(),
+            ..TrainOptions::default()
+        }
+    }
+}
+
+impl Trainer for PolicyTrainer {
+    fn train(
+        &mut self,
+        job: &TrainJob,
+        dataset: &Path,
+        out: &Path,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<TrainSummary, StageError> {
+        let reader = DatasetReader::open(dataset)?;
+        let episodes = (0..reader.num_episodes())
+            .map(|k| reader.load_episode(k))
+            .collect::<Result<Vec<_>, _>>()?;
+        if episodes.len() < 2 {
+            return Err(format!(
+                "{}: {} episodes; training needs at least 2",
+                dataset.display(),
+                episodes.len()
+            )
+            .into());
+        }
+        let mut tr = ModelTrainer::new(&episodes, self.options(job, dataset))?;
+        if out.join(TRAINING_STATE).exists() {
+            tr.resume(out)?;
+        }
+        let t0 = Instant::now();
+        while tr.step_count() < job.steps {
+            let r = tr.step()?;
+            progress(r.step, job.steps);
+            if self.save_every > 0 && r.step % self.save_every == 0 && r.step < job.steps {
+                tr.save(out)?;
+            }
+        }
+        let val = tr.validate()?;
+        tr.save(out)?;
+        Ok(TrainSummary {
+            steps: tr.step_count(),
+            seconds: t0.elapsed().as_secs_f64(),
+            val_loss: Some(val),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Frame;
+    use crate::dataset::writer::DatasetWriter;
+    use crate::dataset::{DatasetSpec, EpisodeSink, FrameRecord};
+    use std::sync::Arc;
+
+    fn tiny_dataset(root: &Path) {
+        dataset(root, &[("top", 64, 64)], 3, 16);
+    }
+
+    /// `cams`: (name, height, width).
+    fn dataset(root: &Path, cams: &[(&str, u32, u32)], episodes: usize, len: usize) {
+        let spec = DatasetSpec {
+            fps: 30,
+            robot_type: "so101_follower".into(),
+            joint_names: crate::robot::JOINT_NAMES
+                .iter()
+                .map(|j| format!("{j}.pos"))
+                .collect(),
+            cameras: cams
+                .iter()
+                .map(|(n, h, w)| (n.to_string(), *h, *w))
+                .collect(),
+            video: false,
+            record_stage: false,
+        };
+        let mut w = DatasetWriter::create(root, "local/bench-test", spec).unwrap();
+        for ep in 0..episodes {
+            w.begin_episode("feeding").unwrap();
+            for i in 0..len {
+                let v: Vec<f32> = (0..6).map(|j| (ep * 5 + i + j) as f32).collect();
+                let images = cams
+                    .iter()
+                    .map(|(n, h, wd)| {
+                        let rgb: Vec<u8> = (0..(h * wd * 3) as usize)
+                            .map(|k| ((k + i * 7 + ep * 31) % 256) as u8)
+                            .collect();
+                        let f = Frame {
+                            width: *wd,
+                            height: *h,
+                            rgb: Arc::new(rgb),
+                            captured_at: i as f64 / 30.0,
+                            seq: i as u64,
+                        };
+                        (n.to_string(), f)
+                    })
+                    .collect();
+                w.push_frame(FrameRecord {
+                    state: v.clone(),
+                    action: v.iter().map(|x| x + 0.5).collect(),
+                    leader_action: v.clone(),
+                    images,
+                    wall_time: i as f64 / 30.0,
+                    stage: None,
+                })
+                .unwrap();
+            }
+            w.save_episode().unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn trains_a_loadable_checkpoint_and_resumes_a_longer_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("ds");
+        tiny_dataset(&data);
+        let out = dir.path().join("model");
+        let mut job = TrainJob {
+            task: "feeding".into(),
+            arch: Arch::Pact,
+            dim: 32,
+            steps: 2,
+            batch: 2,
+            seed: 2_000_001,
+        };
+        let mut t = PolicyTrainer {
+            save_every: 1,
+            chunk: 4,
+        };
+        let mut seen = Vec::new();
+        let s = t
+            .train(&job, &data, &out, &mut |k, n| seen.push((k, n)))
+            .unwrap();
+        assert_eq!((s.steps, seen), (2, vec![(1, 2), (2, 2)]));
+        assert!(s.val_loss.is_some_and(|v| v.is_finite()));
+        let policy = crate::policy::load_policy(&out).unwrap();
+        assert_eq!(
+            (policy.spec().arch.as_str(), policy.spec().dim),
+            ("pact", 32)
+        );
+        // A longer run of the same job continues from step 2 instead of starting over.
+        job.steps = 3;
+        let mut seen = Vec::new();
+        let s = t
+            .train(&job, &data, &out, &mut |k, _| seen.push(k))
+            .unwrap();
+        assert_eq!((s.steps, seen), (3, vec![3]));
+        let err = t
+            .train(&job, &dir.path().join("missing"), &out, &mut |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing"), "{err}");
+    }
+
+    /// Sizing for `Profile::train_steps`: seconds per step (batch 8) at each dim with the
+    /// sim's two 96x128 cameras. Slow (about a minute): run with
+    /// `cargo test --lib sizing_train_step_seconds -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn sizing_train_step_seconds() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("ds");
+        dataset(&data, &[("top", 96, 128), ("side", 96, 128)], 3, 60);
+        for dim in [32usize, 128, 512] {
+            let out = dir.path().join(format!("m{dim}"));
+            let job = TrainJob {
+                task: "feeding".into(),
+                arch: Arch::Pact,
+                dim,
+                steps: 4,
+                batch: 8,
+                seed: 1,
+            };
+            let mut t = PolicyTrainer {
+                save_every: 0,
+                chunk: 50,
+            };
+            let mut times = Vec::new();
+            let mut last = Instant::now();
+            t.train(&job, &data, &out, &mut |_, _| {
+                times.push(last.elapsed().as_secs_f64());
+                last = Instant::now();
+            })
+            .unwrap();
+            // The first step includes warm-up; report the median of the rest.
+            let mut rest = times[1..].to_vec();
+            rest.sort_by(f64::total_cmp);
+            println!(
+                "dim {dim}: {:.3} s/step (batch 8), first step {:.3} s",
+                rest[rest.len() / 2],
+                times[0]
+            );
+        }
+    }
+}
