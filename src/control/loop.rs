@@ -237,8 +237,14 @@ impl ControlLoop {
             trial_log,
             results: Arc::new(results),
             models: Arc::new(Vec::new()),
-            episode: EpisodeView::default(),
-            phase_view: PhaseView::default(),
+            episode: EpisodeView {
+                total: session.session.episodes,
+                ..EpisodeView::default()
+            },
+            phase_view: PhaseView {
+                max_frames: session.max_episode_frames(),
+                ..PhaseView::default()
+            },
             last_policy_latency: (None, None),
             shutdown: false,
             io_wall: Duration::ZERO,
