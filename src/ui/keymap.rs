@@ -303,9 +303,14 @@ impl Keymap {
             Layer::Screen(ScreenId::Record),
             &[
                 ("a", A::Arm),
+                // LeRobot's recording keys (→ next, ← re-record, Esc stop) plus letters.
                 ("n", A::NextEpisode),
+                ("right", A::NextEpisode),
                 ("r", A::ReRecord),
+                ("left", A::ReRecord),
                 ("x", A::StopRecording),
+                ("esc", A::StopRecording),
+                ("f", A::MarkFailed),
                 ("m", A::MarkFailed),
                 ("d", A::DiscardEpisode),
             ],
