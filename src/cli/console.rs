@@ -113,7 +113,9 @@ pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
         .with_context(|| format!("{}: wiring the session", session.source.display()))?;
     if !session.source.is_file() {
         // The built-in session: keep the trial log where the session file would be.
-        opts.trials_path = Some(pact::control::trials::trials_path_for(Path::new(DEFAULT_SESSION)));
+        opts.trials_path = Some(pact::control::trials::trials_path_for(Path::new(
+            DEFAULT_SESSION,
+        )));
     }
     let handle = pact::control::spawn_with(bench, session.clone(), opts)
         .with_context(|| format!("{}: starting the control loop", session.source.display()))?;

@@ -10,14 +10,18 @@ pub struct Args {
     /// Print one JSON array instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Directories to search (default: ./outputs and ./checkpoints).
+    /// Directories to search (default: ./models, ./outputs and ./checkpoints).
     #[arg(long = "root")]
     pub roots: Vec<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let roots = if args.roots.is_empty() {
-        vec![PathBuf::from("outputs"), PathBuf::from("checkpoints")]
+        vec![
+            PathBuf::from("models"),
+            PathBuf::from("outputs"),
+            PathBuf::from("checkpoints"),
+        ]
     } else {
         args.roots
     };

@@ -22,15 +22,19 @@ pub struct Args {
     /// Transformer width (dim_feedforward = 4·dim, 8 heads).
     #[arg(long, default_value_t = 128, value_parser = parse_dim)]
     pub dim: usize,
+    /// Optimiser steps.
     #[arg(long, default_value_t = 2000)]
     pub steps: usize,
+    /// Samples per step.
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
     /// Action chunk length (decoder queries).
     #[arg(long, default_value_t = 50)]
     pub chunk: usize,
+    /// AdamW learning rate (also used for the backbone).
     #[arg(long, default_value_t = 1e-4)]
     pub lr: f64,
+    /// Seed of initialisation, split, batches and dropout: the same seed gives the same model.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
     /// Image backbone: small (sim-sized CNN) or resnet18 (LeRobot's, loads in LeRobot).
