@@ -5,6 +5,7 @@
 //! the five arm joints and 0–100 for the gripper (`RANGE_0_100`).
 
 pub mod bench;
+pub mod build;
 pub mod bus;
 pub mod calibrate;
 pub mod calibration;
@@ -18,6 +19,8 @@ pub mod scan;
 pub mod serial_arm;
 pub mod sim;
 pub mod so_arm;
+
+pub use build::{build_bench, BenchError};
 
 use std::fmt;
 use std::time::Duration;
