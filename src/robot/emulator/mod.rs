@@ -1,6 +1,6 @@
 //! A servo-bus emulator on a pseudo-terminal: it answers Feetech or Dynamixel instruction
 //! packets as a chain of servos would (full control table, torque-enable semantics, goal →
-//! present following a first-order servo model, return delay) and injects faults (dropped or
+//! present following the simulator's servo dynamics, return delay) and injects faults (dropped or
 //! corrupted replies, error bits, an unplugged cable). `pact emulate` runs it as a process;
 //! tests start it on a thread with [`Emulator::spawn`] and inspect what reached the servos.
 
@@ -19,7 +19,9 @@ use rand::{Rng, SeedableRng};
 use super::frame::{Direction, Frame, Parse};
 use super::protocol::{Op, Protocol, BROADCAST_ID};
 use pty::Pty;
-pub use servo::{EmulatedServo, ServoDynamics, WriteResult};
+pub use servo::{default_dynamics, EmulatedServo, WriteResult};
+
+use crate::robot::sim::servo::ServoParams;
 
 /// Emulator errors.
 #[derive(Debug, thiserror::Error)]
@@ -51,7 +53,8 @@ pub struct EmulatorConfig {
     pub error_bits: u8,
     /// Close the pty ("pull the cable") this long after start.
     pub unplug_after: Option<Duration>,
-    pub dynamics: ServoDynamics,
+    /// Servo dynamics in raw steps (default: the simulator's STS3215, see [`default_dynamics`]).
+    pub dynamics: ServoParams,
     /// Model number every servo reports (default: STS3215 777 / XL330-M288 1200).
     pub model_number: Option<u16>,
     pub seed: u64,
@@ -67,7 +70,7 @@ impl EmulatorConfig {
             corrupt_rate: 0.0,
             error_bits: 0,
             unplug_after: None,
-            dynamics: ServoDynamics::default(),
+            dynamics: default_dynamics(),
             model_number: None,
             seed: 0,
         }

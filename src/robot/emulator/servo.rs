@@ -1,30 +1,31 @@
 //! One emulated servo: its control-table memory initialised from the factory values, the
 //! register semantics the firmware applies (torque enable, homing offset, position limits,
-//! EEPROM protection) and a first-order position model that moves present toward goal.
+//! EEPROM protection) and the simulator's servo dynamics ([`ServoModel`], in raw encoder steps)
+//! moving the shaft toward the goal.
 
 use crate::robot::dynamixel::table::{self as dxl_table, X_SERIES};
 use crate::robot::feetech::table::{sign_magnitude_encode, ByteOrder, Register, STS3215};
 use crate::robot::protocol::Protocol;
+use crate::robot::sim::servo::{ServoModel, ServoParams, STEPS_PER_TURN};
 
 /// Size of the emulated memory (both tables end below 160).
 pub const MEMORY: usize = 256;
 
-/// Position dynamics of an emulated servo: first-order lag toward the goal with a speed cap.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ServoDynamics {
-    /// Time constant of the position response, seconds.
-    pub time_constant_s: f64,
-    /// Maximum speed, steps per second.
-    pub max_speed: f64,
-}
+/// Longest integration step of the servo model; longer gaps between bus packets are split.
+const MAX_SUBSTEP_S: f64 = 0.002;
 
-impl Default for ServoDynamics {
-    fn default() -> Self {
-        // STS3215 at 7.4 V: ~0.22 s per 60° unloaded ≈ 3100 steps/s; a 40 ms lag.
-        ServoDynamics {
-            time_constant_s: 0.04,
-            max_speed: 3000.0,
-        }
+/// X-series Present_Velocity unit: 0.229 rpm.
+const DXL_RPM_PER_UNIT: f64 = 0.229;
+
+/// X-series Present_Current at 100 % load, mA (the XL330's current limit).
+const DXL_FULL_LOAD_MA: f64 = 1750.0;
+
+/// The emulator's default dynamics: the simulated STS3215 joint, in raw steps, without
+/// reading noise (so the emulator answers deterministically).
+pub fn default_dynamics() -> ServoParams {
+    ServoParams {
+        noise_steps: 0.0,
+        ..ServoParams::sts3215_degrees(0).in_steps()
     }
 }
 
@@ -34,11 +35,8 @@ pub struct EmulatedServo {
     pub protocol: Protocol,
     pub id: u8,
     pub mem: [u8; MEMORY],
-    /// Actual shaft position, encoder steps (before the homing offset).
-    pub actual: f64,
-    /// Actual velocity, steps per second.
-    pub velocity: f64,
-    pub dynamics: ServoDynamics,
+    /// The shaft: position (encoder steps before the homing offset), velocity, load.
+    pub model: ServoModel,
     /// Error bits forced by a fault flag.
     pub forced_error: u8,
 }
@@ -51,14 +49,15 @@ pub enum WriteResult {
 }
 
 impl EmulatedServo {
-    pub fn new(protocol: Protocol, id: u8, dynamics: ServoDynamics) -> EmulatedServo {
+    /// A servo at mid-range (2048) at rest; `dynamics` must be in raw steps.
+    pub fn new(protocol: Protocol, id: u8, dynamics: ServoParams) -> EmulatedServo {
+        let mut model = ServoModel::new(dynamics);
+        model.reset(STEPS_PER_TURN / 2.0);
         let mut s = EmulatedServo {
             protocol,
             id,
             mem: [0; MEMORY],
-            actual: 2048.0,
-            velocity: 0.0,
-            dynamics,
+            model,
             forced_error: 0,
         };
         for r in s.table() {
@@ -159,57 +158,68 @@ impl EmulatedServo {
         }
     }
 
+    /// Actual shaft position, encoder steps (before the homing offset).
+    pub fn actual(&self) -> f64 {
+        self.model.true_position()
+    }
+
     fn set_goal_to_present(&mut self) {
-        let p = self.present_from_actual(self.actual);
+        let p = self.present_from_actual(self.actual());
         self.set("Goal_Position", p);
     }
 
-    /// Advance the position model by `dt` seconds.
+    /// Advance the servo model by `dt` seconds (in steps of at most 2 ms), driven toward the
+    /// goal register while torque is on, coasting while it is off.
     pub fn step(&mut self, dt: f64) {
-        if dt <= 0.0 {
+        if dt <= 0.0 || !dt.is_finite() {
             return;
         }
-        if self.torque_on() {
+        let torque = self.torque_on();
+        self.model.set_torque(torque);
+        if torque {
             let target = self.target_actual();
-            let alpha = 1.0 - (-dt / self.dynamics.time_constant_s.max(1e-4)).exp();
-            let max_step = self.dynamics.max_speed * dt;
-            let delta = ((target - self.actual) * alpha).clamp(-max_step, max_step);
-            self.actual += delta;
-            self.velocity = delta / dt;
-        } else {
-            self.velocity = 0.0;
+            self.model.set_goal(target);
+        }
+        let n = (dt / MAX_SUBSTEP_S).ceil().max(1.0);
+        let h = dt / n;
+        for _ in 0..n as u64 {
+            self.model.step(h);
         }
         self.refresh();
     }
 
     /// Move the shaft by hand (a leader arm being moved, or gravity on a limp follower).
     pub fn move_by_hand(&mut self, actual: f64) {
-        self.actual = actual;
-        self.velocity = 0.0;
+        self.model.reset(actual);
         self.refresh();
     }
 
     /// Write the present registers from the model state.
     pub fn refresh(&mut self) {
-        let present = self.present_from_actual(self.actual);
+        let reading = self.model.position();
+        let present = self.present_from_actual(reading);
         self.set("Present_Position", present);
-        let vel = self.velocity.round() as i32;
-        self.set("Present_Velocity", vel);
-        let err = if self.torque_on() {
-            self.target_actual() - self.actual
+        let steps_per_s = self.model.velocity();
+        let moving = (steps_per_s.abs() > 1.0) as i32;
+        let load_pct = if self.torque_on() {
+            self.model.load_pct()
         } else {
             0.0
         };
         match self.protocol {
             Protocol::Feetech => {
-                // Load in 0.1 % of stall, proportional to the tracking error.
-                self.set("Present_Load", (err * 2.0).clamp(-1000.0, 1000.0) as i32);
-                self.set("Moving", (self.velocity.abs() > 1.0) as i32);
+                // Present_Velocity in steps/s, Present_Load in 0.1 % of the maximum torque.
+                self.set("Present_Velocity", steps_per_s.round() as i32);
+                self.set("Present_Load", (load_pct * 10.0).round() as i32);
+                self.set("Moving", moving);
                 self.set("Status", self.forced_error as i32);
             }
             Protocol::Dynamixel => {
-                self.set("Present_Current", (err * 1.5).clamp(-1750.0, 1750.0) as i32);
-                self.set("Moving", (self.velocity.abs() > 1.0) as i32);
+                let rpm = steps_per_s * 60.0 / STEPS_PER_TURN;
+                self.set("Present_Velocity", (rpm / DXL_RPM_PER_UNIT).round() as i32);
+                let ma = load_pct / 100.0 * DXL_FULL_LOAD_MA;
+                self.set("Present_Current", ma.round() as i32);
+                self.set("Moving", moving);
                 self.set("Hardware_Error_Status", self.forced_error as i32);
             }
         }
@@ -258,7 +268,7 @@ impl EmulatedServo {
             && (start..end).contains(&torque_addr)
             && data[torque_addr - start] == 128
         {
-            let offset = (self.actual.round() as i32 - 2048).clamp(-2047, 2047);
+            let offset = (self.actual().round() as i32 - 2048).clamp(-2047, 2047);
             self.set("Homing_Offset", offset);
             data[torque_addr - start] = 0;
         }
@@ -277,5 +287,49 @@ impl EmulatedServo {
         }
         self.refresh();
         WriteResult::Ok
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goal_to_present_follows_the_sim_servo_model() {
+        let mut servo = EmulatedServo::new(Protocol::Feetech, 1, default_dynamics());
+        let mut reference = ServoModel::new(default_dynamics());
+        reference.reset(2048.0);
+        servo.write(40, &[1]); // Torque_Enable
+        servo.write(42, &3000u16.to_le_bytes()); // Goal_Position
+        reference.set_goal(3000.0);
+        for _ in 0..50 {
+            servo.step(0.002);
+            reference.step(0.002);
+            assert_eq!(
+                servo.get("Present_Position"),
+                reference.true_position().round() as i32
+            );
+        }
+        // 0.1 s in: moving, speed- and acceleration-limited, not there yet.
+        let p = servo.get("Present_Position");
+        assert!(p > 2100 && p < 3000, "{p}");
+        assert!(servo.get("Present_Velocity") > 0);
+        servo.step(1.0);
+        assert!((servo.get("Present_Position") - 3000).abs() <= 1);
+        assert_eq!(servo.get("Moving"), 0);
+    }
+
+    #[test]
+    fn long_gaps_are_integrated_stably_and_torque_off_holds_still() {
+        let mut servo = EmulatedServo::new(Protocol::Dynamixel, 1, default_dynamics());
+        servo.write(64, &[1]); // Torque_Enable
+        servo.write(116, &1000i32.to_le_bytes()); // Goal_Position
+        servo.step(1.0); // one long gap between packets: no overshoot, no blow-up
+        assert!((servo.get("Present_Position") - 1000).abs() <= 1);
+        servo.write(64, &[0]);
+        servo.move_by_hand(1500.0);
+        servo.step(0.2);
+        assert_eq!(servo.get("Present_Position"), 1500);
+        assert_eq!(servo.get("Present_Velocity"), 0);
     }
 }

@@ -53,6 +53,22 @@ impl ServoParams {
     }
 }
 
+impl ServoParams {
+    /// The same dynamics expressed in raw encoder steps (`units_per_step = 1.0`), as a bus
+    /// emulator needs them; `noise_steps` and `seed` are kept.
+    pub fn in_steps(&self) -> ServoParams {
+        let k = 1.0 / self.units_per_step;
+        ServoParams {
+            max_velocity: self.max_velocity * k,
+            max_acceleration: self.max_acceleration * k,
+            time_constant: self.time_constant,
+            units_per_step: 1.0,
+            noise_steps: self.noise_steps,
+            seed: self.seed,
+        }
+    }
+}
+
 /// One simulated position servo.
 #[derive(Debug, Clone)]
 pub struct ServoModel {
@@ -257,6 +273,25 @@ mod tests {
         let ra: Vec<f64> = (0..20).map(|_| a.position()).collect();
         let rb: Vec<f64> = (0..20).map(|_| b.position()).collect();
         assert_eq!(ra, rb);
+    }
+
+    #[test]
+    fn dynamics_in_steps_match_the_dynamics_in_degrees() {
+        let deg = ServoParams::sts3215_degrees(3);
+        let steps = deg.in_steps();
+        assert_eq!(steps.units_per_step, 1.0);
+        let k = STEPS_PER_TURN / 360.0;
+        assert!((steps.max_velocity - deg.max_velocity * k).abs() < 1e-9);
+        let (mut a, mut b) = (ServoModel::new(deg), ServoModel::new(steps));
+        a.reset(0.0);
+        b.reset(0.0);
+        a.set_goal(45.0);
+        b.set_goal(45.0 * k);
+        for _ in 0..60 {
+            a.step(1.0 / 240.0);
+            b.step(1.0 / 240.0);
+            assert!((a.true_position() * k - b.true_position()).abs() < 1e-6);
+        }
     }
 
     #[test]
