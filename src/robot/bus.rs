@@ -232,9 +232,17 @@ impl Bus {
         len: u16,
     ) -> Result<Vec<Status>, RobotError> {
         let params = self.protocol.sync_read_params(addr, len, ids);
+        self.with_retries(|bus| bus.sync_read_once(ids, &params, len as usize))
+    }
+
+    /// Run one transaction up to `1 + retries` times; a disconnected port is not retried.
+    fn with_retries<T>(
+        &mut self,
+        mut attempt: impl FnMut(&mut Self) -> Result<T, RobotError>,
+    ) -> Result<T, RobotError> {
         let mut last = RobotError::Protocol("no attempt".into());
         for _ in 0..=self.config.retries {
-            match self.sync_read_once(ids, &params, len as usize) {
+            match attempt(self) {
                 Ok(v) => return Ok(v),
                 Err(e @ RobotError::Disconnected(_)) => return Err(e),
                 Err(e) => last = e,
@@ -310,15 +318,7 @@ impl Bus {
         params: &[u8],
         data_len: usize,
     ) -> Result<Status, RobotError> {
-        let mut last = RobotError::Protocol("no attempt".into());
-        for _ in 0..=self.config.retries {
-            match self.unicast_once(id, op, params, data_len) {
-                Ok(st) => return Ok(st),
-                Err(e @ RobotError::Disconnected(_)) => return Err(e),
-                Err(e) => last = e,
-            }
-        }
-        Err(last)
+        self.with_retries(|bus| bus.unicast_once(id, op, params, data_len))
     }
 
     fn unicast_once(

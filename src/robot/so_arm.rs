@@ -50,6 +50,46 @@ fn norm(use_degrees: bool) -> [NormMode; 6] {
     [arm, arm, arm, arm, arm, NormMode::Range0_100]
 }
 
+/// LeRobot's device kind and the calibration folders it has used for this arm, newest first
+/// (`so_follower` since 0.4, `so101_follower` before).
+fn identity(variant: SoVariant, role: Role) -> (&'static str, &'static [&'static str]) {
+    match (variant, role) {
+        (SoVariant::So100, Role::Follower) => {
+            ("so100_follower", &["so_follower", "so100_follower"])
+        }
+        (SoVariant::So101, Role::Follower) => {
+            ("so101_follower", &["so_follower", "so101_follower"])
+        }
+        (SoVariant::So100, Role::Leader) => ("so100_leader", &["so_leader", "so100_leader"]),
+        (SoVariant::So101, Role::Leader) => ("so101_leader", &["so_leader", "so101_leader"]),
+    }
+}
+
+/// The spec both SO roles share; the role picks the identity, the device kind and whether
+/// torque is used.
+fn spec(variant: SoVariant, role: Role, use_degrees: bool, configure: Vec<ConfigWrite>) -> ArmSpec {
+    let (kind, calibration_classes) = identity(variant, role);
+    let (device, torque_joints) = match role {
+        Role::Follower => (DeviceKind::Robot, (0..6).collect()),
+        Role::Leader => (DeviceKind::Teleoperator, Vec::new()),
+    };
+    ArmSpec {
+        kind,
+        calibration_classes,
+        device,
+        role,
+        protocol: Protocol::Feetech,
+        ids: [1, 2, 3, 4, 5, 6],
+        models: [&[STS3215_MODEL]; 6],
+        norm: norm(use_degrees),
+        apply_drive_mode: true,
+        regs: registers(),
+        configure,
+        clear_phase_bit4: true,
+        torque_joints,
+    }
+}
+
 /// LeRobot `configure_motors` (all Feetech arms, run with torque off).
 fn base_configure() -> Vec<ConfigWrite> {
     vec![
@@ -62,10 +102,6 @@ fn base_configure() -> Vec<ConfigWrite> {
 
 /// The SO follower: `use_degrees` selects DEGREES (LeRobot ≥ 0.4.4 default) or RANGE_M100_100.
 pub fn follower(variant: SoVariant, use_degrees: bool) -> ArmSpec {
-    let (kind, classes): (&str, &[&str]) = match variant {
-        SoVariant::So100 => ("so100_follower", &["so_follower", "so100_follower"]),
-        SoVariant::So101 => ("so101_follower", &["so_follower", "so101_follower"]),
-    };
     let mut configure = base_configure();
     configure.extend([
         (None, regs::P_COEFFICIENT, 16),
@@ -75,42 +111,10 @@ pub fn follower(variant: SoVariant, use_degrees: bool) -> ArmSpec {
         (Some(GRIPPER), regs::PROTECTION_CURRENT, 250),
         (Some(GRIPPER), regs::OVERLOAD_TORQUE, 25),
     ]);
-    ArmSpec {
-        kind,
-        calibration_classes: classes,
-        device: DeviceKind::Robot,
-        role: Role::Follower,
-        protocol: Protocol::Feetech,
-        ids: [1, 2, 3, 4, 5, 6],
-        models: [&[STS3215_MODEL]; 6],
-        norm: norm(use_degrees),
-        apply_drive_mode: true,
-        regs: registers(),
-        configure,
-        clear_phase_bit4: true,
-        torque_joints: (0..6).collect(),
-    }
+    spec(variant, Role::Follower, use_degrees, configure)
 }
 
 /// The SO leader: configured like the follower's motors, torque stays off.
 pub fn leader(variant: SoVariant, use_degrees: bool) -> ArmSpec {
-    let (kind, classes): (&str, &[&str]) = match variant {
-        SoVariant::So100 => ("so100_leader", &["so_leader", "so100_leader"]),
-        SoVariant::So101 => ("so101_leader", &["so_leader", "so101_leader"]),
-    };
-    ArmSpec {
-        kind,
-        calibration_classes: classes,
-        device: DeviceKind::Teleoperator,
-        role: Role::Leader,
-        protocol: Protocol::Feetech,
-        ids: [1, 2, 3, 4, 5, 6],
-        models: [&[STS3215_MODEL]; 6],
-        norm: norm(use_degrees),
-        apply_drive_mode: true,
-        regs: registers(),
-        configure: base_configure(),
-        clear_phase_bit4: true,
-        torque_joints: Vec::new(),
-    }
+    spec(variant, Role::Leader, use_degrees, base_configure())
 }

@@ -184,14 +184,7 @@ mod tests {
         ] {
             assert_eq!((r.name, r.addr), (name, addr));
         }
-        for w in X_SERIES.windows(2) {
-            assert!(
-                w[0].addr + w[0].size as u16 <= w[1].addr,
-                "{} overlaps {}",
-                w[0].name,
-                w[1].name
-            );
-        }
+        crate::robot::feetech::table::assert_rows_do_not_overlap(X_SERIES);
     }
 
     #[test]

@@ -284,6 +284,19 @@ impl Register {
     }
 }
 
+/// Test check shared by both control tables: rows are sorted and do not overlap.
+#[cfg(test)]
+pub(crate) fn assert_rows_do_not_overlap(table: &[Register]) {
+    for w in table.windows(2) {
+        assert!(
+            w[0].addr + w[0].size as u16 <= w[1].addr,
+            "{} overlaps {}",
+            w[0].name,
+            w[1].name
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -356,15 +369,7 @@ mod tests {
         ] {
             assert_eq!((r.name, r.addr), (name, addr));
         }
-        // Rows do not overlap.
-        for w in STS3215.windows(2) {
-            assert!(
-                w[0].addr + w[0].size as u16 <= w[1].addr,
-                "{} overlaps {}",
-                w[0].name,
-                w[1].name
-            );
-        }
+        assert_rows_do_not_overlap(STS3215);
     }
 
     #[test]
