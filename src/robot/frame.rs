@@ -58,3 +58,20 @@ pub(crate) fn locate(buf: &[u8], pat: &[u8]) -> Result<(), Parse> {
         None => Err(Parse::Skip(buf.len())),
     }
 }
+
+/// Append the `[id, data…]` items of a SYNC_WRITE (same layout in both protocols) to `params`;
+/// `None` if an item is not exactly `len` bytes.
+pub fn push_sync_write_items(
+    mut params: Vec<u8>,
+    len: usize,
+    items: &[(u8, &[u8])],
+) -> Option<Vec<u8>> {
+    for (id, data) in items {
+        if data.len() != len {
+            return None;
+        }
+        params.push(*id);
+        params.extend_from_slice(data);
+    }
+    Some(params)
+}

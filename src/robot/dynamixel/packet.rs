@@ -4,7 +4,7 @@
 
 use super::crc::crc16;
 use super::stuffing::{stuff, unstuff};
-use crate::robot::frame::{locate, Direction, Frame, Parse};
+use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
 
 /// Packet header including the reserved byte.
 pub const HEADER: [u8; 4] = [0xFF, 0xFF, 0xFD, 0x00];
@@ -129,15 +129,7 @@ pub fn sync_read_params(addr: u16, len: u16, ids: &[u8]) -> Vec<u8> {
 
 /// SYNC_WRITE parameters: `addr(2) len(2) [id data(len)]×N`; `None` if an item has the wrong size.
 pub fn sync_write_params(addr: u16, len: u16, items: &[(u8, &[u8])]) -> Option<Vec<u8>> {
-    let mut p = read_params(addr, len);
-    for (id, data) in items {
-        if data.len() != len as usize {
-            return None;
-        }
-        p.push(*id);
-        p.extend_from_slice(data);
-    }
-    Some(p)
+    push_sync_write_items(read_params(addr, len), len as usize, items)
 }
 
 /// Parse one packet at the start of `buf`. For a status packet the frame's `code` is the error

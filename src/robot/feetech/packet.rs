@@ -1,7 +1,7 @@
 //! Feetech packet layout `FF FF | ID | LEN | INSTR/ERROR | params | CHK`, the checksum, the
 //! instruction builders and a parser that resynchronises on the next `FF FF` header.
 
-use crate::robot::frame::{locate, Direction, Frame, Parse};
+use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
 
 /// Packet header.
 pub const HEADER: [u8; 2] = [0xFF, 0xFF];
@@ -77,15 +77,7 @@ pub fn sync_read_params(addr: u8, len: u8, ids: &[u8]) -> Vec<u8> {
 
 /// Parameters of SYNC_WRITE: `addr, n, [id, d0..d(n-1)]×N`. Every item must be `n` bytes.
 pub fn sync_write_params(addr: u8, len: u8, items: &[(u8, &[u8])]) -> Option<Vec<u8>> {
-    let mut p = vec![addr, len];
-    for (id, data) in items {
-        if data.len() != len as usize {
-            return None;
-        }
-        p.push(*id);
-        p.extend_from_slice(data);
-    }
-    Some(p)
+    push_sync_write_items(vec![addr, len], len as usize, items)
 }
 
 /// Parse one frame at the start of `buf`, following the vendor SDK's receive rules: scan for
