@@ -177,8 +177,19 @@ impl Bus {
     /// WRITE `data` at `addr` and wait for the acknowledgement; a nonzero error byte in it is
     /// a [`RobotError::ServoStatus`].
     pub fn write(&mut self, id: u8, addr: u16, data: &[u8]) -> Result<(), RobotError> {
+        self.acknowledged_write(id, Op::Write, addr, data)
+    }
+
+    /// WRITE or REG_WRITE and wait for the acknowledgement; nonzero error byte → ServoStatus.
+    fn acknowledged_write(
+        &mut self,
+        id: u8,
+        op: Op,
+        addr: u16,
+        data: &[u8],
+    ) -> Result<(), RobotError> {
         let params = self.protocol.write_params(addr, data);
-        let st = self.unicast(id, Op::Write, &params, 0)?;
+        let st = self.unicast(id, op, &params, 0)?;
         if st.error != 0 {
             return Err(RobotError::ServoStatus { id, bits: st.error });
         }
@@ -193,12 +204,7 @@ impl Bus {
 
     /// REG_WRITE (buffered until ACTION), acknowledged.
     pub fn reg_write(&mut self, id: u8, addr: u16, data: &[u8]) -> Result<(), RobotError> {
-        let params = self.protocol.write_params(addr, data);
-        let st = self.unicast(id, Op::RegWrite, &params, 0)?;
-        if st.error != 0 {
-            return Err(RobotError::ServoStatus { id, bits: st.error });
-        }
-        Ok(())
+        self.acknowledged_write(id, Op::RegWrite, addr, data)
     }
 
     /// Broadcast ACTION: every servo applies its REG_WRITE.
