@@ -177,8 +177,19 @@ impl Bus {
     /// WRITE `data` at `addr` and wait for the acknowledgement; a nonzero error byte in it is
     /// a [`RobotError::ServoStatus`].
     pub fn write(&mut self, id: u8, addr: u16, data: &[u8]) -> Result<(), RobotError> {
+        self.acknowledged_write(id, Op::Write, addr, data)
+    }
+
+    /// WRITE or REG_WRITE and wait for the acknowledgement; nonzero error byte → ServoStatus.
+    fn acknowledged_write(
+        &mut self,
+        id: u8,
+        op: Op,
+        addr: u16,
+        data: &[u8],
+    ) -> Result<(), RobotError> {
         let params = self.protocol.write_params(addr, data);
-        let st = self.unicast(id, Op::Write, &params, 0)?;
+        let st = self.unicast(id, op, &params, 0)?;
         if st.error != 0 {
             return Err(RobotError::ServoStatus { id, bits: st.error });
         }
@@ -193,12 +204,7 @@ impl Bus {
 
     /// REG_WRITE (buffered until ACTION), acknowledged.
     pub fn reg_write(&mut self, id: u8, addr: u16, data: &[u8]) -> Result<(), RobotError> {
-        let params = self.protocol.write_params(addr, data);
-        let st = self.unicast(id, Op::RegWrite, &params, 0)?;
-        if st.error != 0 {
-            return Err(RobotError::ServoStatus { id, bits: st.error });
-        }
-        Ok(())
+        self.acknowledged_write(id, Op::RegWrite, addr, data)
     }
 
     /// Broadcast ACTION: every servo applies its REG_WRITE.
@@ -232,9 +238,17 @@ impl Bus {
         len: u16,
     ) -> Result<Vec<Status>, RobotError> {
         let params = self.protocol.sync_read_params(addr, len, ids);
+        self.with_retries(|bus| bus.sync_read_once(ids, &params, len as usize))
+    }
+
+    /// Run one transaction up to `1 + retries` times; a disconnected port is not retried.
+    fn with_retries<T>(
+        &mut self,
+        mut attempt: impl FnMut(&mut Self) -> Result<T, RobotError>,
+    ) -> Result<T, RobotError> {
         let mut last = RobotError::Protocol("no attempt".into());
         for _ in 0..=self.config.retries {
-            match self.sync_read_once(ids, &params, len as usize) {
+            match attempt(self) {
                 Ok(v) => return Ok(v),
                 Err(e @ RobotError::Disconnected(_)) => return Err(e),
                 Err(e) => last = e,
@@ -310,15 +324,7 @@ impl Bus {
         params: &[u8],
         data_len: usize,
     ) -> Result<Status, RobotError> {
-        let mut last = RobotError::Protocol("no attempt".into());
-        for _ in 0..=self.config.retries {
-            match self.unicast_once(id, op, params, data_len) {
-                Ok(st) => return Ok(st),
-                Err(e @ RobotError::Disconnected(_)) => return Err(e),
-                Err(e) => last = e,
-            }
-        }
-        Err(last)
+        self.with_retries(|bus| bus.unicast_once(id, op, params, data_len))
     }
 
     fn unicast_once(
