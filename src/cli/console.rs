@@ -10,8 +10,7 @@ use anyhow::Context;
 
 use pact::control::wiring::session_options;
 use pact::control::Command;
-use pact::robot::bench::Bench;
-use pact::session::{BackendKind, Session};
+use pact::session::Session;
 use pact::ui::run::{run_console, ConsoleLink};
 use pact::ui::{App, Keymap, Theme};
 
@@ -87,18 +86,6 @@ pub fn load_keymap(session: &Session) -> anyhow::Result<Keymap> {
     }
 }
 
-/// The bench the session describes.
-fn build_bench(session: &Session) -> anyhow::Result<Bench> {
-    match session.session.backend {
-        BackendKind::Sim => pact::robot::sim::build_bench(session).map_err(anyhow::Error::new),
-        other => anyhow::bail!(
-            "{}: key `session.backend`: the console cannot drive a `{}` arm in this build yet; use `backend = \"sim\"`",
-            session.source.display(),
-            other.label()
-        ),
-    }
-}
-
 pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
     let session = load_session(session)?;
     let theme = load_theme(&session)?;
@@ -108,7 +95,7 @@ pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
             "the console needs an interactive terminal (stdout is not a tty); run it in a terminal, or use the headless subcommands (`pact --help`)"
         );
     }
-    let bench = build_bench(&session)?;
+    let bench = pact::robot::build_bench(&session)?;
     let mut opts = session_options(&session)
         .with_context(|| format!("{}: wiring the session", session.source.display()))?;
     if !session.source.is_file() {
