@@ -68,6 +68,9 @@ pub struct ControlOptions {
     pub models: Option<ModelLister>,
     /// Trial log; default `<session>.trials.jsonl` next to the session file.
     pub trials_path: Option<PathBuf>,
+    /// Record every policy trial into `sink` as one episode (saved when the trial ends,
+    /// dropped when it is cut short) — headless evaluation keeps its rollouts this way.
+    pub record_trials: bool,
 }
 
 enum Active {
@@ -400,6 +403,7 @@ impl ControlLoop {
             Active::Policy(p) => {
                 // The trial was cut short: scored by the operator, if at all.
                 self.runner = Some(p.into_runner());
+                self.drop_trial_episode();
             }
             _ => {}
         }
@@ -625,6 +629,7 @@ impl ControlLoop {
                         o.reset_episode(seed);
                         self.read_inputs();
                     }
+                    self.begin_trial_episode();
                     Active::Policy(Box::new(PolicyMode::new(
                         r,
                         te,
@@ -673,8 +678,85 @@ impl ControlLoop {
                 let mut parts = self.ctx_parts();
                 r.control(RecordControl::Stop, &mut parts.ctx());
             }
-            Active::Policy(p) => self.runner = Some(p.into_runner()),
+            Active::Policy(p) => {
+                self.runner = Some(p.into_runner());
+                self.drop_trial_episode();
+            }
             _ => {}
+        }
+    }
+
+    /// Whether policy trials are being recorded into the sink.
+    fn recording_trials(&self) -> bool {
+        self.opts.record_trials && self.opts.sink.is_some()
+    }
+
+    /// Open the sink's episode for a policy trial.
+    fn begin_trial_episode(&mut self) {
+        if !self.recording_trials() {
+            return;
+        }
+        let t = self.now();
+        let task = self.session.task_string();
+        if let Some(sink) = self.opts.sink.as_deref_mut() {
+            if let Err(e) = sink.begin_episode(&task) {
+                self.events
+                    .error(t, format!("cannot record the trial: {e}"));
+            }
+        }
+    }
+
+    /// Store one trial tick: the observed state and the clamped action sent.
+    fn record_trial_frame(&mut self, state: &Joints, sent: &Joints) {
+        if !self.recording_trials() {
+            return;
+        }
+        let parts = self.ctx_parts();
+        let record = crate::dataset::FrameRecord {
+            state: state.to_vec(),
+            action: sent.to_vec(),
+            leader_action: sent.to_vec(),
+            images: parts.frames,
+            wall_time: trials::unix_now(),
+            stage: parts.status.map(|s| s.stage_index),
+        };
+        let t = parts.t;
+        if let Some(sink) = parts.sink {
+            if let Err(e) = sink.push_frame(record) {
+                parts
+                    .events
+                    .error(t, format!("recording a trial frame failed: {e}"));
+            }
+        }
+    }
+
+    /// Save the finished trial's episode.
+    fn save_trial_episode(&mut self) {
+        if !self.recording_trials() {
+            return;
+        }
+        let t = self.now();
+        if let Some(sink) = self.opts.sink.as_deref_mut() {
+            match sink.save_episode() {
+                Ok(i) => self.events.info(t, format!("trial saved as episode {i}")),
+                Err(e) => self
+                    .events
+                    .error(t, format!("cannot save the trial episode: {e}")),
+            }
+        }
+    }
+
+    /// Drop the episode of a trial that was cut short.
+    fn drop_trial_episode(&mut self) {
+        if !self.recording_trials() {
+            return;
+        }
+        let t = self.now();
+        if let Some(sink) = self.opts.sink.as_deref_mut() {
+            if let Err(e) = sink.discard_episode() {
+                self.events
+                    .warn(t, format!("cannot discard the trial episode: {e}"));
+            }
         }
     }
 
@@ -739,6 +821,7 @@ impl ControlLoop {
             stages_reached: stages,
         };
         self.runner = Some(mode.into_runner());
+        self.save_trial_episode();
         self.trial_index += 1;
         self.pending_trial = Some((pending, record.clone()));
         if auto.is_some() {
@@ -1099,6 +1182,13 @@ impl ControlLoop {
                     }
                     self.active = Active::Record(r);
                 }
+            }
+        }
+
+        if let (Some(sent), Active::Policy(_)) = (sent, &self.active) {
+            if !hold {
+                let state = obs.as_ref().map(|o| o.position).unwrap_or(self.position);
+                self.record_trial_frame(&state, &sent);
             }
         }
 

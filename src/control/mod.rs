@@ -4,6 +4,7 @@
 pub mod clamp;
 #[path = "loop.rs"]
 pub mod control_loop;
+pub mod eval;
 pub mod events;
 pub mod guard;
 pub mod modes;
