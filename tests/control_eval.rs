@@ -128,6 +128,15 @@ fn evaluation_is_reproducible_for_a_seed_and_differs_across_seeds() {
     assert!(sa.iter().all(|e| !e.is_empty() && e.len() <= 30));
     assert_eq!(sa, sb, "same seed, same rollouts");
     assert_ne!(sa, sc, "another seed must give other rollouts");
+    // Re-running into a directory that already holds rollouts is refused, not appended to.
+    let opts = EvalOptions {
+        trials: 1,
+        out: Some(dir.path().join("a")),
+        episode_time_s: 1.0,
+        ..Default::default()
+    };
+    let e = evaluate(&model, TaskKind::Feeding, &opts, |_| {}).unwrap_err();
+    assert!(e.to_string().contains("already holds a dataset"), "{e}");
     // The trial log sits next to the rollouts.
     assert!(dir.path().join("a.trials.jsonl").is_file());
 }

@@ -97,6 +97,8 @@ pub enum EvalError {
     Refused { trial: usize, reasons: String },
     #[error("trial {trial}: e-stopped ({reason}); the rollout was dropped")]
     EStopped { trial: usize, reason: String },
+    #[error("{0}: already holds a dataset; pass another --out or remove it to re-run")]
+    OutExists(String),
     #[error("trial {trial}: did not end within {ticks} ticks")]
     Stuck { trial: usize, ticks: usize },
 }
@@ -154,6 +156,9 @@ pub fn evaluate(
         .out
         .clone()
         .unwrap_or_else(|| default_out(policy_dir, task, opts.te));
+    if out.join("meta").join("info.json").exists() {
+        return Err(EvalError::OutExists(out.display().to_string()));
+    }
     let bench =
         crate::robot::sim::build_bench(&session).map_err(|e| EvalError::Session(e.to_string()))?;
     let sink = wiring::open_sink(&session, Some(&out), true)?;
@@ -234,7 +239,10 @@ pub fn evaluate(
     result?;
     step_ms.sort_by(f64::total_cmp);
     let median_step_ms = step_ms.get(step_ms.len() / 2).copied().unwrap_or(0.0);
+    // Six decimals: the interval's float noise (5e-17 for 0 successes) is not information.
+    let round6 = |x: f64| (x * 1e6).round() / 1e6;
     let (lo, hi) = wilson_95(successes, opts.trials);
+    let (lo, hi) = (round6(lo), round6(hi));
     Ok(EvalSummary {
         policy: name,
         task: task.name().to_string(),
