@@ -5,7 +5,7 @@
 //! demonstrator, while every goal stays within `max_relative_target` of the follower. Two
 //! episodes are recorded and the episode frame counter advances.
 
-use pact::control::snapshot::{ArmedMode, Command, SafetyState};
+use pact::control::snapshot::{ArmedMode, Command, RecordPhase, SafetyState};
 use pact::control::wiring::open_sink;
 use pact::control::{ControlLoop, ControlOptions};
 use pact::dataset::DatasetReader;
@@ -52,6 +52,7 @@ fn the_sim_demonstrator_arms_record_and_records_an_episode() {
     assert!(snap.safety.is_armed(), "{:?}", snap.preflight_failures);
 
     let mut frames = Vec::new();
+    let mut max_phase = 0f32;
     for i in 0..800 {
         lp.tick();
         let snap = lp.snapshot();
@@ -65,6 +66,13 @@ fn the_sim_demonstrator_arms_record_and_records_an_episode() {
             assert!(step <= max_step + 1e-3, "tick {i}: goal jumped {step:.2}°");
         }
         frames.push(snap.episode.frame);
+        if snap.episode.record_phase == Some(RecordPhase::Episode) {
+            // The phase clock follows the recorded frame: frame / max episode frames.
+            assert_eq!(snap.phase.frame, snap.episode.frame);
+            let expected = snap.episode.frame as f32 / snap.phase.max_frames.max(1) as f32;
+            assert!((snap.phase.phase - expected).abs() < 1e-6);
+            max_phase = max_phase.max(snap.phase.phase);
+        }
         if snap.safety == SafetyState::Disarmed {
             break;
         }
@@ -73,6 +81,10 @@ fn the_sim_demonstrator_arms_record_and_records_an_episode() {
     assert!(
         frames.windows(2).any(|w| w[1] > w[0]) && frames.iter().max() >= Some(&20),
         "frame counter must advance: {frames:?}"
+    );
+    assert!(
+        max_phase > 0.0,
+        "the phase clock must advance during a recording"
     );
     lp.close();
     drop(lp);

@@ -1247,13 +1247,12 @@ impl ControlLoop {
             .unwrap_or((0, 0));
         match &self.active {
             Active::Record(r) => {
-                let keep = (
-                    self.episode.successes,
-                    self.episode.failures,
-                    self.episode.partials,
-                );
                 self.episode = r.view(totals);
-                let _ = keep;
+                // The phase clock runs during recordings too: the phase a PACT model trained on
+                // this dataset will be fed at this frame.
+                let max = self.phase_view.max_frames.max(1);
+                self.phase_view.frame = self.episode.frame;
+                self.phase_view.phase = (self.episode.frame as f32 / max as f32).clamp(0.0, 1.0);
             }
             Active::Replay(r) => {
                 let (f, n) = r.progress();
