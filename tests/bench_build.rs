@@ -5,10 +5,10 @@
 use std::path::Path;
 
 use pact::robot::bench::Bench;
-use pact::robot::calibration::{Calibration, MotorCalibration};
+use pact::robot::calibration::Calibration;
 use pact::robot::emulator::{Emulator, EmulatorConfig, EmulatorHandle};
 use pact::robot::protocol::Protocol;
-use pact::robot::{build_bench, clamp_to_limits, BenchError, JOINT_NAMES};
+use pact::robot::{build_bench, clamp_to_limits, BenchError};
 use pact::session::Session;
 
 /// (homing_offset, range_min, range_max) per joint.
@@ -33,26 +33,10 @@ const KOCH_CAL: CalValues = [
 ];
 
 fn calibration(values: CalValues) -> Calibration {
-    Calibration {
-        motors: JOINT_NAMES
-            .iter()
-            .zip(values)
-            .enumerate()
-            .map(|(i, (n, (off, lo, hi)))| {
-                (
-                    n.to_string(),
-                    MotorCalibration {
-                        id: i as i64 + 1,
-                        drive_mode: 0,
-                        homing_offset: off,
-                        range_min: lo,
-                        range_max: hi,
-                    },
-                )
-            })
-            .collect(),
-        trailing_newline: true,
-    }
+    let offsets = values.map(|(off, _, _)| off);
+    let ranges = values.map(|(_, lo, hi)| (lo, hi));
+    // ids 1–6, drive mode 0 on every motor
+    pact::robot::calibrate::build("so101_follower", [1, 2, 3, 4, 5, 6], &offsets, &ranges)
 }
 
 /// An emulated 6-servo chain whose EEPROM already holds `values` (as after `pact calibrate`).

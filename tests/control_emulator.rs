@@ -12,11 +12,11 @@ use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::ControlLoop;
 use pact::robot::bench::{Bench, WallClock};
 use pact::robot::bus::BusConfig;
-use pact::robot::calibration::{Calibration, MotorCalibration};
+use pact::robot::calibration::Calibration;
 use pact::robot::emulator::{Emulator, EmulatorConfig};
 use pact::robot::protocol::Protocol;
 use pact::robot::serial_arm::SerialArm;
-use pact::robot::{so_arm, Joints, Leader, RobotError, JOINT_NAMES};
+use pact::robot::{so_arm, Joints, Leader, RobotError};
 use pact::session::Session;
 
 const SO_CAL: [(i64, i64, i64); 6] = [
@@ -29,26 +29,10 @@ const SO_CAL: [(i64, i64, i64); 6] = [
 ];
 
 fn calibration() -> Calibration {
-    Calibration {
-        motors: JOINT_NAMES
-            .iter()
-            .zip(SO_CAL)
-            .enumerate()
-            .map(|(i, (n, (off, lo, hi)))| {
-                (
-                    n.to_string(),
-                    MotorCalibration {
-                        id: i as i64 + 1,
-                        drive_mode: 0,
-                        homing_offset: off,
-                        range_min: lo,
-                        range_max: hi,
-                    },
-                )
-            })
-            .collect(),
-        trailing_newline: false,
-    }
+    let offsets = SO_CAL.map(|(off, _, _)| off);
+    let ranges = SO_CAL.map(|(_, lo, hi)| (lo, hi));
+    // ids 1–6, drive mode 0 on every motor
+    pact::robot::calibrate::build("so101_follower", [1, 2, 3, 4, 5, 6], &offsets, &ranges)
 }
 
 /// A leader the test moves by hand.

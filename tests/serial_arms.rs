@@ -8,11 +8,11 @@ use std::path::Path;
 use std::time::Duration;
 
 use pact::robot::bus::BusConfig;
-use pact::robot::calibration::{self, Calibration, MotorCalibration, NormMode};
+use pact::robot::calibration::{self, Calibration, NormMode};
 use pact::robot::emulator::{Emulator, EmulatorConfig, EmulatorHandle};
 use pact::robot::protocol::Protocol;
 use pact::robot::serial_arm::SerialArm;
-use pact::robot::{koch, so_arm, Follower, Leader, RobotError, ServoErrorBits, JOINT_NAMES};
+use pact::robot::{koch, so_arm, Follower, Leader, RobotError, ServoErrorBits};
 
 const SO_CAL: [(i64, i64, i64); 6] = [
     (-1399, 874, 2979),
@@ -24,26 +24,10 @@ const SO_CAL: [(i64, i64, i64); 6] = [
 ];
 
 fn calibration(values: [(i64, i64, i64); 6]) -> Calibration {
-    Calibration {
-        motors: JOINT_NAMES
-            .iter()
-            .zip(values)
-            .enumerate()
-            .map(|(i, (n, (off, lo, hi)))| {
-                (
-                    n.to_string(),
-                    MotorCalibration {
-                        id: i as i64 + 1,
-                        drive_mode: 0,
-                        homing_offset: off,
-                        range_min: lo,
-                        range_max: hi,
-                    },
-                )
-            })
-            .collect(),
-        trailing_newline: false,
-    }
+    let offsets = values.map(|(off, _, _)| off);
+    let ranges = values.map(|(_, lo, hi)| (lo, hi));
+    // ids 1–6, drive mode 0 on every motor
+    pact::robot::calibrate::build("so101_follower", [1, 2, 3, 4, 5, 6], &offsets, &ranges)
 }
 
 fn emulator(protocol: Protocol, tweak: impl FnOnce(&mut EmulatorConfig)) -> EmulatorHandle {

@@ -31,26 +31,12 @@ pub fn drive_modes(kind: &str) -> [i64; NUM_JOINTS] {
 /// Write Homing_Offset 0 and limits 0..4095 on every motor (torque off first).
 pub fn reset_calibration(arm: &mut SerialArm) -> Result<(), RobotError> {
     let kind = arm.spec().kind;
-    let identity = Calibration {
-        motors: JOINT_NAMES
-            .iter()
-            .zip(arm.spec().ids)
-            .enumerate()
-            .map(|(j, (n, id))| {
-                (
-                    n.to_string(),
-                    MotorCalibration {
-                        id: id as i64,
-                        drive_mode: drive_modes(kind)[j],
-                        homing_offset: 0,
-                        range_min: 0,
-                        range_max: 4095,
-                    },
-                )
-            })
-            .collect(),
-        trailing_newline: false,
-    };
+    let identity = build(
+        kind,
+        arm.spec().ids,
+        &[0; NUM_JOINTS],
+        &[(0, 4095); NUM_JOINTS],
+    );
     arm.set_calibration(identity)?;
     arm.write_calibration()
 }
