@@ -3,13 +3,15 @@
 //! write `OUT/table.md`, `OUT/results.json`, `OUT/paper_comparison.md` and `OUT/plots/`.
 //! Resumable: rerun the same command and finished datasets, models and cells are skipped.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use pact::experiment::policy_trainer::PolicyTrainer;
-use pact::experiment::{run_bench, BenchEvent, BenchPlan, Evaluator, Profile, Recorder, TeMode};
+use pact::experiment::runner::Worker;
+use pact::experiment::sim_stages::{SimEvaluator, SimRecorder};
+use pact::experiment::{run_bench, BenchEvent, BenchPlan, Profile, TeMode};
 use pact::report::table::Arch;
 
 /// Arguments of `pact bench`.
@@ -42,18 +44,22 @@ pub struct TableArgs {
     /// Demonstrations recorded per task (default 50, 10 with --quick).
     #[arg(long)]
     pub demos: Option<usize>,
-    /// Evaluation trials per cell (default 50, 10 with --quick).
+    /// Evaluation trials per cell (default 20, 10 with --quick).
     #[arg(long)]
     pub trials: Option<usize>,
     /// Training steps for every model (default: per dim from the profile).
     #[arg(long)]
     pub steps: Option<usize>,
-    /// The quick profile: dims 32,128, 10 demos, 10 trials, 100 steps per model.
+    /// The quick profile: dims 32,128, 10 demos, 10 trials, 300 steps per model.
     #[arg(long)]
     pub quick: bool,
     /// Print the grid, the seeds and what is already done, then stop.
     #[arg(long)]
     pub plan_only: bool,
+    /// Models trained and evaluated at once, one thread each (each single-threaded: on a
+    /// small CPU two single-threaded models finish sooner than one using both cores).
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
     /// Results directory (state file, datasets, models, tables, plots).
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
@@ -101,30 +107,57 @@ fn table(a: TableArgs) -> anyhow::Result<()> {
     if a.plan_only {
         return Ok(());
     }
-    let (mut recorder, mut evaluator) = sim_stages(&plan.out)?;
-    let mut trainer = PolicyTrainer::default();
+    if a.jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    if a.jobs > 1 && std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // candle reads this before its first tensor operation: one thread per model.
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let mut recorder = SimRecorder::default();
+    let mut trainers: Vec<PolicyTrainer> = (0..a.jobs).map(|_| PolicyTrainer::default()).collect();
+    let mut evaluators: Vec<SimEvaluator> =
+        (0..a.jobs).map(|_| SimEvaluator::new(&plan.out)).collect();
+    let mut workers: Vec<Worker> = trainers
+        .iter_mut()
+        .zip(evaluators.iter_mut())
+        .map(|(t, e)| Worker {
+            trainer: t,
+            evaluator: e,
+        })
+        .collect();
     let bar = ProgressBar::new(plan.total_units() as u64);
     bar.set_style(
         ProgressStyle::with_template("[{pos:>3}/{len}] {bar:30} [{elapsed_precise}] {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let started = std::time::Instant::now();
-    let cells = run_bench(
-        &plan,
-        recorder.as_mut(),
-        &mut trainer,
-        evaluator.as_mut(),
-        &mut |ev| match ev {
+    // A line per finished unit, also when the output is a log file (the bar is then hidden).
+    let say = |line: String| {
+        if bar.is_hidden() {
+            println!("[{}] {line}", clock(started.elapsed().as_secs()));
+        } else {
+            bar.println(line);
+        }
+    };
+    // What each worker is doing, shown together in the bar's message.
+    let mut active: std::collections::BTreeMap<String, String> = Default::default();
+    let cells = run_bench(&plan, &mut recorder, &mut workers, &mut |ev| {
+        match ev {
             BenchEvent::Skipped { done, what, .. } => {
                 bar.set_position(done as u64);
-                bar.println(format!("skip  {what} (done in an earlier run)"));
+                say(format!("skip  {what} (done in an earlier run)"));
             }
             BenchEvent::Started { done, what, .. } => {
                 bar.set_position(done as u64);
-                bar.set_message(what);
+                say(format!("start {what}"));
+                active.insert(unit_key(&what), what);
             }
             BenchEvent::TrainStep { what, step, steps } => {
-                bar.set_message(format!("train {what}: step {step}/{steps}"))
+                active.insert(
+                    format!("train {what}"),
+                    format!("train {what}: {step}/{steps}"),
+                );
             }
             BenchEvent::Finished {
                 done,
@@ -134,14 +167,16 @@ fn table(a: TableArgs) -> anyhow::Result<()> {
                 ..
             } => {
                 bar.set_position(done as u64);
+                active.remove(&unit_key(&what));
                 let result = cell
                     .map(|c| format!(": {}/{} = {}", c.successes, c.trials, c.display()))
                     .unwrap_or_default();
-                bar.println(format!("done  {what}{result} ({seconds:.0} s)"));
+                say(format!("done  {what}{result} ({seconds:.0} s)"));
             }
-            BenchEvent::Wrote { path } => bar.println(format!("wrote {}", path.display())),
-        },
-    )
+            BenchEvent::Wrote { path } => say(format!("wrote {}", path.display())),
+        }
+        bar.set_message(active.values().cloned().collect::<Vec<_>>().join("  |  "));
+    })
     .with_context(|| format!("bench table into {}", plan.out.display()))?;
     bar.finish_and_clear();
     println!(
@@ -185,21 +220,12 @@ fn print_plan(plan: &BenchPlan) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The headless sim recorder (issue C) and the sim evaluator (issue E) this command runs.
-/// They plug in here as `Box<dyn Recorder>` / `Box<dyn Evaluator>`:
-/// - `Recorder::record(task, demos, seed, root)`: the loop of `pact record` —
-///   `Session::load("sessions/sim-<task>.toml")` with `session.episodes = demos`, the `[sim]`
-///   seed = `seed`, `realtime = false`; `robot::sim::build_bench`,
-///   `control::wiring::open_sink(&s, Some(root), true)`, `control::spawn_with`,
-///   `Command::Arm(ArmedMode::Record)`, wait for Disarmed; return the dataset's frame count.
-/// - `Evaluator::evaluate(job, checkpoint)`: `pact eval` — `policy::load_policy(checkpoint)`,
-///   TE per `job.te`, one scored trial per `job.seeds[k]` on the task's sim bench.
-/// - `Evaluator::action_trace`: one TE episode logging, per step, one joint of the newest
-///   chunk's first action (raw) and of the `TemporalEnsembler` output.
-fn sim_stages(_out: &Path) -> anyhow::Result<(Box<dyn Recorder>, Box<dyn Evaluator>)> {
-    bail!(
-        "this build has no headless sim recorder / evaluator for `pact bench table` yet \
-         (needs `pact record --headless` and `pact eval` from the control branch); \
-         `--plan-only` shows the grid"
-    )
+/// `train feeding PACT dim 32 (800 steps)` → `train feeding PACT dim 32`: the key under which
+/// a unit's progress is shown.
+fn unit_key(what: &str) -> String {
+    what.split(" (").next().unwrap_or(what).to_string()
+}
+
+fn clock(secs: u64) -> String {
+    format!("{:02}:{:02}:{:02}", secs / 3600, secs / 60 % 60, secs % 60)
 }

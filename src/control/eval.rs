@@ -30,6 +30,9 @@ pub struct EvalOptions {
     /// Temporal ensembling on (else chunked execution).
     pub te: bool,
     pub seed: u64,
+    /// Sim seed of the first trial (trial k uses `first_seed + k`); default
+    /// [`eval_seed`]`(seed, 0)`. Callers with their own seed plan (`pact bench table`) set it.
+    pub first_seed: Option<u64>,
     /// Dataset directory for the rollouts (default `<policy dir>/eval-<task>-<te|chunked>`).
     pub out: Option<PathBuf>,
     /// Longest trial, seconds (also PACT's phase denominator).
@@ -43,10 +46,18 @@ impl Default for EvalOptions {
             trials: 10,
             te: true,
             seed: 0,
+            first_seed: None,
             out: None,
             episode_time_s: 30.0,
             fps: 30,
         }
+    }
+}
+
+impl EvalOptions {
+    /// The sim seed of trial 0.
+    pub fn first_seed(&self) -> u64 {
+        self.first_seed.unwrap_or_else(|| eval_seed(self.seed, 0))
     }
 }
 
@@ -124,7 +135,7 @@ fn eval_session(
         task = task.name(),
         fps = opts.fps,
         len = opts.episode_time_s,
-        seed = eval_seed(opts.seed, 0),
+        seed = opts.first_seed(),
         te = opts.te,
     );
     for (name, [_, h, w]) in cameras {
@@ -252,7 +263,9 @@ pub fn evaluate(
         rate: successes as f64 / opts.trials as f64,
         ci95: [lo, hi],
         median_step_ms,
-        seeds: (0..opts.trials).map(|i| eval_seed(opts.seed, i)).collect(),
+        seeds: (0..opts.trials as u64)
+            .map(|i| opts.first_seed() + i)
+            .collect(),
         outcomes,
         dataset: out,
     })

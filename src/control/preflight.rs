@@ -301,6 +301,7 @@ mod tests {
             cameras: vec![("top".into(), [3, 96, 128]), ("side".into(), [3, 96, 128])],
             fps: Some(30),
             num_parameters: 1,
+            max_episode_length: None,
         }
     }
 

@@ -1,11 +1,12 @@
 //! Experiments: the `pact bench table` grid that reproduces the paper's Table 1 in the
 //! simulator. [`plan`] enumerates the cells and their seeds, [`state`] keeps the resumable
-//! progress file, [`stages`] are the seams to the recorder / trainer / evaluator, and
-//! [`runner`] drives them and writes `table.md`, `results.json` and the plots.
+//! progress file, [`stages`] are the seams to the recorder / trainer / evaluator (the real
+//! ones: [`sim_stages`] and [`policy_trainer`]), and [`runner`] drives them and writes `table.md`, `results.json` and the plots.
 
 pub mod plan;
 pub mod policy_trainer;
 pub mod runner;
+pub mod sim_stages;
 pub mod stages;
 pub mod state;
 

@@ -39,19 +39,20 @@ impl TeMode {
 }
 
 /// Default settings of a run.
+///
+/// Sized by measurement on the 2-core CPU this project runs on (`pact bench table --jobs 2`:
+/// two models at once, one thread each; two 48×64 cameras, small backbone, chunk 50,
+/// batch 8). Seconds per training step, one thread: 0.13 at dim 32, 0.2 at 64, 0.35 at 128,
+/// 1.0 at 256, 3.5 at 512; one TE control step (the model runs every tick): 2 ms at dim 32,
+/// 3.4 ms at 128, 42 ms at 512. Evaluation with TE at dim 512 is the largest single cost
+/// (20 trials × up to 900 ticks × 42 ms ≈ 10 min per cell), so the wide models get fewer
+/// training steps: the per-step cost grows about 27× from dim 32 to 512.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {
-    /// The whole table: 5 dims, 50 demos, 50 trials, 800–1500 steps per model.
-    ///
-    /// Measured training speed (two 96×128 cameras, chunk 50, batch 8, small backbone, this
-    /// 2-core machine shared with other builds; `sizing_train_step_seconds`): 1.1 s/step at
-    /// dim 32, 1.5 s at 128, 7.6 s at 512. At those speeds these step counts need about 24 h
-    /// for the 30 models, far over the 3 h goal; a 3 h budget allows only about 250 steps
-    /// at dim 32 and 35 at dim 512. The step counts stay where the models can learn
-    /// until the trainer is faster; see the bench report.
+    /// The whole table: 5 dims × 2 archs × 3 tasks, 50 demos per task, 20 trials per cell,
+    /// 1200 → 80 training steps from dim 32 to 512: about 1 h 45 min with `--jobs 2`.
     Full,
-    /// Fewer cells, steps and trials: dims 32 and 128, 10 demos, 10 trials, 100 steps
-    /// (about 12 models × 100 steps × 1.3 s ≈ 26 min of training at the measured speeds).
+    /// Dims 32 and 128, 10 demos, 10 trials, 300 steps: about 12 minutes with `--jobs 2`.
     Quick,
 }
 
@@ -70,21 +71,21 @@ impl Profile {
     }
     pub fn trials(self) -> usize {
         match self {
-            Profile::Full => 50,
+            Profile::Full => 20,
             Profile::Quick => 10,
         }
     }
     /// Training steps for a model of width `dim` (batch 8).
     pub fn train_steps(self, dim: usize) -> usize {
         match self {
-            // Wider models cost more per step; keep the per-model time roughly level.
             Profile::Full => match dim {
-                0..=64 => 1500,
-                65..=128 => 1200,
-                129..=256 => 1000,
-                _ => 800,
+                0..=32 => 1200,
+                33..=64 => 1000,
+                65..=128 => 600,
+                129..=256 => 250,
+                _ => 80,
             },
-            Profile::Quick => 100,
+            Profile::Quick => 300,
         }
     }
 }
@@ -350,7 +351,7 @@ mod tests {
             ["feeding-pact-32-raw", "feeding-pact-32-te"]
         );
         assert_eq!(evals[0].seeds, evals[1].seeds);
-        assert_eq!(evals[0].seeds.len(), 50);
+        assert_eq!(evals[0].seeds.len(), Profile::Full.trials());
         assert_eq!(p.total_units(), 3 + 30 + 60);
     }
 

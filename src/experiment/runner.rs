@@ -1,12 +1,16 @@
 //! Drives a bench run: record each task's demonstrations, train each model, evaluate each
 //! cell with TE on and off, and after every cell rewrite `table.md`, `results.json` and
 //! `paper_comparison.md`; at the end draw the success-vs-dim plots and the TE vs raw trace.
-//! Every finished unit is recorded in the state file first, so a rerun skips it.
+//! Every finished unit is recorded in the state file first, so a rerun skips it. Several
+//! workers (threads, each with its own trainer and evaluator) can share one run.
 
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{mpsc, Mutex};
 use std::time::Instant;
 
-use super::plan::{BenchPlan, TrainJob};
+use super::plan::{BenchPlan, EvalJob, TrainJob};
 use super::stages::{ActionTrace, Evaluator, Recorder, Trainer};
 use super::state::{BenchState, DatasetDone, ModelDone};
 use super::ExperimentError;
@@ -45,15 +49,51 @@ pub enum BenchEvent {
     },
 }
 
-/// Run (or resume) the bench described by `plan`, writing into `plan.out`. Returns the
-/// finished cells in `results.json` order.
+/// One worker of a run: its own trainer and evaluator (a run with several workers trains and
+/// evaluates that many models at once, each on its own thread).
+pub struct Worker<'a> {
+    pub trainer: &'a mut (dyn Trainer + Send),
+    pub evaluator: &'a mut (dyn Evaluator + Send),
+}
+
+/// What the workers share: the state file, the unit counter, the stop flag.
+struct Shared<'p> {
+    plan: &'p BenchPlan,
+    state: Mutex<BenchState>,
+    done: AtomicUsize,
+    total: usize,
+    failed: AtomicBool,
+}
+
+impl Shared<'_> {
+    fn tick(&self) -> usize {
+        self.done.fetch_add(1, Ordering::SeqCst) + 1
+    }
+    fn done(&self) -> usize {
+        self.done.load(Ordering::SeqCst)
+    }
+    fn lock(&self) -> Result<std::sync::MutexGuard<'_, BenchState>, ExperimentError> {
+        self.state.lock().map_err(|_| ExperimentError::State {
+            path: BenchState::path(&self.plan.out),
+            message: "a worker panicked while holding the progress state".into(),
+        })
+    }
+}
+
+/// Run (or resume) the bench described by `plan`, writing into `plan.out`, with one thread
+/// per worker (models are handed out largest first when there are several, so the run ends
+/// with small ones). Returns the finished cells in `results.json` order.
 pub fn run_bench(
     plan: &BenchPlan,
     recorder: &mut dyn Recorder,
-    trainer: &mut dyn Trainer,
-    evaluator: &mut dyn Evaluator,
+    workers: &mut [Worker<'_>],
     on_event: &mut dyn FnMut(BenchEvent),
 ) -> Result<Vec<BenchCell>, ExperimentError> {
+    if workers.is_empty() {
+        return Err(ExperimentError::Plan(
+            "a bench run needs at least one worker".into(),
+        ));
+    }
     std::fs::create_dir_all(&plan.out).map_err(|e| ExperimentError::State {
         path: plan.out.clone(),
         message: format!("cannot create the results directory: {e}"),
@@ -61,17 +101,121 @@ pub fn run_bench(
     let mut st = BenchState::open(plan)?;
     let total = plan.total_units();
     let mut done = 0usize;
+    record_all(plan, recorder, &mut st, &mut done, total, on_event)?;
 
+    let mut jobs: VecDeque<TrainJob> = plan.train_jobs().into();
+    if workers.len() > 1 {
+        jobs.make_contiguous().sort_by(|a, b| b.dim.cmp(&a.dim));
+    }
+    let shared = Shared {
+        plan,
+        state: Mutex::new(st),
+        done: AtomicUsize::new(done),
+        total,
+        failed: AtomicBool::new(false),
+    };
+    let queue = Mutex::new(jobs);
+    let (tx, rx) = mpsc::channel::<BenchEvent>();
+    let results: Vec<Result<(), ExperimentError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = workers
+            .iter_mut()
+            .map(|w| {
+                let tx = tx.clone();
+                let (shared, queue) = (&shared, &queue);
+                scope.spawn(move || {
+                    let r = work(shared, queue, w, &tx);
+                    if r.is_err() {
+                        shared.failed.store(true, Ordering::SeqCst);
+                    }
+                    r
+                })
+            })
+            .collect();
+        drop(tx);
+        for ev in rx {
+            on_event(ev);
+        }
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(ExperimentError::Plan("a bench worker panicked".into()))
+                })
+            })
+            .collect()
+    });
+    for r in results {
+        r?;
+    }
+    let mut st = shared
+        .state
+        .into_inner()
+        .map_err(|_| ExperimentError::State {
+            path: BenchState::path(&plan.out),
+            message: "a worker panicked while holding the progress state".into(),
+        })?;
+
+    let cells = st.results();
+    for p in write_tables(plan, &cells)? {
+        on_event(BenchEvent::Wrote { path: p });
+    }
+    for task in &plan.tasks {
+        if cells.iter().any(|c| &c.task == task) {
+            let p = plan
+                .out
+                .join("plots")
+                .join(format!("success_vs_dim_{task}.png"));
+            success_vs_dim(&p, task, &cells)?;
+            on_event(BenchEvent::Wrote { path: p });
+        }
+    }
+    if let Some(job) = trace_job(plan) {
+        let p = plan
+            .out
+            .join("plots")
+            .join(format!("te_vs_raw_{}.png", job.key()));
+        if !st.trace_done || !p.exists() {
+            let dir = plan.model_dir(&job);
+            let trace = workers[0]
+                .evaluator
+                .action_trace(&job, &dir, plan.trace_seed(&job.task))
+                .map_err(|source| ExperimentError::Eval {
+                    job: format!("{job} (TE vs raw trace)"),
+                    checkpoint: dir.clone(),
+                    source,
+                })?;
+            plot_trace(&p, &job, &trace)?;
+            st.trace_done = true;
+            st.save()?;
+        }
+        on_event(BenchEvent::Wrote { path: p });
+    }
+    Ok(cells)
+}
+
+/// Record every task's demonstrations that are not on disk yet.
+fn record_all(
+    plan: &BenchPlan,
+    recorder: &mut dyn Recorder,
+    st: &mut BenchState,
+    done: &mut usize,
+    total: usize,
+    on_event: &mut dyn FnMut(BenchEvent),
+) -> Result<(), ExperimentError> {
     for task in &plan.tasks {
         let what = format!("record {} demos of {task}", plan.demos);
         let root = plan.dataset_dir(task);
         if st.datasets.contains_key(task) && root.exists() {
-            done += 1;
-            on_event(BenchEvent::Skipped { done, total, what });
+            *done += 1;
+            on_event(BenchEvent::Skipped {
+                done: *done,
+                total,
+                what,
+            });
             continue;
         }
         on_event(BenchEvent::Started {
-            done,
+            done: *done,
             total,
             what: what.clone(),
         });
@@ -97,150 +241,169 @@ pub fn run_bench(
             },
         );
         st.save()?;
-        done += 1;
+        *done += 1;
         on_event(BenchEvent::Finished {
-            done,
+            done: *done,
             total,
             what,
             seconds,
             cell: None,
         });
     }
+    Ok(())
+}
 
-    for job in plan.train_jobs() {
-        let dir = plan.model_dir(&job);
-        let what = format!("train {job} ({} steps)", job.steps);
-        if st.models.contains_key(&job.key()) && dir.exists() {
-            done += 1;
-            on_event(BenchEvent::Skipped { done, total, what });
-        } else {
-            on_event(BenchEvent::Started {
-                done,
-                total,
-                what: what.clone(),
-            });
-            let t0 = Instant::now();
-            let label = job.to_string();
-            let summary = trainer
-                .train(
-                    &job,
-                    &plan.dataset_dir(&job.task),
-                    &dir,
-                    &mut |step, steps| {
-                        on_event(BenchEvent::TrainStep {
-                            what: label.clone(),
-                            step,
-                            steps,
-                        })
-                    },
-                )
-                .map_err(|source| ExperimentError::Train {
-                    job: job.to_string(),
-                    out: dir.clone(),
-                    source,
-                })?;
-            let seconds = t0.elapsed().as_secs_f64();
-            st.models.insert(
-                job.key(),
-                ModelDone {
-                    steps: summary.steps,
-                    seed: job.seed,
-                    seconds,
-                    val_loss: summary.val_loss,
-                },
-            );
-            st.save()?;
-            done += 1;
-            on_event(BenchEvent::Finished {
-                done,
-                total,
-                what,
+/// A worker's loop: take the next model, train it unless done, evaluate its cells.
+fn work(
+    sh: &Shared<'_>,
+    queue: &Mutex<VecDeque<TrainJob>>,
+    w: &mut Worker<'_>,
+    tx: &mpsc::Sender<BenchEvent>,
+) -> Result<(), ExperimentError> {
+    // A closed channel only means nobody listens any more; the work still counts.
+    let send = |ev: BenchEvent| {
+        let _ = tx.send(ev);
+    };
+    loop {
+        if sh.failed.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        let Some(job) = queue.lock().ok().and_then(|mut q| q.pop_front()) else {
+            return Ok(());
+        };
+        train_one(sh, &job, w, &send)?;
+        for ev in sh.plan.eval_jobs(&job) {
+            evaluate_one(sh, &job, &ev, w, &send)?;
+        }
+    }
+}
+
+fn train_one(
+    sh: &Shared<'_>,
+    job: &TrainJob,
+    w: &mut Worker<'_>,
+    send: &dyn Fn(BenchEvent),
+) -> Result<(), ExperimentError> {
+    let plan = sh.plan;
+    let dir = plan.model_dir(job);
+    let what = format!("train {job} ({} steps)", job.steps);
+    if sh.lock()?.models.contains_key(&job.key()) && dir.exists() {
+        send(BenchEvent::Skipped {
+            done: sh.tick(),
+            total: sh.total,
+            what,
+        });
+        return Ok(());
+    }
+    send(BenchEvent::Started {
+        done: sh.done(),
+        total: sh.total,
+        what: what.clone(),
+    });
+    let t0 = Instant::now();
+    let label = job.to_string();
+    let summary = w
+        .trainer
+        .train(
+            job,
+            &plan.dataset_dir(&job.task),
+            &dir,
+            &mut |step, steps| {
+                send(BenchEvent::TrainStep {
+                    what: label.clone(),
+                    step,
+                    steps,
+                })
+            },
+        )
+        .map_err(|source| ExperimentError::Train {
+            job: job.to_string(),
+            out: dir.clone(),
+            source,
+        })?;
+    let seconds = t0.elapsed().as_secs_f64();
+    {
+        let mut st = sh.lock()?;
+        st.models.insert(
+            job.key(),
+            ModelDone {
+                steps: summary.steps,
+                seed: job.seed,
                 seconds,
-                cell: None,
-            });
-        }
+                val_loss: summary.val_loss,
+            },
+        );
+        st.save()?;
+    }
+    send(BenchEvent::Finished {
+        done: sh.tick(),
+        total: sh.total,
+        what,
+        seconds,
+        cell: None,
+    });
+    Ok(())
+}
 
-        for ev in plan.eval_jobs(&job) {
-            let what = format!("evaluate {ev} ({} trials)", ev.trials);
-            if st.cells.contains_key(&ev.key()) {
-                done += 1;
-                on_event(BenchEvent::Skipped { done, total, what });
-                continue;
-            }
-            on_event(BenchEvent::Started {
-                done,
-                total,
-                what: what.clone(),
-            });
-            let t0 = Instant::now();
-            let r = evaluator
-                .evaluate(&ev, &dir)
-                .map_err(|source| ExperimentError::Eval {
-                    job: ev.to_string(),
-                    checkpoint: dir.clone(),
-                    source,
-                })?;
-            let steps = st.models.get(&job.key()).map_or(job.steps, |m| m.steps);
-            let cell = BenchCell::new(
-                &job.task,
-                job.arch,
-                job.dim,
-                ev.te,
-                r.trials,
-                r.successes,
-                steps,
-                job.seed,
-            );
-            let seconds = t0.elapsed().as_secs_f64();
-            st.cells.insert(ev.key(), (cell.clone(), seconds));
-            st.save()?;
-            write_tables(plan, &st.results())?;
-            done += 1;
-            on_event(BenchEvent::Finished {
-                done,
-                total,
-                what,
-                seconds,
-                cell: Some(cell),
-            });
-        }
+fn evaluate_one(
+    sh: &Shared<'_>,
+    job: &TrainJob,
+    ev: &EvalJob,
+    w: &mut Worker<'_>,
+    send: &dyn Fn(BenchEvent),
+) -> Result<(), ExperimentError> {
+    let plan = sh.plan;
+    let dir = plan.model_dir(job);
+    let what = format!("evaluate {ev} ({} trials)", ev.trials);
+    if sh.lock()?.cells.contains_key(&ev.key()) {
+        send(BenchEvent::Skipped {
+            done: sh.tick(),
+            total: sh.total,
+            what,
+        });
+        return Ok(());
     }
-
-    let cells = st.results();
-    for p in write_tables(plan, &cells)? {
-        on_event(BenchEvent::Wrote { path: p });
-    }
-    for task in &plan.tasks {
-        if cells.iter().any(|c| &c.task == task) {
-            let p = plan
-                .out
-                .join("plots")
-                .join(format!("success_vs_dim_{task}.png"));
-            success_vs_dim(&p, task, &cells)?;
-            on_event(BenchEvent::Wrote { path: p });
-        }
-    }
-    if let Some(job) = trace_job(plan) {
-        let p = plan
-            .out
-            .join("plots")
-            .join(format!("te_vs_raw_{}.png", job.key()));
-        if !st.trace_done || !p.exists() {
-            let dir = plan.model_dir(&job);
-            let trace = evaluator
-                .action_trace(&job, &dir, plan.trace_seed(&job.task))
-                .map_err(|source| ExperimentError::Eval {
-                    job: format!("{job} (TE vs raw trace)"),
-                    checkpoint: dir.clone(),
-                    source,
-                })?;
-            plot_trace(&p, &job, &trace)?;
-            st.trace_done = true;
-            st.save()?;
-        }
-        on_event(BenchEvent::Wrote { path: p });
-    }
-    Ok(cells)
+    send(BenchEvent::Started {
+        done: sh.done(),
+        total: sh.total,
+        what: what.clone(),
+    });
+    let t0 = Instant::now();
+    let r = w
+        .evaluator
+        .evaluate(ev, &dir)
+        .map_err(|source| ExperimentError::Eval {
+            job: ev.to_string(),
+            checkpoint: dir.clone(),
+            source,
+        })?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let cell = {
+        let mut st = sh.lock()?;
+        let steps = st.models.get(&job.key()).map_or(job.steps, |m| m.steps);
+        let cell = BenchCell::new(
+            &job.task,
+            job.arch,
+            job.dim,
+            ev.te,
+            r.trials,
+            r.successes,
+            steps,
+            job.seed,
+        );
+        st.cells.insert(ev.key(), (cell.clone(), seconds));
+        st.save()?;
+        write_tables(plan, &st.results())?;
+        cell
+    };
+    send(BenchEvent::Finished {
+        done: sh.tick(),
+        total: sh.total,
+        what,
+        seconds,
+        cell: Some(cell),
+    });
+    Ok(())
 }
 
 /// The model whose TE vs raw trace is drawn: the smallest PACT model of the first task
@@ -308,7 +471,7 @@ fn remove_partial(root: &Path) -> Result<(), ExperimentError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::plan::{EvalJob, Profile, TeMode};
+    use crate::experiment::plan::{Profile, TeMode};
     use crate::experiment::stages::{EvalSummary, StageError, TrainSummary};
     use std::collections::HashSet;
 
@@ -431,7 +594,16 @@ mod tests {
             FakeEvaluator::default(),
         );
         let mut events = Vec::new();
-        let cells = run_bench(&p, &mut r, &mut t, &mut e, &mut |ev| events.push(ev)).unwrap();
+        let cells = run_bench(
+            &p,
+            &mut r,
+            &mut [Worker {
+                trainer: &mut t,
+                evaluator: &mut e,
+            }],
+            &mut |ev| events.push(ev),
+        )
+        .unwrap();
         assert_eq!(r.calls.len(), 2);
         assert_eq!(
             t.calls,
@@ -502,6 +674,69 @@ mod tests {
     }
 
     #[test]
+    fn two_workers_share_the_run_and_write_the_same_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = plan(&dir.path().join("results"));
+        let mut r = FakeRecorder::default();
+        let (mut t1, mut e1) = (FakeTrainer::default(), FakeEvaluator::default());
+        let (mut t2, mut e2) = (FakeTrainer::default(), FakeEvaluator::default());
+        let mut finished = 0;
+        let cells = run_bench(
+            &p,
+            &mut r,
+            &mut [
+                Worker {
+                    trainer: &mut t1,
+                    evaluator: &mut e1,
+                },
+                Worker {
+                    trainer: &mut t2,
+                    evaluator: &mut e2,
+                },
+            ],
+            &mut |ev| {
+                if matches!(ev, BenchEvent::Finished { .. }) {
+                    finished += 1
+                }
+            },
+        )
+        .unwrap();
+        // Every model trained exactly once, by one worker or the other.
+        let mut trained: Vec<String> = t1.calls.iter().chain(&t2.calls).cloned().collect();
+        trained.sort();
+        let mut want: Vec<String> = p.train_jobs().iter().map(|j| j.key()).collect();
+        want.sort();
+        assert_eq!(trained, want);
+        assert_eq!(e1.calls.len() + e2.calls.len(), 16);
+        assert_eq!(finished, p.total_units());
+        // Largest models first: the first model each worker took has the largest dim.
+        assert_eq!(t1.calls.first().map(|k| k.ends_with("-128")), Some(true));
+        // The same table as a sequential run.
+        let seq_dir = tempfile::tempdir().unwrap();
+        let sp = plan(&seq_dir.path().join("results"));
+        let (mut r, mut t, mut e) = (
+            FakeRecorder::default(),
+            FakeTrainer::default(),
+            FakeEvaluator::default(),
+        );
+        let seq = run_bench(
+            &sp,
+            &mut r,
+            &mut [Worker {
+                trainer: &mut t,
+                evaluator: &mut e,
+            }],
+            &mut |_| {},
+        )
+        .unwrap();
+        assert_eq!(cells, seq);
+        assert_eq!(
+            std::fs::read_to_string(p.out.join("table.md")).unwrap(),
+            std::fs::read_to_string(sp.out.join("table.md")).unwrap()
+        );
+    }
+
+    #[test]
     fn a_rerun_skips_finished_work_and_resumes_after_a_crash() {
         let dir = tempfile::tempdir().unwrap();
         let p = plan(&dir.path().join("results"));
@@ -510,9 +745,17 @@ mod tests {
             fail_on: Some("wiping-act-32".into()),
             ..Default::default()
         };
-        let err = run_bench(&p, &mut r, &mut t, &mut e, &mut |_| {})
-            .unwrap_err()
-            .to_string();
+        let err = run_bench(
+            &p,
+            &mut r,
+            &mut [Worker {
+                trainer: &mut t,
+                evaluator: &mut e,
+            }],
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
         assert!(
             err.contains("training wiping ACT dim 32") && err.contains("simulated crash"),
             "{err}"
@@ -530,11 +773,19 @@ mod tests {
             FakeEvaluator::default(),
         );
         let mut skipped = 0;
-        let cells = run_bench(&p, &mut r2, &mut t2, &mut e2, &mut |ev| {
-            if matches!(ev, BenchEvent::Skipped { .. }) {
-                skipped += 1
-            }
-        })
+        let cells = run_bench(
+            &p,
+            &mut r2,
+            &mut [Worker {
+                trainer: &mut t2,
+                evaluator: &mut e2,
+            }],
+            &mut |ev| {
+                if matches!(ev, BenchEvent::Skipped { .. }) {
+                    skipped += 1
+                }
+            },
+        )
         .unwrap();
         assert!(r2.calls.is_empty(), "datasets re-recorded: {:?}", r2.calls);
         assert_eq!(
@@ -556,7 +807,16 @@ mod tests {
             FakeTrainer::default(),
             FakeEvaluator::default(),
         );
-        run_bench(&p, &mut r3, &mut t3, &mut e3, &mut |_| {}).unwrap();
+        run_bench(
+            &p,
+            &mut r3,
+            &mut [Worker {
+                trainer: &mut t3,
+                evaluator: &mut e3,
+            }],
+            &mut |_| {},
+        )
+        .unwrap();
         assert!(r3.calls.is_empty() && t3.calls.is_empty() && e3.calls.is_empty());
     }
 
@@ -569,12 +829,29 @@ mod tests {
             FakeTrainer::default(),
             FakeEvaluator::default(),
         );
-        run_bench(&p, &mut r, &mut t, &mut e, &mut |_| {}).unwrap();
+        run_bench(
+            &p,
+            &mut r,
+            &mut [Worker {
+                trainer: &mut t,
+                evaluator: &mut e,
+            }],
+            &mut |_| {},
+        )
+        .unwrap();
         let mut other = p.clone();
         other.trials = 9;
-        let err = run_bench(&other, &mut r, &mut t, &mut e, &mut |_| {})
-            .unwrap_err()
-            .to_string();
+        let err = run_bench(
+            &other,
+            &mut r,
+            &mut [Worker {
+                trainer: &mut t,
+                evaluator: &mut e,
+            }],
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
         assert!(
             err.contains("trials 8 vs 9") && err.contains("bench_state.json"),
             "{err}"

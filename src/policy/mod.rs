@@ -38,6 +38,10 @@ pub struct PolicySpec {
     pub cameras: Vec<(String, [usize; 3])>,
     pub fps: Option<u32>,
     pub num_parameters: usize,
+    /// PACT: the maximum episode length (frames) the phase was divided by in training;
+    /// None when the checkpoint does not say (the session's maximum is used).
+    #[serde(default)]
+    pub max_episode_length: Option<usize>,
 }
 
 /// Policy failures.

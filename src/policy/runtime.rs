@@ -260,6 +260,7 @@ pub fn spec_of(cfg: &ActConfig, num_parameters: usize) -> PolicySpec {
             .collect(),
         fps: cfg.fps,
         num_parameters,
+        max_episode_length: cfg.max_episode_length,
     }
 }
 

@@ -5,7 +5,9 @@
 //! at. No chunk in time is an inference overrun: the ensemble's history (or the chunk queue)
 //! is reused when it has an action, else the arm holds; both are counted.
 //!
-//! PACT's phase is frame / max_episode_frames, clamped to [0, 1]. On a simulated clock that
+//! PACT's phase is frame / the maximum episode length the checkpoint was trained with (the
+//! session's max_episode_frames when the checkpoint does not say), clamped to [0, 1]: the
+//! same denominator as in training, whatever the session's time limit. On a simulated clock that
 //! is not paced to the wall (headless evaluation), simulated time stands still while the
 //! model thinks, so the loop waits for each chunk: results are reproducible for a seed.
 //!
@@ -53,6 +55,8 @@ pub struct PolicyMode {
     runner: Runner,
     selector: ActionSelector,
     max_frames: usize,
+    /// Denominator of PACT's phase.
+    phase_len: usize,
     frame: usize,
     tick: u64,
     virtual_time: bool,
@@ -79,6 +83,7 @@ impl PolicyMode {
             selector: ActionSelector::new(execution, spec.chunk_size.max(1)),
             runner,
             max_frames: max_frames.max(1),
+            phase_len: spec.max_episode_length.unwrap_or(max_frames).max(1),
             frame: 0,
             tick: 0,
             virtual_time,
@@ -94,7 +99,7 @@ impl PolicyMode {
         self.max_frames
     }
     pub fn phase(&self) -> f32 {
-        (self.frame as f32 / self.max_frames as f32).clamp(0.0, 1.0)
+        crate::policy::pact::phase_of(self.frame, self.phase_len)
     }
     pub fn selector(&self) -> &ActionSelector {
         &self.selector

@@ -76,30 +76,52 @@ pub fn gaussian(rng: &mut Pcg64Mcg) -> f32 {
 pub struct Linear {
     pub weight: Tensor,
     pub bias: Tensor,
+    /// The weight transposed into a contiguous (in, out) matrix, for frozen weights (a loaded
+    /// checkpoint): the matmul then reads it row by row, about twice as fast on CPU for the
+    /// few-token shapes of inference. None for trainable weights.
+    weight_t: Option<Tensor>,
+}
+
+/// `w` transposed and contiguous when it is a frozen tensor (not a training variable).
+fn frozen_transpose(w: &Tensor) -> Result<Option<Tensor>> {
+    if w.is_variable() {
+        return Ok(None);
+    }
+    Ok(Some(w.t()?.contiguous()?))
 }
 
 impl Linear {
     pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize) -> Result<Linear> {
+        let weight = vb.get((out_dim, in_dim), "weight")?;
         Ok(Linear {
-            weight: vb.get((out_dim, in_dim), "weight")?,
+            weight_t: frozen_transpose(&weight)?,
+            weight,
             bias: vb.get(out_dim, "bias")?,
         })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        linear(x, &self.weight, &self.bias)
+        match &self.weight_t {
+            Some(wt) => linear_t(x, wt, &self.bias),
+            None => linear(x, &self.weight, &self.bias),
+        }
     }
 }
 
 /// `x Wᵀ + b` with W `(out, in)`.
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
+    linear_t(x, &w.t()?, b)
+}
+
+/// `x · wt + b` with wt `(in, out)`, for inputs of any rank.
+fn linear_t(x: &Tensor, wt: &Tensor, b: &Tensor) -> Result<Tensor> {
     let dims = x.dims().to_vec();
     let last = dims[dims.len() - 1];
     let rows = x.elem_count() / last.max(1);
-    let y = x.reshape((rows, last))?.matmul(&w.t()?)?.broadcast_add(b)?;
+    let y = x.reshape((rows, last))?.matmul(wt)?.broadcast_add(b)?;
     let mut out = dims;
     let n = out.len();
-    out[n - 1] = w.dim(0)?;
+    out[n - 1] = wt.dim(1)?;
     y.reshape(out)
 }
 
@@ -152,20 +174,41 @@ pub struct Mha {
     pub out_proj: Linear,
     pub dim: usize,
     pub heads: usize,
+    /// Frozen weights: the q, k, v blocks of `in_proj_weight`, transposed and contiguous,
+    /// with their biases.
+    proj_t: Option<[(Tensor, Tensor); 3]>,
 }
 
 impl Mha {
     pub fn new(vb: VarBuilder, dim: usize, heads: usize) -> Result<Mha> {
+        let in_proj_weight = vb.get((3 * dim, dim), "in_proj_weight")?;
+        let in_proj_bias = vb.get(3 * dim, "in_proj_bias")?;
+        let proj_t = if in_proj_weight.is_variable() {
+            None
+        } else {
+            let block = |i: usize| -> Result<(Tensor, Tensor)> {
+                Ok((
+                    in_proj_weight.narrow(0, i * dim, dim)?.t()?.contiguous()?,
+                    in_proj_bias.narrow(0, i * dim, dim)?.contiguous()?,
+                ))
+            };
+            Some([block(0)?, block(1)?, block(2)?])
+        };
         Ok(Mha {
-            in_proj_weight: vb.get((3 * dim, dim), "in_proj_weight")?,
-            in_proj_bias: vb.get(3 * dim, "in_proj_bias")?,
+            in_proj_weight,
+            in_proj_bias,
             out_proj: Linear::new(vb.pp("out_proj"), dim, dim)?,
             dim,
             heads,
+            proj_t,
         })
     }
 
     fn proj(&self, x: &Tensor, block: usize) -> Result<Tensor> {
+        if let Some(blocks) = &self.proj_t {
+            let (wt, b) = &blocks[block];
+            return linear_t(x, wt, b);
+        }
         let d = self.dim;
         let w = self.in_proj_weight.narrow(0, block * d, d)?;
         let b = self.in_proj_bias.narrow(0, block * d, d)?;

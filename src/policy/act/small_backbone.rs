@@ -1,6 +1,12 @@
 //! A small CNN for sim-sized images (`vision_backbone: "pact_small"`): a stack of 3×3 stride-2
 //! convolutions with bias and ReLU, channel widths from `small_backbone_channels`. Weights live
 //! under `model.backbone.layers.{i}` so they can be initialised from a user safetensors file.
+//!
+//! The convolution is written as im2col + one matmul from composed tensor ops (pad, reshape,
+//! narrow, stack, matmul). It computes exactly what `conv2d(stride 2, padding 1)` computes, but
+//! its backward pass runs through the fast matmul instead of candle's direct convolution
+//! kernels (about 10× slower on CPU), and it handles odd feature-map sizes, where candle's
+//! transposed-convolution backward produces the wrong shape.
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
@@ -28,11 +34,7 @@ impl SmallBackbone {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
         for (w, b) in &self.convs {
-            let c = b.dim(0)?;
-            x = x
-                .conv2d(w, 1, 2, 1, 1)?
-                .broadcast_add(&b.reshape((1, c, 1, 1))?)?
-                .relu()?;
+            x = conv3x3_s2(&x, w, b)?.relu()?;
         }
         Ok(x)
     }
@@ -42,6 +44,39 @@ impl SmallBackbone {
     }
 }
 
+/// `conv2d(x, w, stride 2, padding 1) + b` for a 3×3 kernel, as im2col + matmul.
+/// x: (B, C, H, W), w: (O, C, 3, 3), b: (O) → (B, O, ⌈H/2⌉, ⌈W/2⌉).
+pub fn conv3x3_s2(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
+    let (n, c, h, wd) = x.dims4()?;
+    let o = w.dim(0)?;
+    let (ho, wo) = (h.div_ceil(2), wd.div_ceil(2));
+    // Pad to (2·ho + 2, 2·wo + 2): one row/column of zeros before, the rest after. Output
+    // (i, j) with tap (ky, kx) reads padded (2i + ky, 2j + kx).
+    let xp = x
+        .pad_with_zeros(2, 1, 2 * ho + 1 - h)?
+        .pad_with_zeros(3, 1, 2 * wo + 1 - wd)?;
+    // Split rows and columns into (pair, parity): padded row 2i + ky is pair i + ky/2,
+    // parity ky%2.
+    let xp = xp.reshape((n, c, ho + 1, 2, wo + 1, 2))?;
+    let mut taps = Vec::with_capacity(9);
+    for ky in 0..3 {
+        let rows = xp.narrow(2, ky / 2, ho)?.narrow(3, ky % 2, 1)?;
+        for kx in 0..3 {
+            taps.push(rows.narrow(4, kx / 2, wo)?.narrow(5, kx % 2, 1)?.reshape((
+                n,
+                c,
+                ho * wo,
+            ))?);
+        }
+    }
+    // (B, C, 9, ho·wo) → (B, C·9, ho·wo): column index c·9 + ky·3 + kx, as in w's layout.
+    let cols = Tensor::stack(&taps, 2)?.reshape((n, c * 9, ho * wo))?;
+    let wm = w.reshape((o, c * 9))?;
+    let y = wm.broadcast_matmul(&cols)?;
+    y.broadcast_add(&b.reshape((1, o, 1))?)?
+        .reshape((n, o, ho, wo))
+}
+
 /// Output side after `layers` 3×3/2/pad-1 convolutions: each maps n ↦ ⌈n/2⌉.
 pub fn small_out(n: usize, layers: usize) -> usize {
     let mut n = n;
@@ -49,4 +84,95 @@ pub fn small_out(n: usize, layers: usize) -> usize {
         n = n.div_ceil(2);
     }
     n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    #[test]
+    fn equals_candle_conv2d_on_even_and_odd_sizes() {
+        let dev = Device::Cpu;
+        for (h, w) in [(8, 12), (7, 9), (1, 1), (24, 32), (5, 6)] {
+            let x = Tensor::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap();
+            let k = Tensor::randn(0f32, 1.0, (4, 3, 3, 3), &dev).unwrap();
+            let b = Tensor::randn(0f32, 1.0, 4, &dev).unwrap();
+            let ours = conv3x3_s2(&x, &k, &b).unwrap();
+            let theirs = x
+                .conv2d(&k, 1, 2, 1, 1)
+                .unwrap()
+                .broadcast_add(&b.reshape((1, 4, 1, 1)).unwrap())
+                .unwrap();
+            assert_eq!(ours.dims(), theirs.dims(), "{h}x{w}");
+            assert!(max_diff(&ours, &theirs) < 1e-4, "{h}x{w}");
+        }
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_on_odd_maps() {
+        let dev = Device::Cpu;
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (1, 2, 5, 7), &dev).unwrap()).unwrap();
+        let k = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, 2, 3, 3), &dev).unwrap()).unwrap();
+        let b = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
+        let f = |x: &Tensor, k: &Tensor| -> f32 {
+            conv3x3_s2(x, k, &b)
+                .unwrap()
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        let loss = conv3x3_s2(x.as_tensor(), k.as_tensor(), &b)
+            .unwrap()
+            .sqr()
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        let g = loss.backward().unwrap();
+        for (var, other, is_x) in [(&x, &k, true), (&k, &x, false)] {
+            let grad = g.get(var.as_tensor()).unwrap().flatten_all().unwrap();
+            let base = var
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            for idx in [0usize, 5, base.len() / 2, base.len() - 1] {
+                let eps = 1e-2f32;
+                let bump = |d: f32| {
+                    let mut v = base.clone();
+                    v[idx] += d;
+                    let t = Tensor::from_vec(v, var.as_tensor().dims(), &dev).unwrap();
+                    if is_x {
+                        f(&t, other.as_tensor())
+                    } else {
+                        f(other.as_tensor(), &t)
+                    }
+                };
+                let fd = (bump(eps) - bump(-eps)) / (2.0 * eps);
+                let an = grad.get(idx).unwrap().to_scalar::<f32>().unwrap();
+                assert!(
+                    (fd - an).abs() <= 2e-2 * (1.0 + an.abs()),
+                    "d/d{} [{idx}]: analytic {an}, finite difference {fd}",
+                    if is_x { "x" } else { "w" }
+                );
+            }
+        }
+    }
 }
