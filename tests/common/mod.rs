@@ -305,6 +305,7 @@ impl ConstPolicy {
                 cameras: vec![("top".into(), [3, 4, 6]), ("side".into(), [3, 4, 6])],
                 fps: Some(30),
                 num_parameters: 10,
+                max_episode_length: None,
             },
             target,
             delay,
