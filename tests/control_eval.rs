@@ -96,6 +96,7 @@ fn evaluation_is_reproducible_for_a_seed_and_differs_across_seeds() {
             trials: 2,
             te: true,
             seed,
+            first_seed: None,
             out: Some(dir.path().join(out)),
             episode_time_s: 1.0,
             fps: 30,

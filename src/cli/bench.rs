@@ -44,7 +44,7 @@ pub struct TableArgs {
     /// Demonstrations recorded per task (default 50, 10 with --quick).
     #[arg(long)]
     pub demos: Option<usize>,
-    /// Evaluation trials per cell (default 20, 10 with --quick).
+    /// Evaluation trials per cell (default 10, also with --quick).
     #[arg(long)]
     pub trials: Option<usize>,
     /// Training steps for every model (default: per dim from the profile).

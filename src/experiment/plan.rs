@@ -43,14 +43,16 @@ impl TeMode {
 /// Sized by measurement on the 2-core CPU this project runs on (`pact bench table --jobs 2`:
 /// two models at once, one thread each; two 48×64 cameras, small backbone, chunk 50,
 /// batch 8). Seconds per training step, one thread: 0.13 at dim 32, 0.2 at 64, 0.35 at 128,
-/// 1.0 at 256, 3.5 at 512; one TE control step (the model runs every tick): 2 ms at dim 32,
-/// 3.4 ms at 128, 42 ms at 512. Evaluation with TE at dim 512 is the largest single cost
-/// (20 trials × up to 900 ticks × 42 ms ≈ 10 min per cell), so the wide models get fewer
-/// training steps: the per-step cost grows about 27× from dim 32 to 512.
+/// 1.0 at 256, 3.5 at 512 on an idle machine — about 6 s at 512 with two models training side
+/// by side; one TE control step (the model runs every tick): 2 ms at dim 32, 3.4 ms at 128,
+/// 42 ms at 512. Evaluation with TE at dim 512 is the largest single cost (10 trials × up to
+/// 900 ticks × 42 ms ≈ 5 min per cell), and the per-step training cost grows about 30× from
+/// dim 32 to 512, so the wide models get fewer steps: every model gets a comparable share of
+/// the CPU, not the same number of steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {
-    /// The whole table: 5 dims × 2 archs × 3 tasks, 50 demos per task, 20 trials per cell,
-    /// 1200 → 80 training steps from dim 32 to 512: about 1 h 45 min with `--jobs 2`.
+    /// The whole table: 5 dims × 2 archs × 3 tasks, 50 demos per task, 10 trials per cell,
+    /// 1000 → 80 training steps from dim 32 to 512: about 1 h 40 min with `--jobs 2`.
     Full,
     /// Dims 32 and 128, 10 demos, 10 trials, 300 steps: about 12 minutes with `--jobs 2`.
     Quick,
@@ -71,7 +73,7 @@ impl Profile {
     }
     pub fn trials(self) -> usize {
         match self {
-            Profile::Full => 20,
+            Profile::Full => 10,
             Profile::Quick => 10,
         }
     }
@@ -79,10 +81,10 @@ impl Profile {
     pub fn train_steps(self, dim: usize) -> usize {
         match self {
             Profile::Full => match dim {
-                0..=32 => 1200,
-                33..=64 => 1000,
-                65..=128 => 600,
-                129..=256 => 250,
+                0..=32 => 1000,
+                33..=64 => 800,
+                65..=128 => 500,
+                129..=256 => 200,
                 _ => 80,
             },
             Profile::Quick => 300,

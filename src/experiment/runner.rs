@@ -105,7 +105,8 @@ pub fn run_bench(
 
     let mut jobs: VecDeque<TrainJob> = plan.train_jobs().into();
     if workers.len() > 1 {
-        jobs.make_contiguous().sort_by(|a, b| b.dim.cmp(&a.dim));
+        jobs.make_contiguous()
+            .sort_by_key(|j| std::cmp::Reverse(j.dim));
     }
     let shared = Shared {
         plan,

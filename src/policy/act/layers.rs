@@ -16,6 +16,9 @@ pub struct Ctx {
     pub train: bool,
     pub dropout: f32,
     pub rng: Pcg64Mcg,
+    /// Training: sample the VAE latent `mu + σ·ε` (false: ε = 0, the latent is `mu` — how the
+    /// LeRobot training fixtures were made, for a deterministic comparison).
+    pub sample_latent: bool,
 }
 
 impl Ctx {
@@ -24,6 +27,7 @@ impl Ctx {
             train: false,
             dropout: 0.0,
             rng: Pcg64Mcg::new(0),
+            sample_latent: false,
         }
     }
 
@@ -32,6 +36,7 @@ impl Ctx {
             train: true,
             dropout,
             rng: Pcg64Mcg::new(seed as u128 | 1),
+            sample_latent: true,
         }
     }
 

@@ -2,7 +2,7 @@
 //! projection, 2-D sine positions, the 1-D tokens (latent, state, env, PACT phase), encoder,
 //! decoder and action head. Inputs are already normalised; outputs are normalised actions.
 
-use candle_core::{Device, Result, Tensor};
+use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::backbone::{resnet18_out, Resnet18};
@@ -228,7 +228,11 @@ impl ActModel {
         let (latent, mu_logvar) = match (&self.vae, vae, ctx.train) {
             (Some(enc), Some(t), true) => {
                 let (mu, logvar) = enc.forward(input.state.as_ref(), t.actions, t.pad, ctx)?;
-                let noise = ctx.randn(&[b, cfg.latent_dim], &dev)?;
+                let noise = if ctx.sample_latent {
+                    ctx.randn(&[b, cfg.latent_dim], &dev)?
+                } else {
+                    Tensor::zeros((b, cfg.latent_dim), DType::F32, &dev)?
+                };
                 let z = (&mu + (logvar.affine(0.5, 0.0)?.exp()? * noise)?)?;
                 (self.latent_proj.forward(&z)?, Some((mu, logvar)))
             }
