@@ -101,7 +101,8 @@ pub struct SessionSection {
     /// Control / recording rate, frames per second.
     #[serde(default = "default_fps")]
     pub fps: u32,
-    /// Rate for plain teleoperation (not recording).
+    /// Rate for plain teleoperation (armed Teleop, not recording, replaying or running a
+    /// policy); the loop goes back to `fps` for every other mode. Default 60.
     #[serde(default = "default_teleop_fps")]
     pub teleop_fps: u32,
     /// Length of one recorded episode, seconds; also the maximum episode length for PACT's phase.

@@ -273,9 +273,19 @@ impl ControlLoop {
             && *self.safety.state() != SafetyState::Parking
     }
 
-    /// Control period, seconds.
+    /// Control period now, seconds (see [`ControlLoop::rate`]).
     pub fn period(&self) -> f64 {
-        1.0 / self.fps.max(1) as f64
+        1.0 / self.rate().max(1) as f64
+    }
+
+    /// The loop's effective rate, frames per second: `session.teleop_fps` while plain Teleop
+    /// is armed (not while it parks), `session.fps` otherwise — recording, replay, policy runs,
+    /// parking and idle all run at the session rate, which is also the dataset's fps.
+    pub fn rate(&self) -> u32 {
+        match (&self.active, &self.parking) {
+            (Active::Teleop(_), None) => self.session.session.teleop_fps,
+            _ => self.fps,
+        }
     }
 
     /// The events logged so far.
@@ -603,7 +613,8 @@ impl ControlLoop {
             return;
         }
         self.safety_event(SafetyEvent::PreflightPassed);
-        self.events.info(t, format!("armed: {mode:?}"));
+        self.events
+            .info(t, format!("armed: {mode:?} at {} fps", self.rate()));
     }
 
     fn start_mode(&mut self, mode: ArmedMode) {
@@ -951,6 +962,8 @@ impl ControlLoop {
     /// rendering, disk and inference cost no control time, but an injected slow bus does).
     fn step(&mut self) -> Duration {
         self.io_wall = Duration::ZERO;
+        // The deadline watchdog judges this tick against the period it runs at.
+        self.dogs.set_fps(self.rate());
         let work = self.step_inner();
         if self.virtual_time {
             self.io_wall
@@ -1319,7 +1332,7 @@ impl ControlLoop {
             episode: self.episode.clone(),
             cameras: self.frames.iter().flatten().cloned().collect(),
             stats: LoopStats {
-                nominal_hz: self.fps as f64,
+                nominal_hz: self.rate() as f64,
                 achieved_hz: self.achieved_hz,
                 inference_p50_ms: self.last_policy_latency.0,
                 inference_p99_ms: self.last_policy_latency.1,
@@ -1386,9 +1399,10 @@ impl ControlLoop {
         commands: mpsc::Receiver<Command>,
         snapshots: watch::Sender<Arc<Snapshot>>,
     ) {
-        let period = Duration::from_secs_f64(self.period());
         let mut next_wall = Instant::now();
         loop {
+            // The rate changes with the armed mode (teleop_fps for plain teleop).
+            let period = Duration::from_secs_f64(self.period());
             let work = self.step();
             self.after_step(work);
             let _ = snapshots.send(self.snapshot());
