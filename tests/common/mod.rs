@@ -1,6 +1,9 @@
-//! A recording mock bench for control-loop tests: every follower call is logged with its
-//! time, faults are switched on through shared state, and the clock is manual.
+//! Shared test set-up. Here: a recording mock bench for control-loop tests — every follower
+//! call is logged with its time, faults are switched on through shared state, and the clock
+//! is manual. [`emulated`]: calibrations, emulated servo chains and SO-101 drivers on them.
 #![allow(dead_code)]
+
+pub mod emulated;
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};

@@ -1,0 +1,310 @@
+//! Issue E's must-show "SIGTERM of the console during a run: torque off (the emulator sees
+//! it)". The real `pact` binary runs the operator console — on a pseudo-terminal of its own, as
+//! in a terminal emulator — against an emulated SO-101 (follower and leader are two Feetech bus
+//! emulators served by this test process; session and calibration files in a temp dir). The
+//! test presses `2` `a` (Teleop screen, arm), waits until every follower servo has torque on
+//! and is receiving goals, sends SIGTERM, and checks on the emulator that every servo got
+//! Torque_Enable = 0 within a second of the signal, no goal after it, and no park ramp (an
+//! e-stop, not a controlled stop); the console exits non-zero saying it e-stopped, with the
+//! terminal restored.
+//!
+//! Why the console and not `pact record`: the issue names the console, and it is the process
+//! an operator actually has running next to the arm. Its signal path (watcher thread →
+//! E-STOP → Shutdown → terminal restored) is the one under test.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::emulated::{calibrated_emulator, save_calibration, SO_CAL};
+use pact::robot::emulator::EmulatorHandle;
+use pact::robot::protocol::Protocol;
+
+/// A pseudo-terminal for the child: the master stays here, the slave becomes its terminal.
+fn open_terminal(cols: u16, rows: u16) -> (OwnedFd, OwnedFd) {
+    let mut master: libc::c_int = -1;
+    let mut slave: libc::c_int = -1;
+    let ws = libc::winsize {
+        ws_row: rows,
+        ws_col: cols,
+        ws_xpixel: 0,
+        ws_ypixel: 0,
+    };
+    // SAFETY: openpty writes two fds into the ints; name and termios are null, ws is valid.
+    let rc = unsafe {
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            &ws,
+        )
+    };
+    assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
+    // SAFETY: both fds were just returned by openpty and are owned by nobody else.
+    unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) }
+}
+
+/// Everything the console drew, kept by a thread that drains the master side (a full pty
+/// would block the child's writes).
+fn drain(master: std::fs::File) -> Arc<Mutex<Vec<u8>>> {
+    let out = Arc::new(Mutex::new(Vec::new()));
+    let sink = Arc::clone(&out);
+    std::thread::spawn(move || {
+        let mut master = master;
+        let mut buf = [0u8; 4096];
+        // Ends with EIO once the child has exited and no slave fd is left open.
+        while let Ok(n) = master.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            sink.lock().unwrap().extend_from_slice(&buf[..n]);
+        }
+    });
+    out
+}
+
+/// The screen as the console drew it, replayed onto a `cols` × `rows` grid: ratatui's
+/// crossterm backend positions the cursor (`ESC [ row ; col H`) and prints; colours and other
+/// sequences are skipped. Enough to read the screen in a failure message and look for words.
+fn screen_text(raw: &[u8], cols: usize, rows: usize) -> String {
+    let s = String::from_utf8_lossy(raw);
+    let mut grid = vec![vec![' '; cols]; rows];
+    let (mut r, mut c) = (0usize, 0usize);
+    let mut chars = s.chars().peekable();
+    while let Some(ch) = chars.next() {
+        if ch == '\x1b' {
+            if chars.peek() != Some(&'[') {
+                chars.next();
+                continue;
+            }
+            chars.next();
+            let mut params = String::new();
+            let mut fin = ' ';
+            for d in chars.by_ref() {
+                if ('@'..='~').contains(&d) {
+                    fin = d;
+                    break;
+                }
+                params.push(d);
+            }
+            if fin == 'H' {
+                let mut it = params.split(';').map(|v| v.parse::<usize>().unwrap_or(1));
+                r = it.next().unwrap_or(1).saturating_sub(1);
+                c = it.next().unwrap_or(1).saturating_sub(1);
+            } else if fin == 'J' && params == "2" {
+                grid = vec![vec![' '; cols]; rows];
+            }
+        } else if ch == '\r' {
+            c = 0;
+        } else if ch == '\n' {
+            r += 1;
+        } else if !ch.is_control() {
+            if r < rows && c < cols {
+                grid[r][c] = ch;
+            }
+            c += 1;
+        }
+    }
+    grid.iter()
+        .map(|row| row.iter().collect::<String>().trim_end().to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+const COLS: u16 = 120;
+const ROWS: u16 = 40;
+
+fn shown(screen: &Mutex<Vec<u8>>) -> String {
+    screen_text(&screen.lock().unwrap(), COLS as usize, ROWS as usize)
+}
+
+fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool, screen: &Mutex<Vec<u8>>) {
+    let deadline = Instant::now() + timeout;
+    while !ok() {
+        if Instant::now() > deadline {
+            panic!(
+                "timed out waiting for {what}; the console shows:\n{}",
+                shown(screen)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn session_text(follower: &EmulatorHandle, leader: &EmulatorHandle, dir: &Path) -> String {
+    format!(
+        "[session]\nname = \"sigterm\"\nbackend = \"so101\"\nfps = 30\nteleop_fps = 60\n\
+         episode_time_s = 5.0\nreset_time_s = 0.0\nepisodes = 1\n\n\
+         [robot]\nport = \"{}\"\nid = \"follower\"\ncalibration_dir = \"{d}\"\n\n\
+         [leader]\nport = \"{}\"\nid = \"leader\"\ncalibration_dir = \"{d}\"\n\n\
+         [safety]\nmax_relative_target = 10.0\narm_distance = 8.0\n\
+         # A long park: a controlled stop would stream goals for 3 s before torque off.\n\
+         park_time_s = 3.0\n\n\
+         [policy]\nsearch = [\"{d}/models\"]\n",
+        follower.port(),
+        leader.port(),
+        d = dir.display()
+    )
+}
+
+struct Reap(Option<Child>);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        if let Some(c) = self.0.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+#[test]
+fn sigterm_of_the_console_during_an_armed_run_cuts_torque_on_every_servo() {
+    let dir = tempfile::tempdir().unwrap();
+    let follower = calibrated_emulator(Protocol::Feetech, None, SO_CAL);
+    let leader = calibrated_emulator(Protocol::Feetech, None, SO_CAL);
+    // The emulator stamps packets in seconds since it started, which was before `spawned`:
+    // `spawned.elapsed()` is a lower bound of the emulator's clock.
+    let spawned = Instant::now();
+    save_calibration(dir.path(), "follower", SO_CAL);
+    save_calibration(dir.path(), "leader", SO_CAL);
+    let session = dir.path().join("so101-emulated.toml");
+    std::fs::write(&session, session_text(&follower, &leader, dir.path())).unwrap();
+
+    let (master, slave) = open_terminal(COLS, ROWS);
+    let slave_fd = slave.as_raw_fd();
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_pact"));
+    cmd.arg("--session")
+        .arg(&session)
+        .current_dir(dir.path())
+        .env("TERM", "xterm-256color")
+        .stdin(Stdio::from(slave.try_clone().unwrap()))
+        .stdout(Stdio::from(slave.try_clone().unwrap()))
+        .stderr(Stdio::piped());
+    // SAFETY: only async-signal-safe calls between fork and exec: a new session whose
+    // controlling terminal is the pty, as a terminal emulator sets up its shell.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::setsid() < 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::ioctl(slave_fd, libc::TIOCSCTTY, 0) < 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let child = cmd.spawn().expect("the pact binary starts");
+    drop(slave);
+    let mut child = Reap(Some(child));
+    let pid = child.0.as_ref().unwrap().id() as libc::pid_t;
+    let mut keys = std::fs::File::from(master.try_clone().unwrap());
+    let screen = drain(std::fs::File::from(master));
+
+    // The console is up and disarmed; then Teleop screen, arm.
+    wait_for(
+        "the console to draw DISARMED",
+        Duration::from_secs(30),
+        || shown(&screen).contains("DISARMED"),
+        &screen,
+    );
+    // The operator brings the leader to the follower's pose (the follower has settled inside
+    // its calibrated range), so pre-flight lets teleop arm.
+    keys.write_all(b"2").unwrap();
+    for _ in 0..20 {
+        for id in 1..=6u8 {
+            let pose = follower.servo(id).expect("servo").actual();
+            leader.with_servo(id, |s| s.move_by_hand(pose));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    keys.write_all(b"a").unwrap();
+    wait_for(
+        "every follower servo to have torque on and receive goals",
+        Duration::from_secs(20),
+        || {
+            let recs = follower.torque_records();
+            recs.len() == 6
+                && recs.values().all(|r| {
+                    matches!(r.last_torque_write, Some((1, t)) if r.last_goal_write.is_some_and(|g| g > t))
+                })
+        },
+        &screen,
+    );
+    // Let the run go on for a few ticks of goals.
+    std::thread::sleep(Duration::from_millis(300));
+    let goals_before: Vec<f64> = follower
+        .torque_records()
+        .values()
+        .map(|r| r.last_goal_write.unwrap())
+        .collect();
+
+    let signalled_at = spawned.elapsed().as_secs_f64();
+    // SAFETY: kill with a pid of our own child.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    let started = Instant::now();
+    let status = loop {
+        if let Some(s) = child.0.as_mut().unwrap().try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(15),
+            "the console did not exit within 15 s of SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let mut stderr = String::new();
+    child
+        .0
+        .take()
+        .unwrap()
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    // SYNC_WRITE and broadcast writes have no reply: give the emulator time to apply the last.
+    std::thread::sleep(Duration::from_millis(100));
+
+    let recs = follower.torque_records();
+    assert_eq!(recs.len(), 6, "{recs:?}");
+    for ((id, rec), goal_before) in recs.iter().zip(goals_before) {
+        let (value, t_off) = rec.last_torque_write.expect("a torque write");
+        assert_eq!(value, 0, "servo {id}: torque left on after SIGTERM");
+        assert_eq!(
+            rec.goal_writes_after_torque_off, 0,
+            "servo {id}: a goal reached it after the torque-off"
+        );
+        assert!(
+            t_off - signalled_at < 1.0,
+            "servo {id}: torque off {:.3} s after SIGTERM (a park ramp, not an e-stop?)",
+            t_off - signalled_at
+        );
+        // Goals were streaming up to the signal; none was sent for long after it (at most the
+        // tick in flight), so the arm was not parked through a ramp.
+        let last_goal = rec.last_goal_write.unwrap();
+        assert!(last_goal >= goal_before, "servo {id}");
+        assert!(
+            last_goal - signalled_at < 0.1,
+            "servo {id}: goals went on {:.3} s after SIGTERM",
+            last_goal - signalled_at
+        );
+    }
+    assert!(!status.success(), "SIGTERM is not a clean quit: {status:?}");
+    assert!(
+        stderr.contains("SIGTERM") && stderr.contains("e-stopped"),
+        "stderr: {stderr}"
+    );
+    // The terminal was restored: the alternate screen was left and the cursor shown again.
+    let raw = screen.lock().unwrap().clone();
+    let s = String::from_utf8_lossy(&raw);
+    let left = s.rfind("\x1b[?1049l").expect("left the alternate screen");
+    assert!(left > s.rfind("\x1b[?1049h").unwrap());
+}
