@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use pact::control::snapshot::{PendingTrial, SafetyState, TrialOutcome};
-use pact::ui::fixture::{demo_snapshot, estopped_snapshot};
+use pact::ui::fixture::{calibrating_snapshot, demo_snapshot, estopped_snapshot};
 use pact::ui::{App, Keymap, ScreenId, Theme};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
@@ -37,6 +37,19 @@ fn every_screen_at_both_sizes() {
             let t = render(&app, &theme, w, h);
             insta::assert_snapshot!(format!("{}_{w}x{h}", screen.name()), t.backend());
         }
+    }
+}
+
+#[test]
+fn calibrate_screen_on_a_real_bench_idle_and_mid_procedure() {
+    let theme = Theme::default();
+    for (w, h) in SIZES {
+        let app = app_on(calibrating_snapshot(7, false), ScreenId::Calibrate);
+        let t = render(&app, &theme, w, h);
+        insta::assert_snapshot!(format!("calibrate_real_idle_{w}x{h}"), t.backend());
+        let app = app_on(calibrating_snapshot(7, true), ScreenId::Calibrate);
+        let t = render(&app, &theme, w, h);
+        insta::assert_snapshot!(format!("calibrate_procedure_{w}x{h}"), t.backend());
     }
 }
 

@@ -1,6 +1,8 @@
 //! `pact calibrate`: LeRobot's calibration procedure in a plain terminal — live raw ticks per
 //! joint, half-turn homing, range recording, a direction check — then the calibration is
-//! written into the motors and saved where LeRobot looks for it.
+//! written into the motors and saved where LeRobot looks for it. The procedure itself is
+//! `robot::calibrate::Procedure`, the same one the console's Calibrate screen runs; this file
+//! only reads ENTER presses and prints.
 
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
@@ -8,10 +10,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use anyhow::Context;
-use pact::robot::calibrate::{
-    build, direction_ok, full_turn_joints, half_turn_offsets, reset_calibration, RangeRecorder,
-};
-use pact::robot::calibration::{self, Calibration};
+use pact::robot::calibrate::{build, calibration_path, Procedure, ProcedureView, Step};
 use pact::robot::serial_arm::{ArmSpec, SerialArm};
 use pact::robot::{koch, so_arm, JOINT_NAMES};
 
@@ -74,98 +73,81 @@ fn stdin_lines() -> mpsc::Receiver<String> {
     rx
 }
 
-/// Show live raw ticks until ENTER; `on_tick` sees every reading.
-fn live(
-    arm: &mut SerialArm,
-    keys: &mpsc::Receiver<String>,
-    mut on_tick: impl FnMut(&[i32; 6]) -> String,
-) -> anyhow::Result<[i32; 6]> {
-    let mut last = arm.read_raw_positions()?;
-    loop {
-        if keys.try_recv().is_ok() {
-            println!();
-            return Ok(last);
-        }
-        match arm.read_raw_positions() {
-            Ok(raw) => {
-                last = raw;
-                print!("\r{}", on_tick(&raw));
-                let _ = std::io::stdout().flush();
-            }
-            Err(e) => print!("\rread failed: {e}          "),
-        }
-        std::thread::sleep(Duration::from_millis(20));
+/// The live line of the current step.
+fn live_line(v: &ProcedureView) -> String {
+    let joints = JOINT_NAMES.iter().enumerate();
+    match v.step {
+        Step::Ranges => joints
+            .map(|(j, n)| {
+                let (lo, hi) = v.ranges.map_or((0, 0), |r| r[j]);
+                format!("{n} {lo}..{hi}")
+            })
+            .collect::<Vec<_>>()
+            .join("  "),
+        Step::Direction { joint } => format!("  {} {:4}", JOINT_NAMES[joint], v.raw[joint]),
+        _ => joints
+            .map(|(j, n)| format!("{n} {:4}", v.raw[j]))
+            .collect::<Vec<_>>()
+            .join("  "),
     }
-}
-
-fn ticks(raw: &[i32; 6]) -> String {
-    JOINT_NAMES
-        .iter()
-        .zip(raw)
-        .map(|(n, r)| format!("{n} {r:4}"))
-        .collect::<Vec<_>>()
-        .join("  ")
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = spec(args.robot);
     let kind = spec.kind;
-    let ids = spec.ids;
-    let protocol = spec.protocol;
-    let root = args
-        .calibration_dir
-        .clone()
-        .unwrap_or_else(calibration::calibration_root);
-    let path = calibration::find(Some(&root), spec.device, spec.calibration_classes, &args.id)
-        .unwrap_or_else(|_| {
-            calibration::candidate_paths(&root, spec.device, spec.calibration_classes, &args.id)[0]
-                .clone()
-        });
-    let placeholder = build(kind, ids, &[0; 6], &[(0, 4095); 6]);
+    let path = calibration_path(args.calibration_dir.as_deref(), &spec, &args.id);
+    let placeholder = build(kind, spec.ids, &[0; 6], &[(0, 4095); 6]);
     let mut arm = SerialArm::new(spec, &args.port, args.baud, placeholder)?;
     arm.open()
         .with_context(|| format!("connecting to the {kind} on {}", args.port))?;
     let keys = stdin_lines();
     println!("Calibrating {kind} on {} → {}", args.port, path.display());
-    reset_calibration(&mut arm).context("resetting the motors' calibration registers")?;
-    println!("1/3 Move every joint to the MIDDLE of its range, then press ENTER.");
-    let mid = live(&mut arm, &keys, ticks)?;
-    let offsets = half_turn_offsets(protocol, &mid)?;
-    let mut homed = build(kind, ids, &offsets, &[(0, 4095); 6]);
-    arm.set_calibration(homed.clone())?;
-    arm.write_calibration()?;
-    println!("2/3 Move each joint through its FULL range of motion, then press ENTER.");
-    let start = arm.read_raw_positions()?;
-    let mut rec = RangeRecorder::new(&start);
-    live(&mut arm, &keys, |r| {
-        rec.update(r);
-        JOINT_NAMES
-            .iter()
-            .enumerate()
-            .map(|(j, n)| format!("{n} {}..{}", rec.min[j], rec.max[j]))
-            .collect::<Vec<_>>()
-            .join("  ")
-    })?;
-    let ranges = rec.ranges(full_turn_joints(kind))?;
-    homed = build(kind, ids, &offsets, &ranges);
-    if !args.skip_direction_check {
-        println!("3/3 Direction check: for each joint, move it UP / positive a little and press ENTER; the number must grow.");
-        for (j, name) in JOINT_NAMES.iter().enumerate() {
-            let before = arm.read_raw_positions()?[j];
-            println!("  {name}: now {before}; move it up, press ENTER");
-            let after = live(&mut arm, &keys, |r| format!("  {name} {:4}", r[j]))?[j];
-            if direction_ok(before, after) {
-                println!("  {name}: ok ({before} → {after})");
-            } else {
-                println!("  {name}: WARNING the number did not grow ({before} → {after}); check the servo's mounting or Phase bit 0");
-            }
+    let mut proc = Procedure::begin(&mut arm, path.clone(), !args.skip_direction_check)
+        .context("resetting the motors' calibration registers")?;
+    let mut shown = None;
+    while proc.step() != Step::Done {
+        let step = proc.step();
+        if shown != Some(step) {
+            println!("{}/3 {}", step.number(), step.instruction());
+            shown = Some(step);
         }
+        let key = keys.try_recv();
+        if key == Err(mpsc::TryRecvError::Disconnected) {
+            println!();
+            proc.cancel(&mut arm)
+                .context("stdin closed: writing the previous calibration back")?;
+            anyhow::bail!(
+                "stdin closed before the calibration was finished; nothing saved, the previous calibration was written back"
+            );
+        }
+        if key.is_ok() {
+            println!();
+            let before = proc.view();
+            match proc.confirm(&mut arm) {
+                Ok(_) => {
+                    if let Step::Direction { joint } = before.step {
+                        if let Some(d) = proc.view().directions[joint] {
+                            let name = JOINT_NAMES[joint];
+                            if d.ok {
+                                println!("  {name}: ok ({} → {})", d.before, d.after);
+                            } else {
+                                println!("  {name}: WARNING the number did not grow ({} → {}); check the servo's mounting or Phase bit 0", d.before, d.after);
+                            }
+                        }
+                    }
+                }
+                // Not fatal: the step stays (e.g. a joint did not move); the operator retries.
+                Err(e) => println!("  {e}; try again"),
+            }
+            continue;
+        }
+        match proc.poll(&mut arm) {
+            Ok(_) => print!("\r{}", live_line(&proc.view())),
+            Err(e) => print!("\rread failed: {e}          "),
+        }
+        let _ = std::io::stdout().flush();
+        std::thread::sleep(Duration::from_millis(20));
     }
-    let cal: Calibration = homed;
-    arm.set_calibration(cal.clone())?;
-    arm.write_calibration()
-        .context("writing the calibration into the motors")?;
-    cal.save(&path)?;
     pact::robot::Follower::disconnect(&mut arm)?;
     println!("saved {}", path.display());
     Ok(())

@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::watch;
 
+use super::calibration::Calibrator;
 use super::clamp::GoalClamp;
 use super::events::EventLog;
 use super::guard::TorqueGuard;
@@ -136,6 +137,7 @@ pub struct ControlLoop {
     shutdown: bool,
     /// Wall time spent in follower reads and writes this tick.
     io_wall: Duration,
+    calibrator: Calibrator,
     snapshot: Arc<Snapshot>,
 }
 
@@ -171,6 +173,7 @@ impl ControlLoop {
                 .map_err(|e| ControlError::Connect(l.describe(), e))?;
         }
         let limits = follower.limits();
+        let calibrator = Calibrator::new(follower.as_mut(), leader.as_deref_mut());
         let fps = session.session.fps;
         let virtual_time =
             clock.is_simulated() && !session.sim.as_ref().is_some_and(|s| s.realtime);
@@ -251,6 +254,7 @@ impl ControlLoop {
             last_policy_latency: (None, None),
             shutdown: false,
             io_wall: Duration::ZERO,
+            calibrator,
             snapshot: Arc::new(empty_snapshot(&session)),
             session,
             opts,
@@ -335,6 +339,28 @@ impl ControlLoop {
             }
             Command::ScoreTrial { outcome, note } => self.score_trial(outcome, note, "operator"),
             Command::RefreshModels => self.refresh_models(),
+            Command::StartCalibration(arm) => self.start_calibration(arm),
+            Command::ConfirmCalibrationStep => {
+                let done = self.calibrator.confirm(
+                    &mut *self.follower,
+                    self.leader.as_deref_mut(),
+                    &mut self.events,
+                    t,
+                );
+                if done == Some(CalibrationArm::Follower) {
+                    // The driver now normalises with the new calibration: new joint limits.
+                    self.clamp = GoalClamp::new(
+                        self.follower.limits(),
+                        self.session.safety.max_relative_target,
+                    );
+                }
+            }
+            Command::CancelCalibration => self.calibrator.cancel(
+                &mut *self.follower,
+                self.leader.as_deref_mut(),
+                &mut self.events,
+                t,
+            ),
             Command::Shutdown => {
                 self.shutdown = true;
                 if self.safety.state().is_armed() {
@@ -440,6 +466,28 @@ impl ControlLoop {
         }
     }
 
+    fn start_calibration(&mut self, arm: CalibrationArm) {
+        let t = self.now();
+        if *self.safety.state() != SafetyState::Disarmed {
+            self.events.warn(
+                t,
+                format!(
+                    "calibrate a disarmed arm: the loop is {} (park, or reset the e-stop, first)",
+                    super::safety::describe(self.safety.state())
+                ),
+            );
+            return;
+        }
+        self.calibrator.start(
+            arm,
+            &mut *self.follower,
+            self.leader.as_deref_mut(),
+            &self.session,
+            &mut self.events,
+            t,
+        );
+    }
+
     fn select_replay(&mut self, k: usize) {
         let t = self.now();
         if matches!(self.active, Active::Replay(_)) {
@@ -542,6 +590,13 @@ impl ControlLoop {
 
     fn arm(&mut self, mode: ArmedMode) {
         let t = self.now();
+        if self.calibrator.in_progress() {
+            self.events.warn(
+                t,
+                "a calibration is in progress: finish it (Enter) or cancel it (x) before arming",
+            );
+            return;
+        }
         if self.pending_trial.is_some() && mode == ArmedMode::Policy && self.oracle.is_none() {
             self.events
                 .warn(t, "score the last trial before starting another");
@@ -997,6 +1052,8 @@ impl ControlLoop {
             }
         }
         let (obs, bus_err) = self.read_inputs();
+        self.calibrator
+            .poll(&mut *self.follower, self.leader.as_deref_mut());
         let moving = matches!(
             self.safety.state(),
             SafetyState::Armed(_) | SafetyState::Parking
@@ -1358,6 +1415,7 @@ impl ControlLoop {
                 .as_ref()
                 .and_then(|n| self.models.iter().position(|m| &m.name == n)),
             results: Arc::clone(&self.results),
+            calibration: self.calibrator.view(),
         };
         self.snapshot = Arc::new(snap);
     }
@@ -1525,6 +1583,7 @@ fn empty_snapshot(session: &Session) -> Snapshot {
         models: Arc::new(Vec::new()),
         selected_model: None,
         results: Arc::new(Vec::new()),
+        calibration: CalibrationView::default(),
     }
 }
 

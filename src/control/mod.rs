@@ -1,6 +1,8 @@
 //! Control: the loop that owns the bench, the safety state machine and watchdogs, the modes
-//! (teleop, record, replay, policy), pre-flight checks and trial scoring.
+//! (teleop, record, replay, policy), pre-flight checks, trial scoring and the console's
+//! calibration procedure.
 
+pub mod calibration;
 pub mod clamp;
 #[path = "loop.rs"]
 pub mod control_loop;

@@ -195,6 +195,40 @@ pub struct ResultCell {
     pub partials: usize,
 }
 
+/// Which arm of the bench a calibration is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CalibrationArm {
+    Follower,
+    Leader,
+}
+
+impl CalibrationArm {
+    pub fn label(&self) -> &'static str {
+        match self {
+            CalibrationArm::Follower => "follower",
+            CalibrationArm::Leader => "leader",
+        }
+    }
+}
+
+/// The calibration procedure as the Calibrate screen shows it.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CalibrationView {
+    /// Arms of this bench that can be calibrated (none on the simulated bench).
+    pub arms: Vec<CalibrationArm>,
+    /// The procedure in progress (or just finished) and its arm.
+    pub procedure: Option<(CalibrationArm, crate::robot::calibrate::ProcedureView)>,
+}
+
+impl CalibrationView {
+    /// A procedure is under way (started, not finished).
+    pub fn in_progress(&self) -> bool {
+        self.procedure
+            .as_ref()
+            .is_some_and(|(_, p)| p.step != crate::robot::calibrate::Step::Done)
+    }
+}
+
 /// Everything the console draws, published by the control loop.
 #[derive(Debug, Clone)]
 pub struct Snapshot {
@@ -224,6 +258,8 @@ pub struct Snapshot {
     pub selected_model: Option<usize>,
     /// This session's scored trials as accuracy-table cells.
     pub results: Arc<Vec<ResultCell>>,
+    /// The Calibrate screen's procedure.
+    pub calibration: CalibrationView,
 }
 
 /// Requests a front end sends to the control loop.
@@ -260,6 +296,12 @@ pub enum Command {
     },
     /// Rescan the checkpoint search paths.
     RefreshModels,
+    /// Start LeRobot's calibration procedure on a disarmed arm (torque goes off).
+    StartCalibration(CalibrationArm),
+    /// The operator has done what the current calibration step asks.
+    ConfirmCalibrationStep,
+    /// Abandon the calibration in progress; the arm's previous calibration is written back.
+    CancelCalibration,
     /// Stop the loop (parks first if armed).
     Shutdown,
 }

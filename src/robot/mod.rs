@@ -172,6 +172,11 @@ pub trait Follower: Send {
     fn error_counters(&self) -> [u64; NUM_JOINTS] {
         [0; NUM_JOINTS]
     }
+    /// The arm's servo bus for the calibration procedure; None where there is nothing to
+    /// calibrate (the simulator).
+    fn calibration_bus(&mut self) -> Option<&mut dyn calibrate::CalibrationBus> {
+        None
+    }
 }
 
 /// The leader (teleoperator) arm: read, never driven.
@@ -181,6 +186,10 @@ pub trait Leader: Send {
     /// Present leader position in LeRobot units.
     fn read(&mut self) -> Result<Joints, RobotError>;
     fn disconnect(&mut self) -> Result<(), RobotError>;
+    /// As [`Follower::calibration_bus`].
+    fn calibration_bus(&mut self) -> Option<&mut dyn calibrate::CalibrationBus> {
+        None
+    }
 }
 
 impl fmt::Display for Observation {

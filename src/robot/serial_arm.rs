@@ -682,6 +682,9 @@ impl Follower for SerialArm {
     fn error_counters(&self) -> [u64; NUM_JOINTS] {
         self.counters()
     }
+    fn calibration_bus(&mut self) -> Option<&mut dyn super::calibrate::CalibrationBus> {
+        Some(self)
+    }
 }
 
 impl Leader for SerialArm {
@@ -707,6 +710,9 @@ impl Leader for SerialArm {
     }
     fn disconnect(&mut self) -> Result<(), RobotError> {
         self.do_disconnect()
+    }
+    fn calibration_bus(&mut self) -> Option<&mut dyn super::calibrate::CalibrationBus> {
+        Some(self)
     }
 }
 

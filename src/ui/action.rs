@@ -58,6 +58,14 @@ pub enum Action {
     RefreshModels,
     /// Open the scoring popup for the pending trial again.
     OpenScoring,
+    /// Start LeRobot's calibration procedure on the follower / the leader.
+    CalibrateFollower,
+    CalibrateLeader,
+    /// Done with the current calibration step (homing pose set, ranges moved, joint moved up).
+    #[serde(rename = "calibration-next")]
+    ConfirmCalibrationStep,
+    /// Abandon the calibration in progress (the previous calibration is written back).
+    CancelCalibration,
     ScoreSuccess,
     ScorePartial,
     ScoreFail,
@@ -106,6 +114,10 @@ impl Action {
             Action::ToggleTemporalEnsemble => "toggle TE",
             Action::RefreshModels => "rescan",
             Action::OpenScoring => "score trial",
+            Action::CalibrateFollower => "calibrate follower",
+            Action::CalibrateLeader => "calibrate leader",
+            Action::ConfirmCalibrationStep => "step done",
+            Action::CancelCalibration => "cancel calibration",
             Action::ScoreSuccess => "success",
             Action::ScorePartial => "partial",
             Action::ScoreFail => "fail",
@@ -150,6 +162,16 @@ impl Action {
             Action::ToggleTemporalEnsemble => "Switch temporal ensembling on or off.",
             Action::RefreshModels => "Rescan the checkpoint search paths.",
             Action::OpenScoring => "Reopen the scoring popup for the pending trial.",
+            Action::CalibrateFollower => {
+                "Calibrate the follower (disarmed; torque goes off, LeRobot's procedure)."
+            }
+            Action::CalibrateLeader => "Calibrate the leader arm (LeRobot's procedure).",
+            Action::ConfirmCalibrationStep => {
+                "The calibration step is done: go on to the next one (the last saves)."
+            }
+            Action::CancelCalibration => {
+                "Abandon the calibration; the previous one is written back to the motors."
+            }
             Action::ScoreSuccess => "Score the trial a success.",
             Action::ScorePartial => "Score the trial a partial success.",
             Action::ScoreFail => "Score the trial a failure.",

@@ -289,6 +289,7 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
         models: Arc::new(models),
         selected_model: Some(1),
         results: Arc::new(results),
+        calibration: Default::default(),
     }
 }
 
@@ -301,5 +302,60 @@ pub fn estopped_snapshot(seed: u64) -> Snapshot {
     };
     s.stats.estop_latency_ms = Some(1.8);
     s.joints.goal = None;
+    s
+}
+
+/// The fixture on a real SO-101 bench (both arms calibratable), disarmed, with the follower's
+/// calibration at the direction check when `mid_procedure`, or idle otherwise.
+pub fn calibrating_snapshot(seed: u64, mid_procedure: bool) -> Snapshot {
+    use crate::control::snapshot::{CalibrationArm, CalibrationView};
+    use crate::robot::calibrate::{DirectionCheck, ProcedureView, Step};
+    let mut s = demo_snapshot(seed);
+    s.backend = "so101".to_string();
+    s.safety = SafetyState::Disarmed;
+    s.joints.goal = None;
+    let procedure = mid_procedure.then(|| {
+        (
+            CalibrationArm::Follower,
+            ProcedureView {
+                kind: "so101_follower".into(),
+                path: "/home/op/.cache/huggingface/lerobot/calibration/robots/so101_follower/bench.json"
+                    .into(),
+                step: Step::Direction { joint: 2 },
+                raw: [2310, 1620, 2049, 2047, 3011, 2600],
+                offsets: Some([-1399, -766, 1011, -877, 1512, 1316]),
+                ranges: Some([
+                    (874, 2979),
+                    (970, 3048),
+                    (1005, 3219),
+                    (908, 3076),
+                    (0, 4095),
+                    (2021, 3469),
+                ]),
+                directions: [
+                    Some(DirectionCheck {
+                        before: 2047,
+                        after: 2310,
+                        ok: true,
+                    }),
+                    Some(DirectionCheck {
+                        before: 1700,
+                        after: 1620,
+                        ok: false,
+                    }),
+                    None,
+                    None,
+                    None,
+                    None,
+                ],
+                check_direction: true,
+                problem: None,
+            },
+        )
+    });
+    s.calibration = CalibrationView {
+        arms: vec![CalibrationArm::Follower, CalibrationArm::Leader],
+        procedure,
+    };
     s
 }

@@ -333,7 +333,14 @@ impl Keymap {
         km.bind_all(Layer::Screen(ScreenId::Help), lists);
         km.bind_all(
             Layer::Screen(ScreenId::Calibrate),
-            &[("down", A::NextJoint), ("up", A::PrevJoint)],
+            &[
+                ("down", A::NextJoint),
+                ("up", A::PrevJoint),
+                ("f", A::CalibrateFollower),
+                ("l", A::CalibrateLeader),
+                ("enter", A::ConfirmCalibrationStep),
+                ("x", A::CancelCalibration),
+            ],
         );
         km.bind_all(
             Layer::Scoring,

@@ -2,7 +2,7 @@
 //! send to the control loop. The only place [`App`] state changes in response to input.
 //! Space resolves to E-STOP before any other routing, including while a note is typed.
 
-use crate::control::snapshot::{ArmedMode, Command, SafetyState, TrialOutcome};
+use crate::control::snapshot::{ArmedMode, CalibrationArm, Command, SafetyState, TrialOutcome};
 use crate::robot::NUM_JOINTS;
 
 use super::action::Action;
@@ -153,6 +153,27 @@ impl App {
                 None => Vec::new(),
             },
             Action::RefreshModels => vec![Command::RefreshModels],
+            Action::CalibrateFollower | Action::CalibrateLeader => {
+                let arm = if action == Action::CalibrateFollower {
+                    CalibrationArm::Follower
+                } else {
+                    CalibrationArm::Leader
+                };
+                let busy = snap.calibration.in_progress();
+                if snap.calibration.arms.contains(&arm) && !busy {
+                    vec![Command::StartCalibration(arm)]
+                } else {
+                    Vec::new()
+                }
+            }
+            Action::ConfirmCalibrationStep | Action::CancelCalibration => {
+                let busy = snap.calibration.in_progress();
+                match (busy, action) {
+                    (true, Action::ConfirmCalibrationStep) => vec![Command::ConfirmCalibrationStep],
+                    (true, _) => vec![Command::CancelCalibration],
+                    (false, _) => Vec::new(),
+                }
+            }
             Action::OpenScoring => {
                 if snap.pending_trial.is_some() {
                     self.last_prompted_trial = None;
