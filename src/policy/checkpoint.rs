@@ -199,6 +199,25 @@ impl SimpleBackend for CheckedBackend {
 
 /// Build the inference model from a checkpoint, rejecting unexpected tensors.
 pub fn build_inference_model(ck: &Checkpoint, dev: &Device) -> Result<ActModel, PolicyError> {
+    build_model(ck, &ck.cfg, dev, false)
+}
+
+/// The same weights with every kernel differentiable (unfolded backbone norms, composed
+/// layer norm / softmax when run with a training [`Ctx`](super::act::layers::Ctx)) and no
+/// VAE encoder: for gradients with respect to the inputs (saliency). Run it with
+/// `Ctx::training(0.0, _)` and no VAE targets: no dropout, latent 0, the inference output.
+pub fn build_differentiable_model(ck: &Checkpoint, dev: &Device) -> Result<ActModel, PolicyError> {
+    let mut cfg = ck.cfg.clone();
+    cfg.use_vae = false;
+    build_model(ck, &cfg, dev, true)
+}
+
+fn build_model(
+    ck: &Checkpoint,
+    cfg: &ActConfig,
+    dev: &Device,
+    training: bool,
+) -> Result<ActModel, PolicyError> {
     let model_path = ck.dir.join(MODEL);
     let backend = std::sync::Arc::new(CheckedBackend {
         tensors: ck.tensors.clone(),
@@ -224,7 +243,7 @@ pub fn build_inference_model(ck: &Checkpoint, dev: &Device) -> Result<ActModel, 
         }
     }
     let vb = VarBuilder::from_backend(Box::new(Shared(backend.clone())), DType::F32, dev.clone());
-    let model = ActModel::new(vb, &ck.cfg, false).map_err(|e| err(&model_path, e))?;
+    let model = ActModel::new(vb, cfg, training).map_err(|e| err(&model_path, e))?;
     let used = backend.used.lock().map(|u| u.clone()).unwrap_or_default();
     let mut unexpected: Vec<&String> = ck
         .tensors

@@ -7,6 +7,7 @@ pub mod ensemble;
 pub mod pact;
 pub mod registry;
 pub mod runtime;
+pub mod saliency;
 pub mod train;
 
 use crate::camera::Frame;

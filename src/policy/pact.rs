@@ -25,9 +25,41 @@ pub fn fourier_features(phase: f32, n_freq: usize) -> Vec<f32> {
     out
 }
 
+/// [`fourier_features`] of a phase tensor `(B,)` with tensor ops → `(B, 2·n_freq)`, laid out
+/// `[sin(πφ), cos(πφ), sin(2πφ), …]` and bit-identical to the CPU version for phases in
+/// [0, 1] (same f32 products, same `sin`/`cos`). Differentiable in the phase; the input is
+/// not clamped (clamp before making it a variable).
+pub fn fourier_features_tensor(
+    phase: &candle_core::Tensor,
+    n_freq: usize,
+) -> candle_core::Result<candle_core::Tensor> {
+    let b = phase.dim(0)?;
+    let freqs: Vec<f32> = (1..=n_freq)
+        .map(|k| k as f32 * std::f32::consts::PI)
+        .collect();
+    let freqs = candle_core::Tensor::from_vec(freqs, (1, n_freq), phase.device())?;
+    let angles = phase.reshape((b, 1))?.broadcast_mul(&freqs)?;
+    candle_core::Tensor::stack(&[angles.sin()?, angles.cos()?], 2)?.reshape((b, 2 * n_freq))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tensor_features_are_bit_identical_to_the_cpu_features() {
+        let phases = [0.0f32, 1e-3, 0.123_456, 0.25, 0.5, 0.77, 0.999, 1.0];
+        let t = candle_core::Tensor::new(&phases[..], &candle_core::Device::Cpu).unwrap();
+        let got = fourier_features_tensor(&t, 5)
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
+        for (row, p) in got.iter().zip(phases) {
+            let want = fourier_features(p, 5);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(row), bits(&want), "phase {p}");
+        }
+    }
 
     #[test]
     fn phase_is_clamped_and_features_are_distinct() {

@@ -13,7 +13,7 @@ use super::layers::{Ctx, Linear};
 use super::position::sine_2d;
 use super::small_backbone::{small_out, SmallBackbone};
 use super::vae::VaeEncoder;
-use crate::policy::pact::fourier_features;
+use crate::policy::pact::{fourier_features, fourier_features_tensor};
 
 /// Normalised model inputs for a batch.
 #[derive(Debug, Clone)]
@@ -214,6 +214,20 @@ impl ActModel {
         vae: Option<VaeTargets>,
         ctx: &mut Ctx,
     ) -> Result<(Tensor, Option<(Tensor, Tensor)>)> {
+        self.forward_with_phase(input, None, vae, ctx)
+    }
+
+    /// [`forward`](Self::forward) with the PACT phase given as a tensor `(B,)` of values in
+    /// [0, 1] (the caller clamps) instead of `input.phase`: its Fourier features are computed
+    /// with tensor ops ([`fourier_features_tensor`]), bit-identical to the CPU features, so a
+    /// gradient reaches the phase (saliency). `None` uses `input.phase`; ACT ignores both.
+    pub fn forward_with_phase(
+        &self,
+        input: &ModelInput,
+        phase: Option<&Tensor>,
+        vae: Option<VaeTargets>,
+        ctx: &mut Ctx,
+    ) -> Result<(Tensor, Option<(Tensor, Tensor)>)> {
         let cfg = &self.cfg;
         let dev = self.device().clone();
         let b = input
@@ -254,7 +268,16 @@ impl ActModel {
             })?;
             tokens.push(p.forward(s)?.unsqueeze(1)?);
         }
-        if let Some(p) = &self.phase_proj {
+        if let (Some(p), Some(pt)) = (&self.phase_proj, phase) {
+            if pt.dims() != [b] {
+                return Err(candle_core::Error::Msg(format!(
+                    "PACT needs a phase tensor of shape ({b},), got {:?}",
+                    pt.dims()
+                )));
+            }
+            let ft = fourier_features_tensor(pt, cfg.phase_fourier_features)?;
+            tokens.push(p.forward(&ft)?.unsqueeze(1)?);
+        } else if let Some(p) = &self.phase_proj {
             if input.phase.len() != b {
                 return Err(candle_core::Error::Msg(format!(
                     "PACT needs one phase per batch row ({b}), got {}",
