@@ -42,6 +42,8 @@ enum Cmd {
     Models(cli::models::Args),
     /// Evaluate a policy on the simulated bench.
     Eval(cli::eval::Args),
+    /// Saliency maps of a policy on a recorded episode (image heatmaps, phase gradient).
+    Saliency(cli::saliency::Args),
     /// Benchmarks: reproduce the paper's accuracy table in the simulator.
     Bench(cli::bench::Args),
     /// Calibrate a real arm (LeRobot calibration files).
@@ -70,6 +72,7 @@ fn main() -> ExitCode {
         Some(Cmd::Policy(a)) => cli::policy::run(a),
         Some(Cmd::Models(a)) => cli::models::run(a),
         Some(Cmd::Eval(a)) => cli::eval::run(a),
+        Some(Cmd::Saliency(a)) => cli::saliency::run(a, args.session),
         Some(Cmd::Bench(a)) => cli::bench::run(a),
         Some(Cmd::Calibrate(a)) => cli::calibrate::run(a),
         Some(Cmd::Ports(a)) => cli::ports::run(a),

@@ -13,5 +13,6 @@ pub mod policy;
 pub mod ports;
 pub mod record;
 pub mod replay;
+pub mod saliency;
 pub mod sim;
 pub mod train;

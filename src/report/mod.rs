@@ -12,6 +12,7 @@ pub mod line;
 pub mod palette;
 pub mod paper;
 pub mod raster;
+pub mod saliency;
 pub mod success;
 pub mod table;
 

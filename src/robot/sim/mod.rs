@@ -11,6 +11,7 @@ pub mod expert;
 pub mod faults;
 pub mod kinematics;
 pub mod render;
+pub mod replay;
 pub mod servo;
 pub mod tasks;
 pub mod world;
