@@ -27,6 +27,7 @@ use super::modes::{ModeCtx, Proposal};
 use super::preflight::{self, BenchFacts, CalibrationStatus, PreflightInput};
 use super::runner::Runner;
 use super::safety::{Effect, SafetyEvent, SafetyMachine};
+use super::saliency_probe::PhaseProbe;
 use super::snapshot::*;
 use super::trials::{self, TrialLog, TrialRecord};
 use super::watchdog::{Response, Trip, Watchdogs};
@@ -71,6 +72,10 @@ pub struct ControlOptions {
     /// Record every policy trial into `sink` as one episode (saved when the trial ends,
     /// dropped when it is cut short) — headless evaluation keeps its rollouts this way.
     pub record_trials: bool,
+    /// Run the live phase-saliency worker for loaded PACT policies (the console).
+    pub live_saliency: bool,
+    /// Checkpoint directory of `policy` (for the live saliency worker).
+    pub policy_dir: Option<PathBuf>,
 }
 
 enum Active {
@@ -103,6 +108,8 @@ pub struct ControlLoop {
     events: EventLog,
     active: Active,
     runner: Option<Runner>,
+    /// Live phase saliency of the loaded policy (console only).
+    probe: Option<PhaseProbe>,
     policy_name: Option<String>,
     temporal_ensemble: bool,
     te_coeff: f32,
@@ -214,6 +221,10 @@ impl ControlLoop {
             events,
             active: Active::None,
             policy_name: opts.policy_name.take(),
+            probe: match (&opts.policy_dir, opts.live_saliency, &runner) {
+                (Some(dir), true, Some(_)) => PhaseProbe::spawn(dir).ok(),
+                _ => None,
+            },
             runner,
             temporal_ensemble: te.unwrap_or(spec_coeff.is_some()),
             te_coeff: te_coeff.or(spec_coeff).unwrap_or(0.01),
@@ -480,6 +491,11 @@ impl ControlLoop {
                         self.te_coeff = self.session.policy.temporal_ensemble_coeff.unwrap_or(c);
                     }
                     self.runner = Some(r);
+                    self.probe = if self.opts.live_saliency {
+                        PhaseProbe::spawn(&dir).ok()
+                    } else {
+                        None
+                    };
                     self.policy_name = name;
                     self.refresh_models();
                 }
@@ -636,6 +652,9 @@ impl ControlLoop {
                         self.read_inputs();
                     }
                     self.begin_trial_episode();
+                    if let Some(p) = self.probe.as_mut() {
+                        p.reset();
+                    }
                     Active::Policy(Box::new(PolicyMode::new(
                         r,
                         te,
@@ -1100,10 +1119,17 @@ impl ControlLoop {
                 }
                 Active::Policy(mut m) => {
                     let w0 = Instant::now();
-                    let out = {
+                    let probe_due = self.probe.as_ref().is_some_and(|p| p.due(w0));
+                    let frame = m.frame();
+                    let (out, probe_input) = {
                         let mut parts = self.ctx_parts();
-                        m.propose(&parts.view(obs.as_ref()))
+                        let ctx = parts.view(obs.as_ref());
+                        let input = if probe_due { m.input(&ctx) } else { None };
+                        (m.propose(&ctx), input)
                     };
+                    if let (Some(p), Some(input)) = (self.probe.as_mut(), probe_input) {
+                        p.offer(frame, input, w0);
+                    }
                     if self.virtual_time {
                         virtual_wait = w0.elapsed();
                     }
@@ -1345,6 +1371,10 @@ impl ControlLoop {
                 .as_ref()
                 .and_then(|n| self.models.iter().position(|m| &m.name == n)),
             results: Arc::clone(&self.results),
+            phase_saliency: self.probe.as_mut().map(|p| {
+                p.poll();
+                p.view()
+            }),
         };
         self.snapshot = Arc::new(snap);
     }
@@ -1511,6 +1541,7 @@ fn empty_snapshot(session: &Session) -> Snapshot {
         models: Arc::new(Vec::new()),
         selected_model: None,
         results: Arc::new(Vec::new()),
+        phase_saliency: None,
     }
 }
 

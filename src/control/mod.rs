@@ -11,6 +11,7 @@ pub mod modes;
 pub mod preflight;
 pub mod runner;
 pub mod safety;
+pub mod saliency_probe;
 pub mod scoring;
 pub mod signals;
 pub mod snapshot;

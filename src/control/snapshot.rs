@@ -143,6 +143,28 @@ pub struct PolicyView {
     pub queue_depth: usize,
 }
 
+/// One live phase-saliency sample: ∂S/∂φ of the running PACT policy at one frame
+/// (S = L2 norm of the predicted chunk).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PhaseSaliencyPoint {
+    pub frame: usize,
+    pub phase: f32,
+    pub gradient: f32,
+    /// Time the worker took for this gradient.
+    pub ms: f64,
+}
+
+/// The live phase-saliency trace of this trial (computed off the loop, about 2 Hz).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PhaseSaliencyView {
+    /// Oldest first.
+    pub points: Vec<PhaseSaliencyPoint>,
+    /// The policy has no phase input (ACT): its phase saliency is exactly 0.
+    pub no_phase_input: bool,
+    /// The last failure of the worker, if any.
+    pub error: Option<String>,
+}
+
 /// A finished trial waiting for the operator's score.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PendingTrial {
@@ -224,6 +246,8 @@ pub struct Snapshot {
     pub selected_model: Option<usize>,
     /// This session's scored trials as accuracy-table cells.
     pub results: Arc<Vec<ResultCell>>,
+    /// Live phase saliency of the loaded policy (None: no saliency worker).
+    pub phase_saliency: Option<Arc<PhaseSaliencyView>>,
 }
 
 /// Requests a front end sends to the control loop.

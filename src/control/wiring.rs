@@ -145,6 +145,7 @@ pub fn session_options(session: &Session) -> Result<ControlOptions, WiringError>
         loader: Some(Box::new(|dir: &Path| {
             crate::policy::load_policy(dir).map_err(|e| e.to_string())
         })),
+        live_saliency: true,
         ..Default::default()
     };
     let roots = session.policy.search.clone();
@@ -162,6 +163,7 @@ pub fn session_options(session: &Session) -> Result<ControlOptions, WiringError>
         match crate::policy::load_policy(ckpt) {
             Ok(p) => {
                 opts.policy = Some(p);
+                opts.policy_dir = Some(ckpt.clone());
                 opts.policy_name = ckpt.file_name().map(|n| n.to_string_lossy().into_owned());
             }
             Err(e) => {

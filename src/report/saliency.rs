@@ -44,11 +44,14 @@ pub enum SaliencyReportError {
     },
 }
 
+/// Per camera: (name, row-major mask, `true` on task-object pixels).
+pub type CameraMasks = Vec<(String, Vec<bool>)>;
+
 /// Object masks of some frames of the episode (from a sim replay) and how they were made.
 #[derive(Debug, Clone, Default)]
 pub struct EpisodeMasks {
     /// (frame index, per camera (name, row-major mask)).
-    pub frames: Vec<(usize, Vec<(String, Vec<bool>)>)>,
+    pub frames: Vec<(usize, CameraMasks)>,
     /// Free-form provenance written into `summary.json` (method, seed, fidelity).
     pub provenance: Value,
 }

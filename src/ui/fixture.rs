@@ -11,8 +11,9 @@ use rand_pcg::Pcg32;
 
 use crate::camera::Frame;
 use crate::control::snapshot::{
-    ArmedMode, EpisodeView, JointsView, Level, LogEvent, LoopStats, ModelEntry, PhaseView,
-    PolicyView, RecordPhase, ResultCell, SafetyState, Snapshot, TraceSample,
+    ArmedMode, EpisodeView, JointsView, Level, LogEvent, LoopStats, ModelEntry, PhaseSaliencyPoint,
+    PhaseSaliencyView, PhaseView, PolicyView, RecordPhase, ResultCell, SafetyState, Snapshot,
+    TraceSample,
 };
 use crate::robot::{JointLimit, Joints, MotorHealth, NUM_JOINTS};
 
@@ -289,6 +290,18 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
         models: Arc::new(models),
         selected_model: Some(1),
         results: Arc::new(results),
+        phase_saliency: Some(Arc::new(PhaseSaliencyView {
+            points: (0..40)
+                .map(|i| PhaseSaliencyPoint {
+                    frame: frame_idx.saturating_sub((39 - i) * 7),
+                    phase: frame_idx.saturating_sub((39 - i) * 7) as f32 / 1200.0,
+                    gradient: 20.0 * ((i as f32) / 6.0).sin() + 4.0 * (i as f32 / 2.0).cos(),
+                    ms: 31.5,
+                })
+                .collect(),
+            no_phase_input: false,
+            error: None,
+        })),
     }
 }
 

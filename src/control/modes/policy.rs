@@ -107,7 +107,8 @@ impl PolicyMode {
         self.runner
     }
 
-    fn input(&self, ctx: &ModeCtx<'_>) -> Option<PolicyInput> {
+    /// The policy input of this tick (None while a camera the model needs has no frame).
+    pub fn input(&self, ctx: &ModeCtx<'_>) -> Option<PolicyInput> {
         let mut images = Vec::new();
         for (name, _) in &self.runner.spec().cameras {
             let (_, f) = ctx.frames.iter().find(|(n, _)| n == name)?;

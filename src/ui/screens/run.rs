@@ -1,5 +1,6 @@
 //! Autonomous run: the loaded policy and its effective execution settings (TE or chunked,
-//! queue depth, inference time against the period), phase clock, traces, trial tallies.
+//! queue depth, inference time against the period), phase clock, traces, the live
+//! phase-saliency trace, trial tallies.
 
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::text::{Line, Span};
@@ -9,7 +10,7 @@ use ratatui::Frame;
 use crate::control::snapshot::Snapshot;
 use crate::ui::app::App;
 use crate::ui::theme::{Role, Theme};
-use crate::ui::widgets::{counters, panel::panel, phase_clock, traces};
+use crate::ui::widgets::{counters, panel::panel, phase_clock, phase_saliency, traces};
 
 /// Lines describing the loaded policy (or how to load one).
 pub fn policy_lines<'a>(snap: &Snapshot, theme: &Theme) -> Vec<Line<'a>> {
@@ -94,13 +95,30 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     if rest.height < 4 {
         return;
     }
-    if rich {
+    let (tr, cams) = if rich {
         let [tr, cams] =
             Layout::horizontal([Constraint::Percentage(58), Constraint::Percentage(42)])
                 .areas(rest);
-        traces::draw(f, tr, &snap.traces, app.selected_joint, theme);
-        super::draw_cameras(f, cams, app, theme);
+        (tr, Some(cams))
     } else {
-        traces::draw(f, rest, &snap.traces, app.selected_joint, theme);
+        (rest, None)
+    };
+    // The live phase-saliency trace under the action traces, when a worker runs.
+    let tr = match &snap.phase_saliency {
+        Some(v) if rich && tr.height >= 14 => {
+            let [t, s] = Layout::vertical([Constraint::Min(6), Constraint::Length(8)]).areas(tr);
+            phase_saliency::draw(f, s, v, theme);
+            t
+        }
+        Some(v) if tr.height >= 7 => {
+            let [t, s] = Layout::vertical([Constraint::Min(4), Constraint::Length(3)]).areas(tr);
+            phase_saliency::draw(f, s, v, theme);
+            t
+        }
+        _ => tr,
+    };
+    traces::draw(f, tr, &snap.traces, app.selected_joint, theme);
+    if let Some(cams) = cams {
+        super::draw_cameras(f, cams, app, theme);
     }
 }

@@ -8,5 +8,6 @@ pub mod footer;
 pub mod joint_table;
 pub mod panel;
 pub mod phase_clock;
+pub mod phase_saliency;
 pub mod status_line;
 pub mod traces;

@@ -1,0 +1,174 @@
+//! The live phase-saliency worker: it never blocks the loop (offers are rate-limited and
+//! non-blocking), a PACT run in the sim fills `Snapshot::phase_saliency` with non-zero
+//! gradients at the frames the policy saw, an ACT checkpoint reports "no phase input", and a
+//! new trial starts an empty trace.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use pact::control::saliency_probe::{PhaseProbe, PROBE_INTERVAL};
+use pact::control::snapshot::{ArmedMode, Command, SafetyState};
+use pact::control::wiring::open_sink;
+use pact::control::{ControlLoop, ControlOptions};
+use pact::dataset::DatasetReader;
+use pact::policy::train::{TrainOptions, Trainer};
+use pact::session::Session;
+
+fn sim_session(episode_time: f64) -> Session {
+    let text = format!(
+        "[session]\nname = \"live\"\nbackend = \"sim\"\nfps = 30\nepisode_time_s = {episode_time}\n\
+         reset_time_s = 0\nepisodes = 2\n[sim]\ntask = \"feeding\"\nseed = 5\n\
+         realtime = false\n[[cameras]]\nname = \"top\"\nwidth = 32\nheight = 24\n"
+    );
+    Session::parse(&text, Path::new("live.toml")).unwrap()
+}
+
+fn record(root: &Path) {
+    let s = sim_session(1.0);
+    let bench = pact::robot::sim::build_bench(&s).unwrap();
+    let opts = ControlOptions {
+        sink: Some(Box::new(open_sink(&s, Some(root), true).unwrap())),
+        trials_path: None,
+        ..Default::default()
+    };
+    let mut lp = ControlLoop::with_options(bench, s, opts).unwrap();
+    lp.handle(Command::Arm(ArmedMode::Record));
+    for _ in 0..2000 {
+        lp.tick();
+        if lp.snapshot().safety == SafetyState::Disarmed {
+            break;
+        }
+    }
+    lp.close();
+}
+
+fn train(data: &Path, out: &Path, pact: bool) {
+    let reader = DatasetReader::open(data).unwrap();
+    let eps: Vec<_> = (0..reader.num_episodes())
+        .map(|k| reader.load_episode(k).unwrap())
+        .collect();
+    let opts = TrainOptions {
+        pact,
+        dim: 32,
+        batch: 4,
+        chunk: 5,
+        seed: 9,
+        small_backbone: true,
+        small_channels: vec![8, 16],
+        val_frac: 0.0,
+        n_encoder_layers: 1,
+        n_vae_encoder_layers: 1,
+        ffn_mult: 2,
+        val_samples: 8,
+        ..TrainOptions::default()
+    };
+    let mut tr = Trainer::new(&eps, opts).unwrap();
+    tr.step().unwrap();
+    tr.save(out).unwrap();
+}
+
+fn wait_for(mut f: impl FnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(20) {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    false
+}
+
+#[test]
+fn live_phase_saliency_runs_off_the_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("demos");
+    record(&data);
+    let (pact_dir, act_dir) = (dir.path().join("pact"), dir.path().join("act"));
+    train(&data, &pact_dir, true);
+    train(&data, &act_dir, false);
+
+    // ACT: the worker says there is no phase input and never takes offers.
+    let mut act = PhaseProbe::spawn(&act_dir).unwrap();
+    assert!(wait_for(|| {
+        act.poll();
+        act.view().no_phase_input
+    }));
+    assert!(!act.due(Instant::now()));
+
+    // PACT in the sim loop.
+    let s = sim_session(10.0);
+    let bench = pact::robot::sim::build_bench(&s).unwrap();
+    let opts = ControlOptions {
+        policy: Some(pact::policy::load_policy(&pact_dir).unwrap()),
+        policy_dir: Some(pact_dir.clone()),
+        live_saliency: true,
+        trials_path: None,
+        ..Default::default()
+    };
+    let mut lp = ControlLoop::with_options(bench, s, opts).unwrap();
+    assert!(lp.snapshot().phase_saliency.is_some());
+    lp.handle(Command::Arm(ArmedMode::Policy));
+    assert!(
+        lp.snapshot().safety.is_armed(),
+        "{:?}",
+        lp.snapshot().preflight_failures
+    );
+    let got = wait_for(|| {
+        lp.tick();
+        std::thread::sleep(Duration::from_millis(20));
+        lp.snapshot()
+            .phase_saliency
+            .as_ref()
+            .is_some_and(|v| v.points.len() >= 2)
+    });
+    let snap = lp.snapshot();
+    let v = snap.phase_saliency.as_ref().unwrap();
+    assert!(got, "no live points: {v:?}");
+    assert!(v.error.is_none() && !v.no_phase_input, "{v:?}");
+    let frame_now = snap.phase.frame;
+    for p in &v.points {
+        assert!(p.gradient.is_finite() && p.gradient != 0.0, "{p:?}");
+        assert!(p.frame < frame_now && (p.phase - p.frame as f32 / 300.0).abs() < 1e-6);
+    }
+    // Offers are at least PROBE_INTERVAL apart in wall time: frames differ accordingly.
+    assert!(v.points[1].frame > v.points[0].frame);
+    assert!(PROBE_INTERVAL >= Duration::from_millis(100));
+    lp.close();
+}
+
+#[test]
+fn offers_never_block_and_are_rate_limited() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("demos");
+    record(&data);
+    let pact_dir = dir.path().join("pact");
+    train(&data, &pact_dir, true);
+    let reader = DatasetReader::open(&data).unwrap();
+    let ep = reader.load_episode(0).unwrap();
+    let input = |t: usize| pact::policy::PolicyInput {
+        state: ep.states[t].clone(),
+        images: vec![("top".into(), ep.images[0].1[t].clone())],
+        phase: t as f32 / 30.0,
+    };
+    let mut probe = PhaseProbe::spawn(&pact_dir).unwrap();
+    let now = Instant::now();
+    let t0 = Instant::now();
+    probe.offer(3, input(3), now);
+    // A second offer inside the interval is dropped.
+    assert!(!probe.due(now + PROBE_INTERVAL / 2));
+    probe.offer(4, input(4), now + PROBE_INTERVAL / 2);
+    assert!(t0.elapsed() < Duration::from_millis(50), "offer blocked");
+    assert!(wait_for(|| {
+        probe.poll();
+        !probe.view().points.is_empty()
+    }));
+    std::thread::sleep(Duration::from_millis(200));
+    probe.poll();
+    let v = probe.view();
+    assert_eq!(v.points.len(), 1, "{v:?}");
+    assert_eq!(v.points[0].frame, 3);
+    assert!(probe.due(now + PROBE_INTERVAL));
+    // A new trial clears the trace.
+    probe.reset();
+    assert!(probe.view().points.is_empty());
+}
