@@ -270,7 +270,8 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
         analyses.push(a);
     }
     if analyses.len() > 1 {
-        let p = write_comparison(&args.out, &ep, &analyses)?;
+        let dirs: Vec<PathBuf> = summaries.iter().map(|(_, out, _)| out.clone()).collect();
+        let p = write_comparison(&args.out, &analyses, &dirs)?;
         println!("comparison: {}", p.display());
     }
     for (dir, out, s) in &summaries {

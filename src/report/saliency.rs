@@ -422,47 +422,37 @@ pub fn write_report(r: &ReportInputs) -> Result<Value, SaliencyReportError> {
     Ok(summary)
 }
 
-/// One comparison figure: rows = (frame, camera), columns = models, every tile a full heatmap
-/// figure of that model on the same recorded frame. Writes `compare.png` (and the per-model
-/// heatmaps under `<out>/<i>-<label>/`).
+/// One comparison figure: rows = (frame, camera), columns = models, every tile the full
+/// heatmap figure of that model on the same recorded frame, taken from each model's report
+/// directory (written by [`write_report`], in the order of `analyses`). Writes
+/// `<out>/compare.png`.
 pub fn write_comparison(
     out: &Path,
-    ep: &EpisodeData,
     analyses: &[EpisodeSaliency],
+    report_dirs: &[PathBuf],
 ) -> Result<PathBuf, SaliencyReportError> {
-    if analyses.len() < 2 {
+    if analyses.len() < 2 || report_dirs.len() != analyses.len() {
         return Err(SaliencyReportError::Input(
-            "--compare needs at least two checkpoints".into(),
+            "--compare needs at least two checkpoints, each with its report".into(),
         ));
     }
-    let mut per_model = Vec::new();
-    for (i, a) in analyses.iter().enumerate() {
-        let slug: String = a
-            .label
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() {
-                    c.to_ascii_lowercase()
-                } else {
-                    '-'
-                }
-            })
-            .collect();
-        per_model.push(write_heatmaps(&out.join(format!("{i}-{slug}")), ep, a)?);
-    }
-    let rows = per_model[0].len();
-    if per_model.iter().any(|p| p.len() != rows) {
-        return Err(SaliencyReportError::Input(
-            "the checkpoints see different cameras; compare models trained on the same dataset"
-                .into(),
-        ));
-    }
+    let rows: Vec<(usize, String)> = analyses[0]
+        .sampled
+        .iter()
+        .flat_map(|(t, s)| s.cameras.iter().map(move |c| (*t, c.name.clone())))
+        .collect();
     let mut tiles = Vec::new();
-    for r in 0..rows {
-        for (a, pngs) in analyses.iter().zip(&per_model) {
-            let (t, cam, p) = &pngs[r];
+    for (t, cam) in &rows {
+        for (a, dir) in analyses.iter().zip(report_dirs) {
+            let p = dir.join("frames").join(frame_png_name(*t, cam));
+            if !p.exists() {
+                return Err(SaliencyReportError::Input(format!(
+                    "{} is missing: the checkpoints must see the same cameras (compare models trained on the same dataset)",
+                    p.display()
+                )));
+            }
             tiles.push(Tile::new(
-                RgbImage::load_png(p)?,
+                RgbImage::load_png(&p)?,
                 format!("{} · frame {t} · {cam}", a.label),
             ));
         }
