@@ -214,6 +214,7 @@ fn differentiable_build_predicts_what_the_policy_predicts() {
     for (a, b) in got.chunk.iter().flatten().zip(want.iter().flatten()) {
         assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{a} vs {b}");
     }
+    assert_eq!(got.value, m.value(&inp, Target::ChunkNorm).unwrap());
     let norm: f32 = want.iter().flatten().map(|v| v * v).sum::<f32>().sqrt();
     assert!(
         (got.value - norm).abs() <= 1e-4 * norm,

@@ -291,6 +291,13 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
         }
         if let Some(cams) = s["cameras"].as_object() {
             for (name, c) in cams {
+                if c["mean_mass"].as_f64() == Some(0.0) {
+                    println!(
+                        "  {name}: image saliency is exactly 0 (S does not depend on this camera; \
+                         with --joint: is that joint constant in the training data?)"
+                    );
+                    continue;
+                }
                 match c["object_mass_share"].as_f64() {
                     Some(sh) => println!(
                         "  {name}: {:.1}% of the saliency mass on task objects ({:.1}% of the pixels)",
