@@ -2,63 +2,15 @@
 //! and a Koch follower + leader against the in-process bus emulators (calibration files in a
 //! temp dir), and bad sessions that must give a message naming the file and key, not a panic.
 
+mod common;
+
 use std::path::Path;
 
+use common::emulated::{calibrated_emulator, calibration, KOCH_CAL, SO_CAL};
 use pact::robot::bench::Bench;
-use pact::robot::calibration::Calibration;
-use pact::robot::emulator::{Emulator, EmulatorConfig, EmulatorHandle};
 use pact::robot::protocol::Protocol;
 use pact::robot::{build_bench, clamp_to_limits, BenchError};
 use pact::session::Session;
-
-/// (homing_offset, range_min, range_max) per joint.
-type CalValues = [(i64, i64, i64); 6];
-
-const SO_CAL: CalValues = [
-    (-1399, 874, 2979),
-    (-766, 970, 3048),
-    (1011, 1005, 3219),
-    (-877, 908, 3076),
-    (1512, 0, 4095),
-    (1316, 2021, 3469),
-];
-
-const KOCH_CAL: CalValues = [
-    (-1024, 0, 4095),
-    (512, 1000, 3000),
-    (0, 900, 3100),
-    (-300, 800, 3000),
-    (100, 0, 4095),
-    (0, 2000, 2900),
-];
-
-fn calibration(values: CalValues) -> Calibration {
-    let offsets = values.map(|(off, _, _)| off);
-    let ranges = values.map(|(_, lo, hi)| (lo, hi));
-    // ids 1–6, drive mode 0 on every motor
-    pact::robot::calibrate::build("so101_follower", [1, 2, 3, 4, 5, 6], &offsets, &ranges)
-}
-
-/// An emulated 6-servo chain whose EEPROM already holds `values` (as after `pact calibrate`).
-fn calibrated_emulator(
-    protocol: Protocol,
-    model: Option<u16>,
-    values: CalValues,
-) -> EmulatorHandle {
-    let mut cfg = EmulatorConfig::new(protocol, vec![1, 2, 3, 4, 5, 6]);
-    cfg.model_number = model;
-    let emu = Emulator::spawn(cfg).expect("emulator");
-    for (i, (off, lo, hi)) in values.iter().enumerate() {
-        emu.with_servo(i as u8 + 1, |s| {
-            s.set("Homing_Offset", *off as i32);
-            s.set("Min_Position_Limit", *lo as i32);
-            s.set("Max_Position_Limit", *hi as i32);
-            s.refresh();
-        })
-        .expect("servo exists");
-    }
-    emu
-}
 
 fn parse(text: &str, name: &str) -> Session {
     Session::parse(text, Path::new(name)).unwrap_or_else(|e| panic!("{e}"))

@@ -4,36 +4,19 @@
 //! last goal, no goal write follows it, and the latch holds until AcknowledgeEStop then
 //! ResetEStop.
 
+mod common;
+
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use common::emulated::{emulator, save_calibration, so101_with_calibration_written, SO_CAL};
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::ControlLoop;
 use pact::robot::bench::{Bench, WallClock};
-use pact::robot::bus::BusConfig;
-use pact::robot::calibration::Calibration;
-use pact::robot::emulator::{Emulator, EmulatorConfig};
 use pact::robot::protocol::Protocol;
-use pact::robot::serial_arm::SerialArm;
-use pact::robot::{so_arm, Joints, Leader, RobotError};
+use pact::robot::{Joints, Leader, RobotError};
 use pact::session::Session;
-
-const SO_CAL: [(i64, i64, i64); 6] = [
-    (-1399, 874, 2979),
-    (-766, 970, 3048),
-    (1011, 1005, 3219),
-    (-877, 908, 3076),
-    (1512, 0, 4095),
-    (1316, 2021, 3469),
-];
-
-fn calibration() -> Calibration {
-    let offsets = SO_CAL.map(|(off, _, _)| off);
-    let ranges = SO_CAL.map(|(_, lo, hi)| (lo, hi));
-    // ids 1–6, drive mode 0 on every motor
-    pact::robot::calibrate::build("so101_follower", [1, 2, 3, 4, 5, 6], &offsets, &ranges)
-}
 
 /// A leader the test moves by hand.
 struct HandLeader(Arc<Mutex<Joints>>);
@@ -56,25 +39,14 @@ impl Leader for HandLeader {
 #[test]
 fn estop_cuts_torque_on_every_emulated_servo_and_stays_latched() {
     let dir = tempfile::tempdir().unwrap();
-    calibration().save(&dir.path().join("emu.json")).unwrap();
-    let emu = Emulator::spawn(EmulatorConfig::new(
-        Protocol::Feetech,
-        vec![1, 2, 3, 4, 5, 6],
-    ))
-    .expect("emulator");
+    save_calibration(dir.path(), "emu", SO_CAL);
+    let emu = emulator(Protocol::Feetech, |_| {});
     // The emulator stamps packets in seconds since it started, which was before `spawned`:
     // `spawned.elapsed()` never exceeds the emulator's own clock, so a latency measured
     // from it is never under-estimated.
     let spawned = std::time::Instant::now();
 
-    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
-    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration()).unwrap();
-    arm.set_bus_config(BusConfig {
-        timeout: Duration::from_millis(20),
-        retries: 2,
-    });
-    arm.open().unwrap();
-    arm.write_calibration().unwrap();
+    let arm = so101_with_calibration_written(&emu);
 
     let text = format!(
         "[session]\nname = \"emu\"\nbackend = \"so101\"\nfps = 30\nteleop_fps = 30\n\

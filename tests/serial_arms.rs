@@ -4,55 +4,17 @@
 
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+
 use std::path::Path;
 use std::time::Duration;
 
-use pact::robot::bus::BusConfig;
-use pact::robot::calibration::{self, Calibration, NormMode};
-use pact::robot::emulator::{Emulator, EmulatorConfig, EmulatorHandle};
+use common::emulated::{calibrated_so101, calibration, emulator, fast, KOCH_CAL, SO_CAL};
+use pact::robot::calibration::{self, NormMode};
+use pact::robot::emulator::{Emulator, EmulatorConfig};
 use pact::robot::protocol::Protocol;
 use pact::robot::serial_arm::SerialArm;
 use pact::robot::{koch, so_arm, Follower, Leader, RobotError, ServoErrorBits};
-
-const SO_CAL: [(i64, i64, i64); 6] = [
-    (-1399, 874, 2979),
-    (-766, 970, 3048),
-    (1011, 1005, 3219),
-    (-877, 908, 3076),
-    (1512, 0, 4095),
-    (1316, 2021, 3469),
-];
-
-fn calibration(values: [(i64, i64, i64); 6]) -> Calibration {
-    let offsets = values.map(|(off, _, _)| off);
-    let ranges = values.map(|(_, lo, hi)| (lo, hi));
-    // ids 1–6, drive mode 0 on every motor
-    pact::robot::calibrate::build("so101_follower", [1, 2, 3, 4, 5, 6], &offsets, &ranges)
-}
-
-fn emulator(protocol: Protocol, tweak: impl FnOnce(&mut EmulatorConfig)) -> EmulatorHandle {
-    let mut cfg = EmulatorConfig::new(protocol, vec![1, 2, 3, 4, 5, 6]);
-    tweak(&mut cfg);
-    Emulator::spawn(cfg).expect("emulator")
-}
-
-fn fast(arm: &mut SerialArm) {
-    arm.set_bus_config(BusConfig {
-        timeout: Duration::from_millis(20),
-        retries: 2,
-    });
-}
-
-/// An SO-101 follower whose calibration has been written into the emulated servos.
-fn calibrated_so101(emu: &EmulatorHandle) -> SerialArm {
-    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
-    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(SO_CAL)).unwrap();
-    fast(&mut arm);
-    arm.open().unwrap();
-    arm.write_calibration().unwrap();
-    Follower::connect(&mut arm).unwrap();
-    arm
-}
 
 #[test]
 fn so101_follower_configures_moves_and_reads() {
@@ -216,15 +178,6 @@ fn so101_leader_reads_hand_motion_with_torque_off() {
     );
     Leader::disconnect(&mut arm).unwrap();
 }
-
-const KOCH_CAL: [(i64, i64, i64); 6] = [
-    (-1024, 0, 4095),
-    (512, 1000, 3000),
-    (0, 900, 3100),
-    (-300, 800, 3000),
-    (100, 0, 4095),
-    (0, 2000, 2900),
-];
 
 #[test]
 fn koch_follower_and_leader_end_to_end() {

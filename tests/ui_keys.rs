@@ -176,13 +176,17 @@ fn scoring_popup_opens_for_a_finished_trial_and_sends_the_score() {
     assert!(a.scoring().is_some(), "popup opens when a trial ends");
     // override the detector, write a note with a backspace, submit
     let mut cmds = press(&mut a, "f n");
-    cmds.extend(type_text(&mut a, "spilledx"));
+    cmds.extend(type_text(&mut a, "spilled_a_bitx"));
+    match &a.popup {
+        Some(Popup::Scoring(p)) => assert_eq!(p.note, "spilled a bitx", "`_` types a space"),
+        other => panic!("{other:?}"),
+    }
     cmds.extend(press(&mut a, "backspace enter enter"));
     assert_eq!(
         cmds,
         vec![Command::ScoreTrial {
             outcome: TrialOutcome::Fail,
-            note: "spilled".into()
+            note: "spilled a bit".into()
         }]
     );
     assert!(a.popup.is_none());

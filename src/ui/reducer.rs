@@ -1,6 +1,7 @@
 //! The reducer: keys → actions (through the keymap) → state changes and the [`Command`]s to
 //! send to the control loop. The only place [`App`] state changes in response to input.
-//! Space resolves to E-STOP before any other routing, including while a note is typed.
+//! Space resolves to E-STOP before any other routing, including while a note is typed; in a
+//! note, `_` types a space instead.
 
 use crate::control::snapshot::{ArmedMode, CalibrationArm, Command, SafetyState, TrialOutcome};
 use crate::robot::NUM_JOINTS;
@@ -8,6 +9,9 @@ use crate::robot::NUM_JOINTS;
 use super::action::Action;
 use super::app::{App, Popup, ScreenId, MAX_NOTE_CHARS};
 use super::keymap::{Key, KeyCodeOrd};
+
+/// The key that types a space in a trial note (Space itself is always the e-stop).
+pub const NOTE_SPACE_KEY: char = '_';
 
 impl App {
     /// Route a key press and apply the resulting action.
@@ -32,6 +36,10 @@ impl App {
                 return match key.code {
                     KeyCodeOrd::Enter | KeyCodeOrd::Esc => Some(Action::EditNote),
                     KeyCodeOrd::Backspace => Some(Action::NoteBackspace),
+                    // Space is the e-stop even here: `_` types the note's spaces.
+                    KeyCodeOrd::Char(NOTE_SPACE_KEY) if !key.ctrl && !key.alt => {
+                        Some(Action::NoteChar(' '))
+                    }
                     KeyCodeOrd::Char(c) if !key.ctrl && !key.alt => Some(Action::NoteChar(c)),
                     _ => None,
                 };

@@ -1,5 +1,6 @@
 //! The trial-scoring popup, opened when a trial ends: the sim detector's verdict, the stages
-//! reached, s / p / f to choose, n to type a note, Enter to submit, Esc to score later.
+//! reached, s / p / f to choose, n to type a note (`_` types a space: Space is always the
+//! e-stop), Enter to submit, Esc to score later.
 
 use ratatui::layout::Rect;
 use ratatui::text::{Line, Span};
@@ -77,7 +78,7 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
         Line::raw(""),
         Line::styled(
             if p.editing_note {
-                "typing a note · enter ends it · Space is always E-STOP"
+                "typing a note · _ types a space · enter ends it · Space is E-STOP"
             } else {
                 "s success · p partial · f fail · n note · enter ok · esc later"
             },
