@@ -95,7 +95,13 @@ fn live_phase_saliency_runs_off_the_loop() {
     }));
     assert!(!act.due(Instant::now()));
 
-    // PACT in the sim loop.
+    // PACT in the sim loop. Its phase is frame / the episode length it was trained with (the
+    // session's 300 frames only when the checkpoint does not say).
+    let phase_len = pact::policy::load_policy(&pact_dir)
+        .unwrap()
+        .spec()
+        .max_episode_length
+        .unwrap_or(300) as f32;
     let s = sim_session(10.0);
     let bench = pact::robot::sim::build_bench(&s).unwrap();
     let opts = ControlOptions {
@@ -128,7 +134,11 @@ fn live_phase_saliency_runs_off_the_loop() {
     let frame_now = snap.phase.frame;
     for p in &v.points {
         assert!(p.gradient.is_finite() && p.gradient != 0.0, "{p:?}");
-        assert!(p.frame < frame_now && (p.phase - p.frame as f32 / 300.0).abs() < 1e-6);
+        assert!(p.frame < frame_now, "{p:?} at frame {frame_now}");
+        assert!(
+            (p.phase - (p.frame as f32 / phase_len).min(1.0)).abs() < 1e-6,
+            "{p:?}: phase should be frame / {phase_len}"
+        );
     }
     // Offers are at least PROBE_INTERVAL apart in wall time: frames differ accordingly.
     assert!(v.points[1].frame > v.points[0].frame);
