@@ -24,11 +24,11 @@ fn plan_only_prints_the_papers_grid_and_the_quick_one() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
         text.contains(
-            "3 tasks × 5 dims × 2 archs = 30 models, 60 cells (50 demos/task, 50 trials/cell)"
+            "3 tasks × 5 dims × 2 archs = 30 models, 60 cells (50 demos/task, 10 trials/cell)"
         ),
         "{text}"
     );
-    assert!(text.contains("dim 512: 800 training steps"), "{text}");
+    assert!(text.contains("dim 512: 80 training steps"), "{text}");
     assert!(
         text.contains("already done: 0 datasets, 0 models, 0 cells"),
         "{text}"

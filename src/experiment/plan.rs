@@ -52,7 +52,8 @@ impl TeMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {
     /// The whole table: 5 dims × 2 archs × 3 tasks, 50 demos per task, 10 trials per cell,
-    /// 1000 → 80 training steps from dim 32 to 512: about 1 h 40 min with `--jobs 2`.
+    /// 1000 → 80 training steps from dim 32 to 512: about 2 h with `--jobs 2` (measured: 75 min
+    /// for everything but wiping and fetching at dim 512, docs/results.md).
     Full,
     /// Dims 32 and 128, 10 demos, 10 trials, 300 steps: about 12 minutes with `--jobs 2`.
     Quick,

@@ -186,8 +186,15 @@ impl Evaluator for SimEvaluator {
         let mut session = bench_session(&job.task, seed, self.camera_hw_of(&*policy))?;
         session.policy.temporal_ensemble = Some(true);
         let bench = crate::robot::sim::build_bench(&session)?;
+        // The trial log goes with the rollouts, not next to the built-in session's path.
+        std::fs::create_dir_all(&self.rollouts)
+            .map_err(|e| format!("{}: {e}", self.rollouts.display()))?;
         let opts = ControlOptions {
             policy: Some(policy),
+            trials_path: Some(
+                self.rollouts
+                    .join(format!("{}-trace.trials.jsonl", job.key())),
+            ),
             ..Default::default()
         };
         let mut lp = ControlLoop::with_options(bench, session.clone(), opts)?;
