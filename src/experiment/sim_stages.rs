@@ -20,12 +20,7 @@ use crate::session::{Session, TaskKind};
 pub const BENCH_CAMERA_HW: (u32, u32) = (48, 64);
 
 fn task_kind(task: &str) -> Result<TaskKind, StageError> {
-    match task {
-        "feeding" => Ok(TaskKind::Feeding),
-        "wiping" => Ok(TaskKind::Wiping),
-        "fetching" => Ok(TaskKind::Fetching),
-        other => Err(format!("unknown sim task {other:?}: use feeding, wiping or fetching").into()),
-    }
+    Ok(task.parse::<TaskKind>()?)
 }
 
 /// The built-in session of a task, unpaced, with the bench's camera size.
@@ -66,11 +61,6 @@ impl Recorder for SimRecorder {
     ) -> Result<usize, StageError> {
         let mut session = bench_session(task, seed, self.camera_hw)?;
         session.session.episodes = demos;
-        // A partial dataset from an interrupted run is not a finished stage: start over.
-        if root.exists() {
-            std::fs::remove_dir_all(root)
-                .map_err(|e| format!("{}: cannot clear a partial dataset: {e}", root.display()))?;
-        }
         let bench = crate::robot::sim::build_bench(&session)?;
         let sink = wiring::open_sink(&session, Some(root), true)?;
         let opts = ControlOptions {
