@@ -279,16 +279,17 @@ fn work(
     }
 }
 
-fn train_one(
+/// A worker's unit of work with its events: `Skipped` when an earlier run finished it, else
+/// `Started`, then `body(start)` — which does the work, records it in the state and returns
+/// its seconds and cell — then `Finished`.
+fn unit(
     sh: &Shared<'_>,
-    job: &TrainJob,
-    w: &mut Worker<'_>,
+    what: String,
+    finished_before: bool,
     send: &dyn Fn(BenchEvent),
+    body: impl FnOnce(Instant) -> Result<(f64, Option<BenchCell>), ExperimentError>,
 ) -> Result<(), ExperimentError> {
-    let plan = sh.plan;
-    let dir = plan.model_dir(job);
-    let what = format!("train {job} ({} steps)", job.steps);
-    if sh.lock()?.models.contains_key(&job.key()) && dir.exists() {
+    if finished_before {
         send(BenchEvent::Skipped {
             done: sh.tick(),
             total: sh.total,
@@ -301,29 +302,49 @@ fn train_one(
         total: sh.total,
         what: what.clone(),
     });
-    let t0 = Instant::now();
-    let label = job.to_string();
-    let summary = w
-        .trainer
-        .train(
-            job,
-            &plan.dataset_dir(&job.task),
-            &dir,
-            &mut |step, steps| {
-                send(BenchEvent::TrainStep {
-                    what: label.clone(),
-                    step,
-                    steps,
-                })
-            },
-        )
-        .map_err(|source| ExperimentError::Train {
-            job: job.to_string(),
-            out: dir.clone(),
-            source,
-        })?;
-    let seconds = t0.elapsed().as_secs_f64();
-    {
+    let (seconds, cell) = body(Instant::now())?;
+    send(BenchEvent::Finished {
+        done: sh.tick(),
+        total: sh.total,
+        what,
+        seconds,
+        cell,
+    });
+    Ok(())
+}
+
+fn train_one(
+    sh: &Shared<'_>,
+    job: &TrainJob,
+    w: &mut Worker<'_>,
+    send: &dyn Fn(BenchEvent),
+) -> Result<(), ExperimentError> {
+    let plan = sh.plan;
+    let dir = plan.model_dir(job);
+    let what = format!("train {job} ({} steps)", job.steps);
+    let finished = sh.lock()?.models.contains_key(&job.key()) && dir.exists();
+    unit(sh, what, finished, send, |t0| {
+        let label = job.to_string();
+        let summary = w
+            .trainer
+            .train(
+                job,
+                &plan.dataset_dir(&job.task),
+                &dir,
+                &mut |step, steps| {
+                    send(BenchEvent::TrainStep {
+                        what: label.clone(),
+                        step,
+                        steps,
+                    })
+                },
+            )
+            .map_err(|source| ExperimentError::Train {
+                job: job.to_string(),
+                out: dir.clone(),
+                source,
+            })?;
+        let seconds = t0.elapsed().as_secs_f64();
         let mut st = sh.lock()?;
         st.models.insert(
             job.key(),
@@ -335,15 +356,8 @@ fn train_one(
             },
         );
         st.save()?;
-    }
-    send(BenchEvent::Finished {
-        done: sh.tick(),
-        total: sh.total,
-        what,
-        seconds,
-        cell: None,
-    });
-    Ok(())
+        Ok((seconds, None))
+    })
 }
 
 fn evaluate_one(
@@ -356,30 +370,17 @@ fn evaluate_one(
     let plan = sh.plan;
     let dir = plan.model_dir(job);
     let what = format!("evaluate {ev} ({} trials)", ev.trials);
-    if sh.lock()?.cells.contains_key(&ev.key()) {
-        send(BenchEvent::Skipped {
-            done: sh.tick(),
-            total: sh.total,
-            what,
-        });
-        return Ok(());
-    }
-    send(BenchEvent::Started {
-        done: sh.done(),
-        total: sh.total,
-        what: what.clone(),
-    });
-    let t0 = Instant::now();
-    let r = w
-        .evaluator
-        .evaluate(ev, &dir)
-        .map_err(|source| ExperimentError::Eval {
-            job: ev.to_string(),
-            checkpoint: dir.clone(),
-            source,
-        })?;
-    let seconds = t0.elapsed().as_secs_f64();
-    let cell = {
+    let finished = sh.lock()?.cells.contains_key(&ev.key());
+    unit(sh, what, finished, send, |t0| {
+        let r = w
+            .evaluator
+            .evaluate(ev, &dir)
+            .map_err(|source| ExperimentError::Eval {
+                job: ev.to_string(),
+                checkpoint: dir.clone(),
+                source,
+            })?;
+        let seconds = t0.elapsed().as_secs_f64();
         let mut st = sh.lock()?;
         let steps = st.models.get(&job.key()).map_or(job.steps, |m| m.steps);
         let cell = BenchCell::new(
@@ -395,16 +396,8 @@ fn evaluate_one(
         st.cells.insert(ev.key(), (cell.clone(), seconds));
         st.save()?;
         write_tables(plan, &st.results())?;
-        cell
-    };
-    send(BenchEvent::Finished {
-        done: sh.tick(),
-        total: sh.total,
-        what,
-        seconds,
-        cell: Some(cell),
-    });
-    Ok(())
+        Ok((seconds, Some(cell)))
+    })
 }
 
 /// The model whose TE vs raw trace is drawn: the smallest PACT model of the first task
