@@ -42,9 +42,10 @@ impl TeMode {
 ///
 /// Sized by measurement on the 2-core CPU this project runs on (`pact bench table --jobs 2`:
 /// two models at once, one thread each; two 48×64 cameras, small backbone, chunk 50,
-/// batch 8). Seconds per training step, one thread: 0.13 at dim 32, 0.2 at 64, 0.35 at 128,
-/// 1.0 at 256, 3.5 at 512 on an idle machine — about 6 s at 512 with two models training side
-/// by side; one TE control step (the model runs every tick): 2 ms at dim 32, 3.4 ms at 128,
+/// batch 8). Seconds per training step, one thread, idle machine: 0.13 at dim 32, 0.35 at
+/// 128, 3.5 at 512; with two models training side by side (the committed run's
+/// bench_state.json): 0.2 / 0.21–0.27 / 0.4 / 1.0–1.2 / 6.0 at dims 32 / 64 / 128 / 256 / 512;
+/// one TE control step (the model runs every tick): 2 ms at dim 32, 3.4 ms at 128,
 /// 42 ms at 512. Evaluation with TE at dim 512 is the largest single cost (10 trials × up to
 /// 900 ticks × 42 ms ≈ 5 min per cell), and the per-step training cost grows about 30× from
 /// dim 32 to 512, so the wide models get fewer steps: every model gets a comparable share of
