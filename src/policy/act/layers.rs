@@ -1,9 +1,9 @@
 //! Building blocks shared by the ACT encoder, decoder and VAE encoder: linear layers, layer norm,
 //! torch-compatible multi-head attention (`in_proj_weight` split into q/k/v row blocks), dropout
-//! and the forward context. With `Ctx::train` the composed, differentiable kernels are used
-//! (candle's fused layer norm / softmax have no backward); otherwise the fused fast ones.
+//! and the forward context. With `Ctx::train` layer norm and softmax run through our fused ops
+//! with a backward ([`super::fused`]; candle's fused ones have none); otherwise candle's.
 
-use candle_core::{Result, Tensor, D};
+use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
@@ -147,17 +147,17 @@ impl LayerNorm {
 
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         if train {
-            candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, 1e-5)
+            super::fused::layer_norm(x, &self.weight, &self.bias, 1e-5)
         } else {
             candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, 1e-5)
         }
     }
 }
 
-/// Softmax over the last dimension: composed when training, fused otherwise.
+/// Softmax over the last dimension: ours (with a backward) when training, candle's otherwise.
 pub fn softmax(x: &Tensor, train: bool) -> Result<Tensor> {
     if train {
-        candle_nn::ops::softmax(x, D::Minus1)
+        super::fused::softmax_last_dim(x)
     } else {
         candle_nn::ops::softmax_last_dim(&x.contiguous()?)
     }

@@ -6,6 +6,7 @@ pub mod backbone;
 pub mod config;
 pub mod decoder;
 pub mod encoder;
+pub mod fused;
 pub mod layers;
 pub mod model;
 pub mod normalize;

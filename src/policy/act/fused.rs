@@ -1,0 +1,343 @@
+//! Fused layer norm and last-dimension softmax **with a backward pass**, for training on the
+//! CPU. candle-nn's fused versions have no backward (gradients through them silently vanish),
+//! and the composed versions cost about ten tensor ops, ten allocations and their backward
+//! each; these are one op forward and one op backward. On other devices, or for dtypes other
+//! than f32, they fall back to the composed ops, so they are always correct to call.
+//!
+//! Layer norm: `y = (x − μ) · r · w + b`, with μ the mean and `r = 1 / √(σ² + ε)` over the
+//! last dimension (biased variance, as torch). Backward, with `x̂ = (x − μ) · r` and
+//! `ĝ = g · w`: `dx = r · (ĝ − mean(ĝ) − x̂ · mean(ĝ · x̂))`, `dw = Σ g · x̂`, `db = Σ g`.
+//!
+//! Softmax: `y = exp(x − max) / Σ exp(x − max)`; backward `dx = y · (g − Σ g · y)`.
+
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, D};
+
+/// Layer norm over the last dimension with weight and bias (both of that dimension's size).
+pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Result<Tensor> {
+    if !fusable(&[x, w, b]) {
+        return candle_nn::ops::layer_norm_slow(x, w, b, eps);
+    }
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp { eps })
+}
+
+/// Softmax over the last dimension.
+pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
+    if !fusable(&[x]) {
+        return candle_nn::ops::softmax(x, D::Minus1);
+    }
+    x.contiguous()?.apply_op1(SoftmaxOp)
+}
+
+fn fusable(ts: &[&Tensor]) -> bool {
+    ts.iter()
+        .all(|t| t.device().is_cpu() && t.dtype() == candle_core::DType::F32 && t.rank() >= 1)
+}
+
+/// The contiguous f32 slice of a CPU storage (the wrappers above make every input contiguous).
+fn slice<'a>(s: &'a CpuStorage, l: &Layout, op: &'static str) -> Result<&'a [f32]> {
+    let data = s.as_slice::<f32>()?;
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => Err(candle_core::Error::Msg(format!(
+            "{op}: non-contiguous input"
+        ))),
+    }
+}
+
+fn last_dim(l: &Layout) -> Result<usize> {
+    l.shape()
+        .dims()
+        .last()
+        .copied()
+        .filter(|&d| d > 0)
+        .ok_or_else(|| candle_core::Error::Msg("fused op on an empty last dimension".into()))
+}
+
+/// Mean and reciprocal standard deviation of one row.
+fn row_stats(row: &[f32], eps: f32) -> (f32, f32) {
+    let n = row.len() as f32;
+    let mean = row.iter().sum::<f32>() / n;
+    let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    (mean, 1.0 / (var + eps).sqrt())
+}
+
+struct LayerNormOp {
+    eps: f32,
+}
+
+impl CustomOp3 for LayerNormOp {
+    fn name(&self) -> &'static str {
+        "pact-layer-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = slice(s1, l1, self.name())?;
+        let w = slice(s2, l2, self.name())?;
+        let b = slice(s3, l3, self.name())?;
+        let d = last_dim(l1)?;
+        if w.len() != d || b.len() != d {
+            return Err(candle_core::Error::Msg(format!(
+                "layer norm over {d} features with a weight of {} and a bias of {}",
+                w.len(),
+                b.len()
+            )));
+        }
+        let mut y = vec![0f32; x.len()];
+        for (row, out) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
+            let (mean, r) = row_stats(row, self.eps);
+            for j in 0..d {
+                out[j] = (row[j] - mean) * r * w[j] + b[j];
+            }
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _y: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let d = x.dim(D::Minus1)?;
+        let rows = x.elem_count() / d;
+        // One op computes all three gradients into one (rows + 2, d) buffer: dx, then dw, db.
+        let packed = x.contiguous()?.apply_op3_no_bwd(
+            &w.contiguous()?,
+            &g.contiguous()?,
+            &LayerNormGradOp { eps: self.eps },
+        )?;
+        let dx = packed.narrow(0, 0, rows)?.reshape(x.shape())?;
+        let dw = packed.narrow(0, rows, 1)?.reshape(d)?;
+        let db = packed.narrow(0, rows + 1, 1)?.reshape(d)?;
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+struct LayerNormGradOp {
+    eps: f32,
+}
+
+impl CustomOp3 for LayerNormGradOp {
+    fn name(&self) -> &'static str {
+        "pact-layer-norm-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = slice(s1, l1, self.name())?;
+        let w = slice(s2, l2, self.name())?;
+        let g = slice(s3, l3, self.name())?;
+        let d = last_dim(l1)?;
+        let rows = x.len() / d;
+        let mut out = vec![0f32; (rows + 2) * d];
+        let (dx_all, dwb) = out.split_at_mut(rows * d);
+        let (dw, db) = dwb.split_at_mut(d);
+        let mut xhat = vec![0f32; d];
+        let mut ghat = vec![0f32; d];
+        for ((xr, gr), dx) in x
+            .chunks_exact(d)
+            .zip(g.chunks_exact(d))
+            .zip(dx_all.chunks_exact_mut(d))
+        {
+            let (mean, r) = row_stats(xr, self.eps);
+            let (mut m_g, mut m_gx) = (0f32, 0f32);
+            for j in 0..d {
+                xhat[j] = (xr[j] - mean) * r;
+                ghat[j] = gr[j] * w[j];
+                m_g += ghat[j];
+                m_gx += ghat[j] * xhat[j];
+                dw[j] += gr[j] * xhat[j];
+                db[j] += gr[j];
+            }
+            let (m_g, m_gx) = (m_g / d as f32, m_gx / d as f32);
+            for j in 0..d {
+                dx[j] = r * (ghat[j] - m_g - xhat[j] * m_gx);
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((rows + 2, d))))
+    }
+}
+
+struct SoftmaxOp;
+
+impl CustomOp1 for SoftmaxOp {
+    fn name(&self) -> &'static str {
+        "pact-softmax"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = slice(s, l, self.name())?;
+        let d = last_dim(l)?;
+        let mut y = vec![0f32; x.len()];
+        for (row, out) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
+            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0f32;
+            for (o, &v) in out.iter_mut().zip(row) {
+                *o = (v - max).exp();
+                sum += *o;
+            }
+            let inv = 1.0 / sum;
+            out.iter_mut().for_each(|o| *o *= inv);
+        }
+        Ok((CpuStorage::F32(y), l.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, y: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(
+            y.contiguous()?
+                .apply_op2_no_bwd(&g.contiguous()?, &SoftmaxGradOp)?,
+        ))
+    }
+}
+
+struct SoftmaxGradOp;
+
+impl CustomOp2 for SoftmaxGradOp {
+    fn name(&self) -> &'static str {
+        "pact-softmax-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let y = slice(s1, l1, self.name())?;
+        let g = slice(s2, l2, self.name())?;
+        let d = last_dim(l1)?;
+        let mut dx = vec![0f32; y.len()];
+        for ((yr, gr), out) in y
+            .chunks_exact(d)
+            .zip(g.chunks_exact(d))
+            .zip(dx.chunks_exact_mut(d))
+        {
+            let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
+            for j in 0..d {
+                out[j] = yr[j] * (gr[j] - dot);
+            }
+        }
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    /// A loss that weights every output differently, so each gradient entry is distinct.
+    fn weighted_sum(y: &Tensor, weights: &Tensor) -> Tensor {
+        y.mul(weights).unwrap().sum_all().unwrap()
+    }
+
+    #[test]
+    fn layer_norm_matches_the_composed_ops_forward_and_backward() {
+        let dev = Device::Cpu;
+        for shape in [vec![3usize, 5, 16], vec![7, 1], vec![2, 33]] {
+            let d = *shape.last().unwrap();
+            let x = Var::from_tensor(
+                &(Tensor::randn(0f32, 2.0, shape.as_slice(), &dev).unwrap() + 0.7).unwrap(),
+            )
+            .unwrap();
+            let w = Var::from_tensor(&Tensor::randn(1f32, 0.3, d, &dev).unwrap()).unwrap();
+            let b = Var::from_tensor(&Tensor::randn(0f32, 0.3, d, &dev).unwrap()).unwrap();
+            let loss_w = Tensor::randn(0f32, 1.0, shape.as_slice(), &dev).unwrap();
+            let ours = layer_norm(&x, &w, &b, 1e-5).unwrap();
+            let theirs = candle_nn::ops::layer_norm_slow(&x, &w, &b, 1e-5).unwrap();
+            assert!(max_diff(&ours, &theirs) < 1e-5, "{shape:?}");
+            let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
+            let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
+            for (v, name) in [(&x, "x"), (&w, "w"), (&b, "b")] {
+                let a = g1.get(v.as_tensor()).unwrap();
+                let e = g2.get(v.as_tensor()).unwrap();
+                assert_eq!(a.dims(), e.dims());
+                assert!(
+                    max_diff(a, e) < 1e-4,
+                    "d{name} {shape:?}: {}",
+                    max_diff(a, e)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn softmax_matches_the_composed_ops_forward_and_backward() {
+        let dev = Device::Cpu;
+        for shape in [vec![2usize, 4, 6, 27], vec![5, 1], vec![3, 50]] {
+            let x = Var::from_tensor(&Tensor::randn(0f32, 3.0, shape.as_slice(), &dev).unwrap())
+                .unwrap();
+            let loss_w = Tensor::randn(0f32, 1.0, shape.as_slice(), &dev).unwrap();
+            let ours = softmax_last_dim(&x).unwrap();
+            let theirs = candle_nn::ops::softmax(&x, D::Minus1).unwrap();
+            assert!(max_diff(&ours, &theirs) < 1e-6, "{shape:?}");
+            let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
+            let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
+            let (a, e) = (
+                g1.get(x.as_tensor()).unwrap(),
+                g2.get(x.as_tensor()).unwrap(),
+            );
+            assert!(max_diff(a, e) < 1e-5, "{shape:?}: {}", max_diff(a, e));
+        }
+    }
+
+    #[test]
+    fn non_contiguous_inputs_and_large_logits_are_handled() {
+        let dev = Device::Cpu;
+        let x = (Tensor::randn(0f32, 1.0, (6, 4), &dev).unwrap() * 200.0)
+            .unwrap()
+            .t()
+            .unwrap();
+        let ours = softmax_last_dim(&x).unwrap();
+        let theirs = candle_nn::ops::softmax(&x, D::Minus1).unwrap();
+        assert!(max_diff(&ours, &theirs) < 1e-6);
+        let sums = ours.sum(D::Minus1).unwrap().to_vec1::<f32>().unwrap();
+        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5), "{sums:?}");
+        let w = Tensor::ones(6, candle_core::DType::F32, &dev).unwrap();
+        let b = Tensor::zeros(6, candle_core::DType::F32, &dev).unwrap();
+        let ln = layer_norm(&x, &w, &b, 1e-5).unwrap();
+        let ln2 = candle_nn::ops::layer_norm_slow(&x, &w, &b, 1e-5).unwrap();
+        assert!(max_diff(&ln, &ln2) < 1e-4);
+    }
+
+    #[test]
+    fn a_weight_of_the_wrong_size_is_an_error() {
+        let dev = Device::Cpu;
+        let x = Tensor::zeros((2, 8), candle_core::DType::F32, &dev).unwrap();
+        let w = Tensor::ones(4, candle_core::DType::F32, &dev).unwrap();
+        let err = layer_norm(&x, &w, &w, 1e-5).unwrap_err().to_string();
+        assert!(err.contains("8 features"), "{err}");
+    }
+}
