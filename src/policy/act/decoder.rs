@@ -11,6 +11,7 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ActConfig;
+use super::fused::broadcast_add;
 use super::layers::{Ctx, FeedForward, LayerNorm, Mha};
 
 #[derive(Debug, Clone)]
@@ -52,17 +53,17 @@ impl DecoderLayer {
         let t = ctx.train;
         if self.pre_norm {
             let n = self.norm1.forward(y, t)?;
-            let q = n.broadcast_add(qpos)?;
+            let q = broadcast_add(&n, qpos)?;
             let a = self.self_attn.forward(&q, &q, &n, None, ctx)?;
             let y = (y + ctx.dropout(&a)?)?;
             let n = self.norm2.forward(&y, t)?;
-            let qh = self.multihead_attn.query_heads(&n.broadcast_add(qpos)?)?;
+            let qh = self.multihead_attn.query_heads(&broadcast_add(&n, qpos)?)?;
             Ok((y, qh))
         } else {
-            let q = y.broadcast_add(qpos)?;
+            let q = broadcast_add(y, qpos)?;
             let a = self.self_attn.forward(&q, &q, y, None, ctx)?;
             let y = self.norm1.forward(&(y + ctx.dropout(&a)?)?, t)?;
-            let qh = self.multihead_attn.query_heads(&y.broadcast_add(qpos)?)?;
+            let qh = self.multihead_attn.query_heads(&broadcast_add(&y, qpos)?)?;
             Ok((y, qh))
         }
     }
@@ -133,7 +134,7 @@ impl Decoder {
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
         let b = mem.dim(0)?;
-        let mem_k = mem.broadcast_add(mem_pos)?;
+        let mem_k = broadcast_add(mem, mem_pos)?;
         let mut y: Option<Tensor> = None;
         for (i, layer) in self.layers.iter().enumerate() {
             let (sy, qh) = match (&self.cache, i, ctx.train) {

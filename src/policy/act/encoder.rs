@@ -6,6 +6,7 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ActConfig;
+use super::fused::broadcast_add;
 use super::layers::{Ctx, FeedForward, LayerNorm, Mha};
 
 /// One encoder layer (`layers.{i}`).
@@ -41,14 +42,14 @@ impl EncoderLayer {
         let t = ctx.train;
         if self.pre_norm {
             let n = self.norm1.forward(x, t)?;
-            let qk = n.broadcast_add(pos)?;
+            let qk = broadcast_add(&n, pos)?;
             let a = self.self_attn.forward(&qk, &qk, &n, mask, ctx)?;
             let x = (x + ctx.dropout(&a)?)?;
             let n = self.norm2.forward(&x, t)?;
             let f = self.ff.forward(&n, ctx)?;
             x + ctx.dropout(&f)?
         } else {
-            let qk = x.broadcast_add(pos)?;
+            let qk = broadcast_add(x, pos)?;
             let a = self.self_attn.forward(&qk, &qk, x, mask, ctx)?;
             let x = self.norm1.forward(&(x + ctx.dropout(&a)?)?, t)?;
             let f = self.ff.forward(&x, ctx)?;

@@ -9,6 +9,11 @@
 //! `ĝ = g · w`: `dx = r · (ĝ − mean(ĝ) − x̂ · mean(ĝ · x̂))`, `dw = Σ g · x̂`, `db = Σ g`.
 //!
 //! Softmax: `y = exp(x − max) / Σ exp(x − max)`; backward `dx = y · (g − Σ g · y)`.
+//!
+//! Broadcast add of a parameter (biases, learned position tables): `y = x + b` where `b`'s
+//! shape is a run of `x`'s dimensions (`x` viewed as (outer, mid, inner), `b` as (mid)). candle
+//! reduces the gradient of a broadcast over leading dimensions with a per-element index
+//! computation; here `db` is plain row sums.
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, D};
 
@@ -27,6 +32,107 @@ pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
         return candle_nn::ops::softmax(x, D::Minus1);
     }
     x.contiguous()?.apply_op1(SoftmaxOp)
+}
+
+/// `x + b` with `b` broadcast; `b`'s shape, after dropping leading ones, must equal a run of
+/// consecutive dimensions of `x` followed only by ones (a bias `(D)` on `(N, D)`, a channel
+/// bias `(1, C, 1)` on `(N, C, HW)`, a position table `(1, T, D)` on `(B, T, D)`); any other
+/// broadcast goes to candle's `broadcast_add`.
+pub fn broadcast_add(x: &Tensor, b: &Tensor) -> Result<Tensor> {
+    match (fusable(&[x, b]), split_for(x.dims(), b.dims())) {
+        (true, Some(split)) => x.contiguous()?.apply_op2(&b.contiguous()?, split),
+        _ => x.broadcast_add(b),
+    }
+}
+
+/// `x` as (outer, mid, inner) with `b` covering `mid`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct BiasSplit {
+    outer: usize,
+    mid: usize,
+    inner: usize,
+}
+
+fn split_for(x: &[usize], b: &[usize]) -> Option<BiasSplit> {
+    if b.len() > x.len() {
+        return None;
+    }
+    // Align b to x's trailing dimensions, then trim b's ones at both ends.
+    let off = x.len() - b.len();
+    let first = b.iter().position(|&d| d != 1)?;
+    let last = b.iter().rposition(|&d| d != 1)?;
+    if (first..=last).any(|i| b[i] != x[off + i]) {
+        return None;
+    }
+    let (lo, hi) = (off + first, off + last + 1);
+    Some(BiasSplit {
+        outer: x[..lo].iter().product(),
+        mid: x[lo..hi].iter().product(),
+        inner: x[hi..].iter().product(),
+    })
+}
+
+impl CustomOp2 for BiasSplit {
+    fn name(&self) -> &'static str {
+        "pact-broadcast-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = slice(s1, l1, self.name())?;
+        let b = slice(s2, l2, self.name())?;
+        let mut y = x.to_vec();
+        for block in y.chunks_exact_mut(self.mid * self.inner) {
+            for (run, &bv) in block.chunks_exact_mut(self.inner).zip(b) {
+                run.iter_mut().for_each(|v| *v += bv);
+            }
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        _x: &Tensor,
+        b: &Tensor,
+        _y: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let db = g
+            .contiguous()?
+            .apply_op1_no_bwd(&SumToMid(*self))?
+            .reshape(b.shape())?;
+        Ok((Some(g.clone()), Some(db)))
+    }
+}
+
+/// Σ over outer and inner of an (outer, mid, inner) tensor → (mid).
+struct SumToMid(BiasSplit);
+
+impl CustomOp1 for SumToMid {
+    fn name(&self) -> &'static str {
+        "pact-broadcast-add-grad"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = slice(s, l, self.name())?;
+        let BiasSplit { mid, inner, .. } = self.0;
+        let mut db = vec![0f32; mid];
+        for block in g.chunks_exact(mid * inner) {
+            if inner == 1 {
+                db.iter_mut().zip(block).for_each(|(d, v)| *d += v);
+            } else {
+                for (run, d) in block.chunks_exact(inner).zip(db.iter_mut()) {
+                    *d += run.iter().sum::<f32>();
+                }
+            }
+        }
+        Ok((CpuStorage::F32(db), Shape::from(mid)))
+    }
 }
 
 fn fusable(ts: &[&Tensor]) -> bool {
@@ -330,6 +436,43 @@ mod tests {
         let ln = layer_norm(&x, &w, &b, 1e-5).unwrap();
         let ln2 = candle_nn::ops::layer_norm_slow(&x, &w, &b, 1e-5).unwrap();
         assert!(max_diff(&ln, &ln2) < 1e-4);
+    }
+
+    #[test]
+    fn broadcast_add_matches_candle_forward_and_backward() {
+        let dev = Device::Cpu;
+        let cases: [(&[usize], &[usize]); 5] = [
+            (&[6, 5], &[5]),
+            (&[2, 3, 4], &[1, 3, 1]),
+            (&[2, 3, 4], &[1, 3, 4]),
+            (&[4, 3, 2], &[4, 1, 1]),
+            (&[2, 7, 3, 5], &[1, 7, 1, 1]),
+        ];
+        for (xs, bs) in cases {
+            assert!(split_for(xs, bs).is_some(), "{xs:?} {bs:?}");
+            let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, xs, &dev).unwrap()).unwrap();
+            let b = Var::from_tensor(&Tensor::randn(0f32, 1.0, bs, &dev).unwrap()).unwrap();
+            let loss_w = Tensor::randn(0f32, 1.0, xs, &dev).unwrap();
+            let ours = broadcast_add(&x, &b).unwrap();
+            let theirs = x.broadcast_add(&b).unwrap();
+            assert_eq!(max_diff(&ours, &theirs), 0.0, "{xs:?} {bs:?}");
+            let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
+            let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
+            for v in [&x, &b] {
+                let (a, e) = (
+                    g1.get(v.as_tensor()).unwrap(),
+                    g2.get(v.as_tensor()).unwrap(),
+                );
+                assert_eq!(a.dims(), e.dims());
+                assert!(max_diff(a, e) < 1e-5, "{xs:?} {bs:?}");
+            }
+        }
+        // Shapes it does not cover still broadcast, through candle.
+        assert_eq!(split_for(&[2, 3, 4], &[2, 1, 4]), None);
+        let x = Tensor::ones((2, 3, 4), candle_core::DType::F32, &dev).unwrap();
+        let b = Tensor::ones((2, 1, 4), candle_core::DType::F32, &dev).unwrap();
+        let y = broadcast_add(&x, &b).unwrap();
+        assert_eq!(y.sum_all().unwrap().to_scalar::<f32>().unwrap(), 48.0);
     }
 
     #[test]

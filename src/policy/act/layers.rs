@@ -123,7 +123,7 @@ fn linear_t(x: &Tensor, wt: &Tensor, b: &Tensor) -> Result<Tensor> {
     let dims = x.dims().to_vec();
     let last = dims[dims.len() - 1];
     let rows = x.elem_count() / last.max(1);
-    let y = x.reshape((rows, last))?.matmul(wt)?.broadcast_add(b)?;
+    let y = super::fused::broadcast_add(&x.reshape((rows, last))?.matmul(wt)?, b)?;
     let mut out = dims;
     let n = out.len();
     out[n - 1] = wt.dim(1)?;

@@ -203,7 +203,7 @@ impl ActModel {
         let flat = fm.reshape((b, c, h * w))?.transpose(1, 2)?; // (B, hw, C)
         let wmat = pw.reshape((d, c))?;
         let y = flat.broadcast_matmul(&wmat.t()?)?;
-        y.broadcast_add(pb)
+        super::fused::broadcast_add(&y, pb)
     }
 
     /// Forward pass. With `vae` targets (training) the latent is sampled from the VAE

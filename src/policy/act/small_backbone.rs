@@ -73,8 +73,7 @@ pub fn conv3x3_s2(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
     let cols = Tensor::stack(&taps, 2)?.reshape((n, c * 9, ho * wo))?;
     let wm = w.reshape((o, c * 9))?;
     let y = wm.broadcast_matmul(&cols)?;
-    y.broadcast_add(&b.reshape((1, o, 1))?)?
-        .reshape((n, o, ho, wo))
+    super::fused::broadcast_add(&y, &b.reshape((1, o, 1))?)?.reshape((n, o, ho, wo))
 }
 
 /// Output side after `layers` 3×3/2/pad-1 convolutions: each maps n ↦ ⌈n/2⌉.
