@@ -2,78 +2,29 @@
 //! train a tiny PACT on them for a few steps, then evaluate it. A fixed seed reproduces the
 //! summary and the saved rollouts exactly; another seed gives other scenes and other rollouts.
 
+mod common;
+
 use std::path::Path;
 
+use common::sim_demos;
 use pact::control::eval::{eval_seed, evaluate, EvalOptions};
-use pact::control::snapshot::{ArmedMode, Command, SafetyState};
-use pact::control::wiring::open_sink;
-use pact::control::{ControlLoop, ControlOptions};
 use pact::dataset::DatasetReader;
-use pact::policy::train::{TrainOptions, Trainer};
-use pact::session::{Session, TaskKind};
+use pact::policy::train::TrainOptions;
+use pact::session::TaskKind;
 
-fn sim_session(episodes: usize) -> Session {
-    let text = format!(
-        "[session]\nname = \"demo\"\nbackend = \"sim\"\nfps = 30\nepisode_time_s = 1.0\n\
-         reset_time_s = 0\nepisodes = {episodes}\n[sim]\ntask = \"feeding\"\nseed = 0\n\
-         realtime = false\n[[cameras]]\nname = \"top\"\nwidth = 32\nheight = 24\n"
-    );
-    Session::parse(&text, Path::new("demo.toml")).unwrap()
-}
-
-/// Record `n` one-second demonstrations of the scripted demonstrator into `root`.
+/// Two one-second feeding demonstrations, recorded through the control loop.
 fn record(root: &Path, n: usize) {
-    let s = sim_session(n);
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
-    let opts = ControlOptions {
-        sink: Some(Box::new(open_sink(&s, Some(root), true).unwrap())),
-        trials_path: None,
-        ..Default::default()
-    };
-    let mut lp = ControlLoop::with_options(bench, s, opts).unwrap();
-    lp.handle(Command::Arm(ArmedMode::Record));
-    assert!(
-        lp.snapshot().safety.is_armed(),
-        "{:?}",
-        lp.snapshot().preflight_failures
-    );
-    for _ in 0..2000 {
-        lp.tick();
-        if lp.snapshot().safety == SafetyState::Disarmed {
-            break;
-        }
-    }
-    lp.close();
-    assert_eq!(lp.snapshot().episode.dataset_episodes, n);
+    sim_demos::record(&sim_demos::session("demo", "feeding", 0, 1.0, n), root);
 }
 
+/// A tiny PACT, three steps.
 fn train(data: &Path, out: &Path) {
-    let reader = DatasetReader::open(data).unwrap();
-    let eps: Vec<_> = (0..reader.num_episodes())
-        .map(|k| reader.load_episode(k).unwrap())
-        .collect();
     let opts = TrainOptions {
-        pact: true,
-        dim: 32,
-        batch: 4,
-        chunk: 5,
         lr: 1e-3,
-        seed: 7,
-        small_backbone: true,
-        small_channels: vec![8, 16],
-        val_frac: 0.0,
         dropout: 0.0,
-        n_encoder_layers: 1,
-        n_vae_encoder_layers: 1,
-        ffn_mult: 2,
-        val_samples: 8,
-        ..TrainOptions::default()
+        ..sim_demos::tiny_options(true, 7)
     };
-    let mut tr = Trainer::new(&eps, opts).unwrap();
-    for _ in 0..3 {
-        tr.step().unwrap();
-    }
-    tr.save(out).unwrap();
+    sim_demos::train(data, out, opts, 3);
 }
 
 fn states(root: &Path) -> Vec<Vec<Vec<f32>>> {

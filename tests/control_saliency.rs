@@ -3,68 +3,28 @@
 //! gradients at the frames the policy saw, an ACT checkpoint reports "no phase input", and a
 //! new trial starts an empty trace.
 
+mod common;
+
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use common::sim_demos;
 use pact::control::saliency_probe::{PhaseProbe, PROBE_INTERVAL};
-use pact::control::snapshot::{ArmedMode, Command, SafetyState};
-use pact::control::wiring::open_sink;
+use pact::control::snapshot::{ArmedMode, Command};
 use pact::control::{ControlLoop, ControlOptions};
-use pact::dataset::DatasetReader;
-use pact::policy::train::{TrainOptions, Trainer};
 use pact::session::Session;
 
 fn sim_session(episode_time: f64) -> Session {
-    let text = format!(
-        "[session]\nname = \"live\"\nbackend = \"sim\"\nfps = 30\nepisode_time_s = {episode_time}\n\
-         reset_time_s = 0\nepisodes = 2\n[sim]\ntask = \"feeding\"\nseed = 5\n\
-         realtime = false\n[[cameras]]\nname = \"top\"\nwidth = 32\nheight = 24\n"
-    );
-    Session::parse(&text, Path::new("live.toml")).unwrap()
+    sim_demos::session("live", "feeding", 5, episode_time, 2)
 }
 
 fn record(root: &Path) {
-    let s = sim_session(1.0);
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
-    let opts = ControlOptions {
-        sink: Some(Box::new(open_sink(&s, Some(root), true).unwrap())),
-        trials_path: None,
-        ..Default::default()
-    };
-    let mut lp = ControlLoop::with_options(bench, s, opts).unwrap();
-    lp.handle(Command::Arm(ArmedMode::Record));
-    for _ in 0..2000 {
-        lp.tick();
-        if lp.snapshot().safety == SafetyState::Disarmed {
-            break;
-        }
-    }
-    lp.close();
+    sim_demos::record(&sim_session(1.0), root);
 }
 
+/// A tiny model, one step.
 fn train(data: &Path, out: &Path, pact: bool) {
-    let reader = DatasetReader::open(data).unwrap();
-    let eps: Vec<_> = (0..reader.num_episodes())
-        .map(|k| reader.load_episode(k).unwrap())
-        .collect();
-    let opts = TrainOptions {
-        pact,
-        dim: 32,
-        batch: 4,
-        chunk: 5,
-        seed: 9,
-        small_backbone: true,
-        small_channels: vec![8, 16],
-        val_frac: 0.0,
-        n_encoder_layers: 1,
-        n_vae_encoder_layers: 1,
-        ffn_mult: 2,
-        val_samples: 8,
-        ..TrainOptions::default()
-    };
-    let mut tr = Trainer::new(&eps, opts).unwrap();
-    tr.step().unwrap();
-    tr.save(out).unwrap();
+    sim_demos::train(data, out, sim_demos::tiny_options(pact, 9), 1);
 }
 
 fn wait_for(mut f: impl FnMut() -> bool) -> bool {
@@ -153,8 +113,8 @@ fn offers_never_block_and_are_rate_limited() {
     record(&data);
     let pact_dir = dir.path().join("pact");
     train(&data, &pact_dir, true);
-    let reader = DatasetReader::open(&data).unwrap();
-    let ep = reader.load_episode(0).unwrap();
+    let episodes = sim_demos::episodes(&data);
+    let ep = &episodes[0];
     let input = |t: usize| pact::policy::PolicyInput {
         state: ep.states[t].clone(),
         images: vec![("top".into(), ep.images[0].1[t].clone())],

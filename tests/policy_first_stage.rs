@@ -4,79 +4,34 @@
 //! scored trial on the first demonstration's scene must reach the `reach` stage — which an
 //! untrained model of the same shape does not.
 
+mod common;
+
 use std::path::Path;
 
+use common::sim_demos;
 use pact::control::eval::{evaluate, EvalOptions};
-use pact::control::snapshot::{ArmedMode, Command, SafetyState};
-use pact::control::wiring::open_sink;
-use pact::control::{ControlLoop, ControlOptions};
-use pact::dataset::DatasetReader;
-use pact::policy::train::{TrainOptions, Trainer};
-use pact::session::{Session, TaskKind};
+use pact::policy::train::TrainOptions;
+use pact::session::TaskKind;
 
 const SEED: u64 = 40;
 const SECONDS: f64 = 4.0;
 
-fn session(episodes: usize) -> Session {
-    let text = format!(
-        "[session]\nname = \"first-stage\"\nbackend = \"sim\"\nfps = 30\nepisode_time_s = {SECONDS}\n\
-         reset_time_s = 0\nepisodes = {episodes}\n[sim]\ntask = \"fetching\"\nseed = {SEED}\n\
-         realtime = false\n[[cameras]]\nname = \"top\"\nwidth = 32\nheight = 24\n"
-    );
-    Session::parse(&text, Path::new("first-stage.toml")).unwrap()
-}
-
 fn record(root: &Path, n: usize) {
-    let s = session(n);
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
-    let opts = ControlOptions {
-        sink: Some(Box::new(open_sink(&s, Some(root), true).unwrap())),
-        trials_path: None,
-        ..Default::default()
-    };
-    let mut lp = ControlLoop::with_options(bench, s, opts).unwrap();
-    lp.handle(Command::Arm(ArmedMode::Record));
-    for _ in 0..5000 {
-        lp.tick();
-        if lp.snapshot().safety == SafetyState::Disarmed {
-            break;
-        }
-    }
-    lp.close();
-    assert_eq!(lp.snapshot().episode.dataset_episodes, n);
+    let s = sim_demos::session("first-stage", "fetching", SEED, SECONDS, n);
+    sim_demos::record(&s, root);
 }
 
 fn train(data: &Path, out: &Path, steps: usize) -> (f32, f32) {
-    let reader = DatasetReader::open(data).unwrap();
-    let eps: Vec<_> = (0..reader.num_episodes())
-        .map(|k| reader.load_episode(k).unwrap())
-        .collect();
     let opts = TrainOptions {
-        pact: true,
-        dim: 32,
         batch: 8,
         chunk: 10,
         lr: 1e-3,
-        seed: 3,
-        small_backbone: true,
-        small_channels: vec![8, 16],
-        val_frac: 0.0,
         dropout: 0.0,
         kl_weight: 1.0,
-        n_encoder_layers: 1,
-        n_vae_encoder_layers: 1,
-        ffn_mult: 2,
         val_samples: 32,
-        ..TrainOptions::default()
+        ..sim_demos::tiny_options(true, 3)
     };
-    let mut tr = Trainer::new(&eps, opts).unwrap();
-    let before = tr.validate().unwrap();
-    for _ in 0..steps {
-        tr.step().unwrap();
-    }
-    let after = tr.validate().unwrap();
-    tr.save(out).unwrap();
-    (before, after)
+    sim_demos::train(data, out, opts, steps)
 }
 
 fn stages_reached(model: &Path, out: &Path) -> Vec<String> {

@@ -3,14 +3,12 @@
 //! the episode in a sim of the same seed (the replay reproduces the recorded frames exactly);
 //! ACT's phase saliency is exactly 0; `--compare` writes one figure; bad input names the file.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use pact::control::snapshot::{ArmedMode, Command as LoopCommand, SafetyState};
-use pact::control::wiring::open_sink;
-use pact::control::{ControlLoop, ControlOptions};
-use pact::dataset::DatasetReader;
-use pact::policy::train::{TrainOptions, Trainer};
+use common::sim_demos;
 use pact::session::Session;
 
 const SESSION: &str = "[session]\nname = \"sal\"\nbackend = \"sim\"\nfps = 30\n\
@@ -27,48 +25,12 @@ struct Fixture {
 }
 
 fn record(session: &Path, data: &Path) {
-    let s = Session::load(session).unwrap();
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
-    let opts = ControlOptions {
-        sink: Some(Box::new(open_sink(&s, Some(data), true).unwrap())),
-        trials_path: None,
-        ..Default::default()
-    };
-    let mut lp = ControlLoop::with_options(bench, s, opts).unwrap();
-    lp.handle(LoopCommand::Arm(ArmedMode::Record));
-    for _ in 0..2000 {
-        lp.tick();
-        if lp.snapshot().safety == SafetyState::Disarmed {
-            break;
-        }
-    }
-    lp.close();
-    assert_eq!(lp.snapshot().episode.dataset_episodes, 2);
+    sim_demos::record(&Session::load(session).unwrap(), data);
 }
 
+/// A tiny model, one step.
 fn train(data: &Path, out: &Path, pact: bool) {
-    let reader = DatasetReader::open(data).unwrap();
-    let eps: Vec<_> = (0..reader.num_episodes())
-        .map(|k| reader.load_episode(k).unwrap())
-        .collect();
-    let opts = TrainOptions {
-        pact,
-        dim: 32,
-        batch: 4,
-        chunk: 5,
-        seed: 3,
-        small_backbone: true,
-        small_channels: vec![8, 16],
-        val_frac: 0.0,
-        n_encoder_layers: 1,
-        n_vae_encoder_layers: 1,
-        ffn_mult: 2,
-        val_samples: 8,
-        ..TrainOptions::default()
-    };
-    let mut tr = Trainer::new(&eps, opts).unwrap();
-    tr.step().unwrap();
-    tr.save(out).unwrap();
+    sim_demos::train(data, out, sim_demos::tiny_options(pact, 3), 1);
 }
 
 fn fixture() -> Fixture {

@@ -1,9 +1,11 @@
 //! Shared test set-up. Here: a recording mock bench for control-loop tests — every follower
 //! call is logged with its time, faults are switched on through shared state, and the clock
 //! is manual. [`emulated`]: calibrations, emulated servo chains and SO-101 drivers on them.
+//! [`sim_demos`]: sim demonstrations recorded through the control loop and a tiny policy trained on them.
 #![allow(dead_code)]
 
 pub mod emulated;
+pub mod sim_demos;
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
