@@ -4,6 +4,7 @@
 //! Every finished unit is recorded in the state file first, so a rerun skips it. Several
 //! workers (threads, each with its own trainer and evaluator) can share one run.
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -98,23 +99,23 @@ pub fn run_bench(
         path: plan.out.clone(),
         message: format!("cannot create the results directory: {e}"),
     })?;
-    let mut st = BenchState::open(plan)?;
-    let total = plan.total_units();
-    let mut done = 0usize;
-    record_all(plan, recorder, &mut st, &mut done, total, on_event)?;
+    let shared = Shared {
+        plan,
+        state: Mutex::new(BenchState::open(plan)?),
+        done: AtomicUsize::new(0),
+        total: plan.total_units(),
+        failed: AtomicBool::new(false),
+    };
+    {
+        let sink = RefCell::new(&mut *on_event);
+        record_all(&shared, recorder, &|ev| (sink.borrow_mut())(ev))?;
+    }
 
     let mut jobs: VecDeque<TrainJob> = plan.train_jobs().into();
     if workers.len() > 1 {
         jobs.make_contiguous()
             .sort_by_key(|j| std::cmp::Reverse(j.dim));
     }
-    let shared = Shared {
-        plan,
-        state: Mutex::new(st),
-        done: AtomicUsize::new(done),
-        total,
-        failed: AtomicBool::new(false),
-    };
     let queue = Mutex::new(jobs);
     let (tx, rx) = mpsc::channel::<BenchEvent>();
     let results: Vec<Result<(), ExperimentError>> = std::thread::scope(|scope| {
@@ -196,60 +197,40 @@ pub fn run_bench(
 
 /// Record every task's demonstrations that are not on disk yet.
 fn record_all(
-    plan: &BenchPlan,
+    sh: &Shared<'_>,
     recorder: &mut dyn Recorder,
-    st: &mut BenchState,
-    done: &mut usize,
-    total: usize,
-    on_event: &mut dyn FnMut(BenchEvent),
+    send: &dyn Fn(BenchEvent),
 ) -> Result<(), ExperimentError> {
+    let plan = sh.plan;
     for task in &plan.tasks {
         let what = format!("record {} demos of {task}", plan.demos);
         let root = plan.dataset_dir(task);
-        if st.datasets.contains_key(task) && root.exists() {
-            *done += 1;
-            on_event(BenchEvent::Skipped {
-                done: *done,
-                total,
-                what,
-            });
-            continue;
-        }
-        on_event(BenchEvent::Started {
-            done: *done,
-            total,
-            what: what.clone(),
-        });
-        // A directory without a state entry is a recording that was cut short.
-        remove_partial(&root)?;
-        let t0 = Instant::now();
-        let seed = plan.record_seed(task);
-        let frames = recorder
-            .record(task, plan.demos, seed, &root)
-            .map_err(|source| ExperimentError::Record {
-                task: task.clone(),
-                root: root.clone(),
-                source,
-            })?;
-        let seconds = t0.elapsed().as_secs_f64();
-        st.datasets.insert(
-            task.clone(),
-            DatasetDone {
-                demos: plan.demos,
-                frames,
-                seed,
-                seconds,
-            },
-        );
-        st.save()?;
-        *done += 1;
-        on_event(BenchEvent::Finished {
-            done: *done,
-            total,
-            what,
-            seconds,
-            cell: None,
-        });
+        let finished = sh.lock()?.datasets.contains_key(task) && root.exists();
+        unit(sh, what, finished, send, |t0| {
+            // A directory without a state entry is a recording that was cut short.
+            remove_partial(&root)?;
+            let seed = plan.record_seed(task);
+            let frames = recorder
+                .record(task, plan.demos, seed, &root)
+                .map_err(|source| ExperimentError::Record {
+                    task: task.clone(),
+                    root: root.clone(),
+                    source,
+                })?;
+            let seconds = t0.elapsed().as_secs_f64();
+            let mut st = sh.lock()?;
+            st.datasets.insert(
+                task.clone(),
+                DatasetDone {
+                    demos: plan.demos,
+                    frames,
+                    seed,
+                    seconds,
+                },
+            );
+            st.save()?;
+            Ok((seconds, None))
+        })?;
     }
     Ok(())
 }
