@@ -1,22 +1,30 @@
 //! torchvision ResNet18 trunk (`conv1 … layer4`, no pooling head) with LeRobot's frozen batch
 //! norm. For inference every FrozenBatchNorm2d is folded into the preceding convolution at load
-//! (`W' = W·scale`, `b' = shift`); for training the conv weights stay trainable and the frozen
-//! norm is applied as a fixed affine map.
+//! (`W' = W·scale`, `b' = shift`) and the convolutions run as [`FrozenConv`] (im2col + gemm with
+//! bias, residual add and ReLU fused, on the CPU); for training the conv weights stay trainable,
+//! the frozen norm's fixed affine map is applied to them inside the graph (`W·scale`, bias
+//! `shift`: the same function, and the gradient reaches `W`), and the convolutions are
+//! [`conv2d_im2col`], whose backward runs through matmul.
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
+use super::conv::{conv2d_im2col, ConvGeometry, FrozenConv};
+use super::pool::{max_pool_3x3_s2, max_pool_3x3_s2_differentiable};
+
 /// A bias-free convolution followed by a frozen batch norm.
 #[derive(Debug, Clone)]
-struct ConvBn {
-    weight: Tensor,
-    /// Per-channel (scale, shift) of the frozen norm, shaped (1, C, 1, 1).
-    scale: Tensor,
-    shift: Tensor,
-    /// Folded weights and bias (inference).
-    folded: Option<(Tensor, Tensor)>,
-    stride: usize,
-    padding: usize,
+enum ConvBn {
+    /// Norm folded into the weights (inference).
+    Folded(FrozenConv),
+    /// Trainable weight (O, C, k, k) and the norm's per-channel scale (O, 1, 1, 1) and shift
+    /// (1, O, 1, 1).
+    Trainable {
+        weight: Tensor,
+        scale: Tensor,
+        shift: Tensor,
+        geometry: ConvGeometry,
+    },
 }
 
 impl ConvBn {
@@ -24,8 +32,7 @@ impl ConvBn {
         vb_conv: VarBuilder,
         vb_bn: VarBuilder,
         shape: (usize, usize, usize, usize),
-        stride: usize,
-        padding: usize,
+        geometry: ConvGeometry,
         fold: bool,
     ) -> Result<ConvBn> {
         let weight = vb_conv.get(shape, "weight")?;
@@ -34,35 +41,42 @@ impl ConvBn {
         let b = vb_bn.get(c, "bias")?;
         let rm = vb_bn.get(c, "running_mean")?;
         let rv = vb_bn.get(c, "running_var")?;
-        let scale = w.mul(&(rv + 1e-5)?.sqrt()?.recip()?)?;
-        let shift = (b - rm.mul(&scale)?)?;
-        let folded = if fold {
-            let fw = weight
-                .broadcast_mul(&scale.reshape((c, 1, 1, 1))?)?
-                .contiguous()?;
-            Some((fw.detach(), shift.detach().reshape((1, c, 1, 1))?))
+        let scale = w.mul(&(rv + 1e-5)?.sqrt()?.recip()?)?.detach();
+        let shift = (b - rm.mul(&scale)?)?.detach();
+        let scale = scale.reshape((c, 1, 1, 1))?;
+        if fold {
+            let fw = weight.detach().broadcast_mul(&scale)?;
+            Ok(ConvBn::Folded(FrozenConv::new(&fw, &shift, geometry)?))
         } else {
-            None
-        };
-        Ok(ConvBn {
-            weight,
-            scale: scale.detach().reshape((1, c, 1, 1))?,
-            shift: shift.detach().reshape((1, c, 1, 1))?,
-            folded,
-            stride,
-            padding,
-        })
+            Ok(ConvBn::Trainable {
+                weight,
+                scale,
+                shift: shift.reshape((1, c, 1, 1))?,
+                geometry,
+            })
+        }
     }
 
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        match &self.folded {
-            Some((w, b)) => x
-                .conv2d(w, self.padding, self.stride, 1, 1)?
-                .broadcast_add(b),
-            None => x
-                .conv2d(&self.weight, self.padding, self.stride, 1, 1)?
-                .broadcast_mul(&self.scale)?
-                .broadcast_add(&self.shift),
+    /// `relu?(bn(conv(x)) + residual?)`.
+    fn forward(&self, x: &Tensor, residual: Option<&Tensor>, relu: bool) -> Result<Tensor> {
+        match self {
+            ConvBn::Folded(conv) => conv.forward(x, residual, relu),
+            ConvBn::Trainable {
+                weight,
+                scale,
+                shift,
+                geometry,
+            } => {
+                let w = weight.broadcast_mul(scale)?;
+                let mut y = conv2d_im2col(x, &w, *geometry)?.broadcast_add(shift)?;
+                if let Some(r) = residual {
+                    y = (y + r)?;
+                }
+                if relu {
+                    y = y.relu()?;
+                }
+                Ok(y)
+            }
         }
     }
 }
@@ -86,18 +100,22 @@ impl BasicBlock {
             vb.pp("conv1"),
             vb.pp("bn1"),
             (cout, cin, 3, 3),
-            stride,
-            1,
+            ConvGeometry::new(3, stride, 1),
             fold,
         )?;
-        let c2 = ConvBn::new(vb.pp("conv2"), vb.pp("bn2"), (cout, cout, 3, 3), 1, 1, fold)?;
+        let c2 = ConvBn::new(
+            vb.pp("conv2"),
+            vb.pp("bn2"),
+            (cout, cout, 3, 3),
+            ConvGeometry::new(3, 1, 1),
+            fold,
+        )?;
         let down = if stride != 1 || cin != cout {
             Some(ConvBn::new(
                 vb.pp("downsample").pp("0"),
                 vb.pp("downsample").pp("1"),
                 (cout, cin, 1, 1),
-                stride,
-                0,
+                ConvGeometry::new(1, stride, 0),
                 fold,
             )?)
         } else {
@@ -107,12 +125,12 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let out = self.c2.forward(&self.c1.forward(x)?.relu()?)?;
+        let h = self.c1.forward(x, None, true)?;
         let idt = match &self.down {
-            Some(d) => d.forward(x)?,
+            Some(d) => d.forward(x, None, false)?,
             None => x.clone(),
         };
-        (out + idt)?.relu()
+        self.c2.forward(&h, Some(&idt), true)
     }
 }
 
@@ -128,7 +146,13 @@ pub struct Resnet18 {
 impl Resnet18 {
     /// `vb` points at `model.backbone`. `fold`: fold the frozen norms (inference).
     pub fn new(vb: VarBuilder, fold: bool) -> Result<Resnet18> {
-        let stem = ConvBn::new(vb.pp("conv1"), vb.pp("bn1"), (64, 3, 7, 7), 2, 3, fold)?;
+        let stem = ConvBn::new(
+            vb.pp("conv1"),
+            vb.pp("bn1"),
+            (64, 3, 7, 7),
+            ConvGeometry::new(7, 2, 3),
+            fold,
+        )?;
         let mut blocks = Vec::new();
         let mut cin = 64;
         for (l, cout) in [(1usize, 64usize), (2, 128), (3, 256), (4, 512)] {
@@ -146,42 +170,18 @@ impl Resnet18 {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let x = self.stem.forward(x)?.relu()?;
-        // maxpool 3×3 / 2 / pad 1: zero padding is exact because the input is post-ReLU.
-        let x = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
+        let x = self.stem.forward(x, None, true)?;
+        // maxpool 3×3 / 2 / pad 1 of the post-ReLU stem output.
         let mut x = if self.train {
             max_pool_3x3_s2_differentiable(&x)?
         } else {
-            x.max_pool2d_with_stride((3, 3), (2, 2))?
+            max_pool_3x3_s2(&x)?
         };
         for b in &self.blocks {
             x = b.forward(&x)?;
         }
         Ok(x)
     }
-}
-
-/// 3×3 / stride-2 max-pool of an already padded map from differentiable ops: the element-wise
-/// maximum of the nine shifted views, then every second row and column.
-fn max_pool_3x3_s2_differentiable(xp: &Tensor) -> Result<Tensor> {
-    let (_, _, hp, wp) = xp.dims4()?;
-    let (h1, w1) = (hp - 2, wp - 2);
-    let mut m: Option<Tensor> = None;
-    for di in 0..3 {
-        for dj in 0..3 {
-            let v = xp.narrow(2, di, h1)?.narrow(3, dj, w1)?;
-            m = Some(match m {
-                None => v,
-                Some(m) => m.maximum(&v)?,
-            });
-        }
-    }
-    let m = m.ok_or_else(|| candle_core::Error::Msg("empty pool".into()))?;
-    let rows: Vec<u32> = (0..h1).step_by(2).map(|i| i as u32).collect();
-    let cols: Vec<u32> = (0..w1).step_by(2).map(|i| i as u32).collect();
-    let ri = Tensor::new(rows.as_slice(), xp.device())?;
-    let ci = Tensor::new(cols.as_slice(), xp.device())?;
-    m.index_select(&ri, 2)?.index_select(&ci, 3)
 }
 
 /// Feature-map size of ResNet18 for an input side: five stride-2 stages, each ⌈n/2⌉.
@@ -256,5 +256,98 @@ mod tests {
             scale > 0.0 && diff <= 1e-4 * scale.max(1.0),
             "diff {diff} scale {scale}"
         );
+        // Both equal the plain candle conv2d + frozen-norm ResNet18, batch 1 and 2, odd sizes.
+        for (bsz, h, w) in [(1, 40, 70), (2, 33, 45)] {
+            let x = Tensor::rand(0f32, 1f32, (bsz, 3, h, w), &dev).unwrap();
+            let want = reference_forward(&vm, &x);
+            for got in [raw.forward(&x).unwrap(), folded.forward(&x).unwrap()] {
+                let d = (got - &want)
+                    .unwrap()
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap();
+                assert!(d <= 1e-4 * scale.max(1.0), "{bsz}×{h}×{w}: diff {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn trainable_backbone_gradients_reach_every_conv_weight_on_odd_maps() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+        let net = Resnet18::new(vb, false).unwrap();
+        let x = Tensor::rand(0f32, 1f32, (2, 3, 37, 45), &dev).unwrap();
+        let y = net.forward(&x).unwrap();
+        assert_eq!(y.dims(), &[2, 512, 2, 2]);
+        let grads = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+        let data = vm.data().lock().unwrap();
+        for (name, var) in data.iter().filter(|(n, _)| n.ends_with("weight")) {
+            if var.as_tensor().rank() == 4 {
+                let g = grads.get(var.as_tensor());
+                assert!(g.is_some(), "no gradient for {name}");
+                assert_eq!(g.unwrap().dims(), var.as_tensor().dims(), "{name}");
+            }
+        }
+    }
+
+    /// ResNet18 as it was computed before the im2col kernels: candle's conv2d, the frozen norm
+    /// as a separate affine map, candle's max-pool.
+    fn reference_forward(vm: &VarMap, x: &Tensor) -> Tensor {
+        let data = vm.data().lock().unwrap();
+        let t = |n: &str| data[n].as_tensor().clone();
+        let conv_bn = |x: &Tensor, conv: &str, bn: &str, stride: usize, pad: usize| {
+            let scale = t(&format!("{bn}.weight"))
+                .div(
+                    &(t(&format!("{bn}.running_var")) + 1e-5)
+                        .unwrap()
+                        .sqrt()
+                        .unwrap(),
+                )
+                .unwrap();
+            let shift =
+                (t(&format!("{bn}.bias")) - t(&format!("{bn}.running_mean")).mul(&scale)).unwrap();
+            let c = scale.dim(0).unwrap();
+            x.conv2d(&t(&format!("{conv}.weight")), pad, stride, 1, 1)
+                .unwrap()
+                .broadcast_mul(&scale.reshape((1, c, 1, 1)).unwrap())
+                .unwrap()
+                .broadcast_add(&shift.reshape((1, c, 1, 1)).unwrap())
+                .unwrap()
+        };
+        let x = conv_bn(x, "conv1", "bn1", 2, 3).relu().unwrap();
+        let mut x = x
+            .pad_with_zeros(2, 1, 1)
+            .unwrap()
+            .pad_with_zeros(3, 1, 1)
+            .unwrap()
+            .max_pool2d_with_stride((3, 3), (2, 2))
+            .unwrap();
+        for l in 1..=4 {
+            for b in 0..2 {
+                let p = format!("layer{l}.{b}");
+                let stride = if l > 1 && b == 0 { 2 } else { 1 };
+                let h = conv_bn(&x, &format!("{p}.conv1"), &format!("{p}.bn1"), stride, 1)
+                    .relu()
+                    .unwrap();
+                let h = conv_bn(&h, &format!("{p}.conv2"), &format!("{p}.bn2"), 1, 1);
+                let idt = if l > 1 && b == 0 {
+                    conv_bn(
+                        &x,
+                        &format!("{p}.downsample.0"),
+                        &format!("{p}.downsample.1"),
+                        2,
+                        0,
+                    )
+                } else {
+                    x.clone()
+                };
+                x = (h + idt).unwrap().relu().unwrap();
+            }
+        }
+        x
     }
 }

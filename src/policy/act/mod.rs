@@ -4,11 +4,13 @@
 
 pub mod backbone;
 pub mod config;
+pub mod conv;
 pub mod decoder;
 pub mod encoder;
 pub mod layers;
 pub mod model;
 pub mod normalize;
+pub mod pool;
 pub mod position;
 pub mod small_backbone;
 pub mod vae;

@@ -2,14 +2,14 @@
 //! convolutions with bias and ReLU, channel widths from `small_backbone_channels`. Weights live
 //! under `model.backbone.layers.{i}` so they can be initialised from a user safetensors file.
 //!
-//! The convolution is written as im2col + one matmul from composed tensor ops (pad, reshape,
-//! narrow, stack, matmul). It computes exactly what `conv2d(stride 2, padding 1)` computes, but
-//! its backward pass runs through the fast matmul instead of candle's direct convolution
-//! kernels (about 10× slower on CPU), and it handles odd feature-map sizes, where candle's
-//! transposed-convolution backward produces the wrong shape.
+//! The convolution is [`conv2d_im2col`] (im2col + one matmul from composed tensor ops): its
+//! backward pass runs through the fast matmul instead of candle's direct convolution kernels,
+//! and it handles odd feature-map sizes.
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
+
+use super::conv::{conv2d_im2col, ConvGeometry};
 
 #[derive(Debug, Clone)]
 pub struct SmallBackbone {
@@ -44,37 +44,11 @@ impl SmallBackbone {
     }
 }
 
-/// `conv2d(x, w, stride 2, padding 1) + b` for a 3×3 kernel, as im2col + matmul.
-/// x: (B, C, H, W), w: (O, C, 3, 3), b: (O) → (B, O, ⌈H/2⌉, ⌈W/2⌉).
+/// `conv2d(x, w, stride 2, padding 1) + b` for a 3×3 kernel, as im2col + matmul
+/// ([`conv2d_im2col`]). x: (B, C, H, W), w: (O, C, 3, 3), b: (O) → (B, O, ⌈H/2⌉, ⌈W/2⌉).
 pub fn conv3x3_s2(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
-    let (n, c, h, wd) = x.dims4()?;
     let o = w.dim(0)?;
-    let (ho, wo) = (h.div_ceil(2), wd.div_ceil(2));
-    // Pad to (2·ho + 2, 2·wo + 2): one row/column of zeros before, the rest after. Output
-    // (i, j) with tap (ky, kx) reads padded (2i + ky, 2j + kx).
-    let xp = x
-        .pad_with_zeros(2, 1, 2 * ho + 1 - h)?
-        .pad_with_zeros(3, 1, 2 * wo + 1 - wd)?;
-    // Split rows and columns into (pair, parity): padded row 2i + ky is pair i + ky/2,
-    // parity ky%2.
-    let xp = xp.reshape((n, c, ho + 1, 2, wo + 1, 2))?;
-    let mut taps = Vec::with_capacity(9);
-    for ky in 0..3 {
-        let rows = xp.narrow(2, ky / 2, ho)?.narrow(3, ky % 2, 1)?;
-        for kx in 0..3 {
-            taps.push(rows.narrow(4, kx / 2, wo)?.narrow(5, kx % 2, 1)?.reshape((
-                n,
-                c,
-                ho * wo,
-            ))?);
-        }
-    }
-    // (B, C, 9, ho·wo) → (B, C·9, ho·wo): column index c·9 + ky·3 + kx, as in w's layout.
-    let cols = Tensor::stack(&taps, 2)?.reshape((n, c * 9, ho * wo))?;
-    let wm = w.reshape((o, c * 9))?;
-    let y = wm.broadcast_matmul(&cols)?;
-    y.broadcast_add(&b.reshape((1, o, 1))?)?
-        .reshape((n, o, ho, wo))
+    conv2d_im2col(x, w, ConvGeometry::new(3, 2, 1))?.broadcast_add(&b.reshape((1, o, 1, 1))?)
 }
 
 /// Output side after `layers` 3×3/2/pad-1 convolutions: each maps n ↦ ⌈n/2⌉.

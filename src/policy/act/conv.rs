@@ -1,0 +1,555 @@
+//! 2-D convolution (any square kernel, stride and zero padding; no dilation or groups) as
+//! im2col + one matrix product, in two forms:
+//!
+//! - [`conv2d_im2col`]: composed, differentiable tensor ops (pad, reshape, narrow, stack,
+//!   matmul) for training. Its backward runs through candle's fast matmul instead of the direct
+//!   convolution kernels (about 10× slower on CPU), and it is correct on odd feature maps,
+//!   where candle's transposed-convolution backward produces the wrong shape.
+//! - [`FrozenConv`]: a convolution with constant weights (inference) and a fused epilogue
+//!   (bias, optional residual add, optional ReLU). On the CPU the input is unfolded straight
+//!   from its f32 buffer into one contiguous column buffer, block of output rows by block of
+//!   output rows, and multiplied with the weights pre-packed at load as an (O, C·k·k) matrix by
+//!   one `gemm` call per block that accumulates onto the bias (and residual) already written
+//!   into the NCHW output. On other devices it falls back to candle's `conv2d`.
+
+use std::cell::RefCell;
+use std::sync::Arc;
+
+use candle_core::{CpuStorage, Device, Error, Result, Storage, Tensor};
+
+/// Kernel size, stride and zero padding of a square convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvGeometry {
+    pub kernel: usize,
+    pub stride: usize,
+    pub padding: usize,
+}
+
+impl ConvGeometry {
+    pub fn new(kernel: usize, stride: usize, padding: usize) -> ConvGeometry {
+        ConvGeometry {
+            kernel,
+            stride,
+            padding,
+        }
+    }
+
+    /// Output side for an input side `n` (PyTorch's floor rule), or an error when the padded
+    /// input is smaller than the kernel.
+    pub fn out_size(&self, n: usize) -> Result<usize> {
+        let padded = n + 2 * self.padding;
+        if self.kernel == 0 || self.stride == 0 || padded < self.kernel {
+            return Err(Error::Msg(format!(
+                "convolution {}×{} / stride {} / padding {} does not fit an input side of {n}",
+                self.kernel, self.kernel, self.stride, self.padding
+            )));
+        }
+        Ok((padded - self.kernel) / self.stride + 1)
+    }
+
+    fn is_pointwise(&self) -> bool {
+        self.kernel == 1 && self.stride == 1 && self.padding == 0
+    }
+}
+
+/// Checks `w` against `x` and the geometry → (O, C, Ho, Wo).
+fn check_shapes(x: &Tensor, w: &Tensor, g: ConvGeometry) -> Result<(usize, usize, usize, usize)> {
+    let (_, c, h, wd) = x.dims4()?;
+    let (o, cw, kh, kw) = w.dims4()?;
+    if cw != c || kh != g.kernel || kw != g.kernel {
+        return Err(Error::Msg(format!(
+            "convolution weight {:?} does not fit a {c}-channel input with a {}×{} kernel",
+            w.dims(),
+            g.kernel,
+            g.kernel
+        )));
+    }
+    Ok((o, c, g.out_size(h)?, g.out_size(wd)?))
+}
+
+/// Pads `x` along `dim` with `before` zeros and then zeros or a crop so that the dimension
+/// ends up `total` long.
+fn pad_to(x: &Tensor, dim: usize, before: usize, total: usize) -> Result<Tensor> {
+    let size = x.dim(dim)?;
+    if before + size <= total {
+        x.pad_with_zeros(dim, before, total - before - size)
+    } else {
+        x.pad_with_zeros(dim, before, 0)?.narrow(dim, 0, total)
+    }
+}
+
+/// `conv2d(x, w, stride, padding)` without bias from differentiable tensor ops.
+/// x: (B, C, H, W), w: (O, C, k, k) → (B, O, Ho, Wo).
+pub fn conv2d_im2col(x: &Tensor, w: &Tensor, g: ConvGeometry) -> Result<Tensor> {
+    let (n, _, h, wd) = x.dims4()?;
+    let (o, c, ho, wo) = check_shapes(x, w, g)?;
+    let (k, s, p) = (g.kernel, g.stride, g.padding);
+    if g.is_pointwise() {
+        let y = w
+            .reshape((o, c))?
+            .broadcast_matmul(&x.reshape((n, c, h * wd))?)?;
+        return y.reshape((n, o, ho, wo));
+    }
+    // Output (i, j) with tap (ky, kx) reads padded (s·i + ky, s·j + kx). Split the padded rows
+    // into (group, phase) with s rows per group: padded row s·i + ky is group i + ky/s, phase
+    // ky%s, so every tap is a plain narrow of the split view.
+    let (gh, gw) = (ho + (k - 1) / s, wo + (k - 1) / s);
+    let xp = pad_to(&pad_to(x, 2, p, s * gh)?, 3, p, s * gw)?;
+    let xp = xp.reshape((n, c, gh, s, gw, s))?;
+    let mut taps = Vec::with_capacity(k * k);
+    for ky in 0..k {
+        let rows = xp.narrow(2, ky / s, ho)?.narrow(3, ky % s, 1)?;
+        for kx in 0..k {
+            taps.push(rows.narrow(4, kx / s, wo)?.narrow(5, kx % s, 1)?.reshape((
+                n,
+                c,
+                ho * wo,
+            ))?);
+        }
+    }
+    // (B, C, k·k, Ho·Wo) → (B, C·k·k, Ho·Wo): row c·k² + ky·k + kx, as in w's layout.
+    let cols = Tensor::stack(&taps, 2)?.reshape((n, c * k * k, ho * wo))?;
+    w.reshape((o, c * k * k))?
+        .broadcast_matmul(&cols)?
+        .reshape((n, o, ho, wo))
+}
+
+/// Column-buffer budget per block, in f32 elements (1 MiB: the block stays in L2 while gemm
+/// packs it).
+const BLOCK_ELEMS: usize = 1 << 18;
+
+thread_local! {
+    /// Reused column buffer (the first ResNet18 convolution at 480×640 would otherwise fault
+    /// in megabytes of fresh pages on every call).
+    static COLS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Weights of a [`FrozenConv`] in the layout of the CPU kernel.
+#[derive(Debug)]
+struct Packed {
+    /// (O, C·k·k), row-major.
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+/// A convolution with constant weights and bias, with the epilogue fused on the CPU.
+#[derive(Debug, Clone)]
+pub struct FrozenConv {
+    /// (O, C, k, k), for the fallback.
+    weight: Tensor,
+    /// (1, O, 1, 1), for the fallback.
+    bias: Tensor,
+    geometry: ConvGeometry,
+    packed: Option<Arc<Packed>>,
+}
+
+impl FrozenConv {
+    /// `weight`: (O, C, k, k), `bias`: (O). Both are detached; on the CPU (f32) they are
+    /// packed once here.
+    pub fn new(weight: &Tensor, bias: &Tensor, geometry: ConvGeometry) -> Result<FrozenConv> {
+        let (o, c, kh, kw) = weight.dims4()?;
+        if kh != geometry.kernel || kw != geometry.kernel || bias.dims() != [o] {
+            return Err(Error::Msg(format!(
+                "frozen convolution: weight {:?} / bias {:?} do not fit a {}×{} kernel",
+                weight.dims(),
+                bias.dims(),
+                geometry.kernel,
+                geometry.kernel
+            )));
+        }
+        let weight = weight.detach().contiguous()?;
+        let bias = bias.detach();
+        let packed = if weight.device().is_cpu() && weight.dtype() == candle_core::DType::F32 {
+            Some(Arc::new(Packed {
+                weight: weight.reshape((o, c * kh * kw))?.flatten_all()?.to_vec1()?,
+                bias: bias.to_vec1()?,
+            }))
+        } else {
+            None
+        };
+        Ok(FrozenConv {
+            weight,
+            bias: bias.reshape((1, o, 1, 1))?,
+            geometry,
+            packed,
+        })
+    }
+
+    pub fn geometry(&self) -> ConvGeometry {
+        self.geometry
+    }
+
+    /// `relu?(conv2d(x) + bias + residual?)`. `residual` must have the output's shape.
+    pub fn forward(&self, x: &Tensor, residual: Option<&Tensor>, relu: bool) -> Result<Tensor> {
+        let (o, _, ho, wo) = check_shapes(x, &self.weight, self.geometry)?;
+        if let Some(r) = residual {
+            let want = [x.dim(0)?, o, ho, wo];
+            if r.dims() != want {
+                return Err(Error::Msg(format!(
+                    "residual {:?} does not match the convolution output {want:?}",
+                    r.dims()
+                )));
+            }
+        }
+        match &self.packed {
+            Some(p) if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 => {
+                self.forward_cpu(p, x, residual, relu)
+            }
+            _ => {
+                let g = self.geometry;
+                let mut y = x
+                    .conv2d(&self.weight, g.padding, g.stride, 1, 1)?
+                    .broadcast_add(&self.bias)?;
+                if let Some(r) = residual {
+                    y = (y + r)?;
+                }
+                if relu {
+                    y = y.relu()?;
+                }
+                Ok(y)
+            }
+        }
+    }
+
+    fn forward_cpu(
+        &self,
+        p: &Packed,
+        x: &Tensor,
+        residual: Option<&Tensor>,
+        relu: bool,
+    ) -> Result<Tensor> {
+        let g = self.geometry;
+        let x = x.contiguous()?;
+        let (n, c, h, w) = x.dims4()?;
+        let (o, ho, wo) = (p.bias.len(), g.out_size(h)?, g.out_size(w)?);
+        let (npix, kdim) = (ho * wo, c * g.kernel * g.kernel);
+        // Epilogue part 1: the output starts as bias (+ residual); gemm accumulates onto it.
+        let mut out = match residual {
+            Some(r) => {
+                let r = r.contiguous()?;
+                let mut v = with_cpu_f32(&r, |s| Ok(s.to_vec()))?;
+                for plane in v.chunks_exact_mut(npix).enumerate() {
+                    let b = p.bias[plane.0 % o];
+                    plane.1.iter_mut().for_each(|e| *e += b);
+                }
+                v
+            }
+            None => {
+                let mut v = Vec::with_capacity(n * o * npix);
+                for _ in 0..n {
+                    for &b in &p.bias {
+                        v.extend(std::iter::repeat_n(b, npix));
+                    }
+                }
+                v
+            }
+        };
+        let par = parallelism();
+        with_cpu_f32(&x, |src| {
+            for (img, dst) in src
+                .chunks_exact(c * h * w)
+                .zip(out.chunks_exact_mut(o * npix))
+            {
+                if g.is_pointwise() {
+                    // SAFETY: dst is (o, npix) row-major, weight (o, c), img (c, npix).
+                    unsafe { gemm_acc(dst, npix, &p.weight, img, o, npix, c, npix, par) };
+                    continue;
+                }
+                let rows_per_block = (BLOCK_ELEMS / (kdim * wo).max(1)).clamp(1, ho);
+                COLS.with_borrow_mut(|cols| {
+                    for i0 in (0..ho).step_by(rows_per_block) {
+                        let i1 = (i0 + rows_per_block).min(ho);
+                        let nb = (i1 - i0) * wo;
+                        if cols.len() < kdim * nb {
+                            cols.resize(kdim * nb, 0.0);
+                        }
+                        im2col_rows(img, c, h, w, g, wo, i0, i1, &mut cols[..kdim * nb]);
+                        // SAFETY: the block (o, nb) starts at column i0·wo of the (o, npix)
+                        // output; cols is (kdim, nb) row-major; weight (o, kdim).
+                        unsafe {
+                            gemm_acc(
+                                &mut dst[i0 * wo..],
+                                npix,
+                                &p.weight,
+                                &cols[..kdim * nb],
+                                o,
+                                nb,
+                                kdim,
+                                nb,
+                                par,
+                            )
+                        };
+                    }
+                });
+            }
+            Ok(())
+        })?;
+        if relu {
+            out.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        Tensor::from_vec(out, (n, o, ho, wo), &Device::Cpu)
+    }
+}
+
+/// Runs `f` on the f32 elements of a contiguous CPU tensor.
+pub(crate) fn with_cpu_f32<T>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<T>) -> Result<T> {
+    let (storage, layout) = t.storage_and_layout();
+    let Storage::Cpu(CpuStorage::F32(data)) = &*storage else {
+        return Err(Error::Msg("expected an f32 tensor on the CPU".into()));
+    };
+    match layout.contiguous_offsets() {
+        Some((a, b)) => f(&data[a..b]),
+        None => Err(Error::Msg("expected a contiguous tensor".into())),
+    }
+}
+
+/// gemm's parallelism for candle's thread setting (as candle's own matmul chooses it).
+fn parallelism() -> gemm::Parallelism {
+    match candle_core::utils::get_num_threads() {
+        n if n > 1 => gemm::Parallelism::Rayon(n),
+        _ => gemm::Parallelism::None,
+    }
+}
+
+/// `dst (m, n; row stride dst_rs) += lhs (m, k; row-major) · rhs (k, n; row stride rhs_rs)`.
+///
+/// # Safety
+/// The slices must hold the matrices they describe: `dst` at least `(m - 1)·dst_rs + n`
+/// elements, `lhs` `m·k`, `rhs` `(k - 1)·rhs_rs + n`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_acc(
+    dst: &mut [f32],
+    dst_rs: usize,
+    lhs: &[f32],
+    rhs: &[f32],
+    m: usize,
+    n: usize,
+    k: usize,
+    rhs_rs: usize,
+    par: gemm::Parallelism,
+) {
+    debug_assert!(m == 0 || dst.len() >= (m - 1) * dst_rs + n);
+    debug_assert!(lhs.len() >= m * k);
+    debug_assert!(k == 0 || rhs.len() >= (k - 1) * rhs_rs + n);
+    gemm::gemm(
+        m,
+        n,
+        k,
+        dst.as_mut_ptr(),
+        1,
+        dst_rs as isize,
+        true,
+        lhs.as_ptr(),
+        1,
+        k as isize,
+        rhs.as_ptr(),
+        1,
+        rhs_rs as isize,
+        1.0,
+        1.0,
+        false,
+        false,
+        false,
+        par,
+    );
+}
+
+/// Writes the im2col columns of output rows `i0..i1` of one image (C, H, W) into `cols`,
+/// (C·k·k, (i1 - i0)·Wo) row-major, row `c·k² + ky·k + kx`; taps in the padding are zero.
+#[allow(clippy::too_many_arguments)]
+fn im2col_rows(
+    img: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    g: ConvGeometry,
+    wo: usize,
+    i0: usize,
+    i1: usize,
+    cols: &mut [f32],
+) {
+    let (k, s, p) = (g.kernel, g.stride, g.padding);
+    let nb = (i1 - i0) * wo;
+    for (ci, plane) in img.chunks_exact(h * w).take(c).enumerate() {
+        for ky in 0..k {
+            for kx in 0..k {
+                let row = &mut cols[((ci * k + ky) * k + kx) * nb..][..nb];
+                // Output columns j whose input column s·j + kx - p lies inside 0..w.
+                let j_lo = p.saturating_sub(kx).div_ceil(s).min(wo);
+                let j_hi = if w + p > kx {
+                    ((w + p - kx - 1) / s + 1).min(wo)
+                } else {
+                    0
+                }
+                .max(j_lo);
+                for (seg, i) in row.chunks_exact_mut(wo).zip(i0..i1) {
+                    let iy = (i * s + ky) as isize - p as isize;
+                    if iy < 0 || iy as usize >= h || j_lo == j_hi {
+                        seg.fill(0.0);
+                        continue;
+                    }
+                    let src = &plane[iy as usize * w..][..w];
+                    seg[..j_lo].fill(0.0);
+                    seg[j_hi..].fill(0.0);
+                    let x0 = j_lo * s + kx - p;
+                    let seg = &mut seg[j_lo..j_hi];
+                    if s == 1 {
+                        seg.copy_from_slice(&src[x0..x0 + seg.len()]);
+                    } else {
+                        for (d, v) in seg.iter_mut().zip(src[x0..].iter().step_by(s)) {
+                            *d = *v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Var;
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    /// Every convolution kind of ResNet18 (and of the small backbone), with channel counts
+    /// that are not multiples of anything.
+    const KINDS: [(usize, usize, usize); 4] = [(7, 2, 3), (3, 1, 1), (3, 2, 1), (1, 2, 0)];
+
+    #[test]
+    fn both_paths_equal_candle_conv2d_for_every_resnet_kind_even_and_odd() {
+        let dev = Device::Cpu;
+        for (k, s, p) in KINDS.into_iter().chain([(1, 1, 0), (5, 3, 1)]) {
+            let g = ConvGeometry::new(k, s, p);
+            for (b, h, w) in [(1, 8, 12), (2, 7, 9), (1, 1, 1), (2, 12, 5), (1, 3, 4)] {
+                if h + 2 * p < k || w + 2 * p < k {
+                    continue;
+                }
+                let x = Tensor::randn(0f32, 1.0, (b, 5, h, w), &dev).unwrap();
+                let wt = Tensor::randn(0f32, 1.0, (6, 5, k, k), &dev).unwrap();
+                let bias = Tensor::randn(0f32, 1.0, 6, &dev).unwrap();
+                let want = x.conv2d(&wt, p, s, 1, 1).unwrap();
+                let ours = conv2d_im2col(&x, &wt, g).unwrap();
+                assert_eq!(ours.dims(), want.dims(), "{k}/{s}/{p} {b}×{h}×{w}");
+                assert!(max_diff(&ours, &want) < 1e-4, "{k}/{s}/{p} {b}×{h}×{w}");
+
+                let fc = FrozenConv::new(&wt, &bias, g).unwrap();
+                let want_b = want
+                    .broadcast_add(&bias.reshape((1, 6, 1, 1)).unwrap())
+                    .unwrap();
+                let fast = fc.forward(&x, None, false).unwrap();
+                assert_eq!(fast.dims(), want.dims());
+                assert!(max_diff(&fast, &want_b) < 1e-4, "{k}/{s}/{p} {b}×{h}×{w}");
+                let res = Tensor::randn(0f32, 1.0, want.dims(), &dev).unwrap();
+                let fused = fc.forward(&x, Some(&res), true).unwrap();
+                let want_f = (want_b + &res).unwrap().relu().unwrap();
+                assert!(max_diff(&fused, &want_f) < 1e-4, "{k}/{s}/{p} {b}×{h}×{w}");
+            }
+        }
+    }
+
+    #[test]
+    fn frozen_conv_blocks_large_maps_and_checks_the_residual_shape() {
+        // Wide enough that the column buffer is filled in several row blocks.
+        let dev = Device::Cpu;
+        let g = ConvGeometry::new(3, 1, 1);
+        let x = Tensor::randn(0f32, 1.0, (1, 64, 37, 70), &dev).unwrap();
+        let wt = Tensor::randn(0f32, 0.1, (8, 64, 3, 3), &dev).unwrap();
+        let bias = Tensor::randn(0f32, 1.0, 8, &dev).unwrap();
+        let fc = FrozenConv::new(&wt, &bias, g).unwrap();
+        assert!(
+            BLOCK_ELEMS / (64 * 9 * 70) < 37,
+            "test must cover several blocks"
+        );
+        let want = x
+            .conv2d(&wt, 1, 1, 1, 1)
+            .unwrap()
+            .broadcast_add(&bias.reshape((1, 8, 1, 1)).unwrap())
+            .unwrap();
+        assert!(max_diff(&fc.forward(&x, None, false).unwrap(), &want) < 1e-4);
+        let bad = Tensor::zeros((1, 8, 36, 70), candle_core::DType::F32, &dev).unwrap();
+        let err = fc.forward(&x, Some(&bad), false).unwrap_err().to_string();
+        assert!(err.contains("residual"), "{err}");
+        let err = fc
+            .forward(
+                &Tensor::zeros((1, 3, 8, 8), candle_core::DType::F32, &dev).unwrap(),
+                None,
+                false,
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("does not fit"), "{err}");
+    }
+
+    #[test]
+    fn gradients_match_central_finite_differences_for_every_kind_on_odd_maps() {
+        let dev = Device::Cpu;
+        for (k, s, p) in KINDS {
+            let g = ConvGeometry::new(k, s, p);
+            let x =
+                Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 2, 7, 5), &dev).unwrap()).unwrap();
+            let w =
+                Var::from_tensor(&Tensor::randn(0f32, 0.5, (3, 2, k, k), &dev).unwrap()).unwrap();
+            let f = |x: &Tensor, w: &Tensor| -> f32 {
+                conv2d_im2col(x, w, g)
+                    .unwrap()
+                    .sqr()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            };
+            let loss = conv2d_im2col(x.as_tensor(), w.as_tensor(), g)
+                .unwrap()
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap();
+            let grads = loss.backward().unwrap();
+            for (var, other, is_x) in [(&x, &w, true), (&w, &x, false)] {
+                let grad = grads.get(var.as_tensor()).unwrap();
+                assert_eq!(grad.dims(), var.as_tensor().dims());
+                let grad = grad.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                let base = var
+                    .as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap();
+                for idx in [0usize, 3, base.len() / 2, base.len() - 1] {
+                    let eps = 1e-2f32;
+                    let bump = |d: f32| {
+                        let mut v = base.clone();
+                        v[idx] += d;
+                        let t = Tensor::from_vec(v, var.as_tensor().dims(), &dev).unwrap();
+                        if is_x {
+                            f(&t, other.as_tensor())
+                        } else {
+                            f(other.as_tensor(), &t)
+                        }
+                    };
+                    let fd = (bump(eps) - bump(-eps)) / (2.0 * eps);
+                    let an = grad[idx];
+                    assert!(
+                        (fd - an).abs() <= 2e-2 * (1.0 + an.abs()),
+                        "{k}/{s}/{p} d/d{} [{idx}]: analytic {an}, finite difference {fd}",
+                        if is_x { "x" } else { "w" }
+                    );
+                }
+            }
+        }
+    }
+}

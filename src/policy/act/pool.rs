@@ -1,0 +1,128 @@
+//! ResNet18's stem max-pool (3×3, stride 2, padding 1) in two forms: from differentiable
+//! tensor ops for training (candle's `max_pool2d` has no backward when kernel ≠ stride), and a
+//! direct separable CPU kernel for inference. Padding taps are ignored, as in PyTorch.
+
+use candle_core::{Device, Result, Tensor};
+
+use super::conv::with_cpu_f32;
+
+/// Output side of the 3×3 / 2 / pad-1 pool: ⌊(n − 1) / 2⌋ + 1 = ⌈n / 2⌉.
+fn out_side(n: usize) -> usize {
+    n.div_ceil(2)
+}
+
+/// 3×3 / stride-2 / padding-1 max-pool of a non-negative (post-ReLU) map, from differentiable
+/// ops: zero padding (exact for non-negative input), the element-wise maximum of the nine
+/// shifted views, then every second row and column.
+pub fn max_pool_3x3_s2_differentiable(x: &Tensor) -> Result<Tensor> {
+    let xp = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
+    let (_, _, hp, wp) = xp.dims4()?;
+    let (h1, w1) = (hp - 2, wp - 2);
+    let mut m: Option<Tensor> = None;
+    for di in 0..3 {
+        for dj in 0..3 {
+            let v = xp.narrow(2, di, h1)?.narrow(3, dj, w1)?;
+            m = Some(match m {
+                None => v,
+                Some(m) => m.maximum(&v)?,
+            });
+        }
+    }
+    let m = m.ok_or_else(|| candle_core::Error::Msg("empty pool".into()))?;
+    let rows: Vec<u32> = (0..h1).step_by(2).map(|i| i as u32).collect();
+    let cols: Vec<u32> = (0..w1).step_by(2).map(|i| i as u32).collect();
+    let ri = Tensor::new(rows.as_slice(), xp.device())?;
+    let ci = Tensor::new(cols.as_slice(), xp.device())?;
+    m.index_select(&ri, 2)?.index_select(&ci, 3)
+}
+
+/// The same pool for inference: a direct separable kernel on the CPU (rows, then columns),
+/// candle's `max_pool2d` on a zero-padded map elsewhere. Any real input (padding ignored).
+pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
+    if !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 {
+        return x
+            .pad_with_zeros(2, 1, 1)?
+            .pad_with_zeros(3, 1, 1)?
+            .max_pool2d_with_stride((3, 3), (2, 2));
+    }
+    let x = x.contiguous()?;
+    let (n, c, h, w) = x.dims4()?;
+    let (ho, wo) = (out_side(h), out_side(w));
+    let mut out = vec![0f32; n * c * ho * wo];
+    with_cpu_f32(&x, |src| {
+        let mut rowmax = vec![0f32; h * wo];
+        for (plane, dst) in src.chunks_exact(h * w).zip(out.chunks_exact_mut(ho * wo)) {
+            // Horizontal: rowmax[y][j] = max(x[y][2j-1], x[y][2j], x[y][2j+1]).
+            for (src_row, rm) in plane.chunks_exact(w).zip(rowmax.chunks_exact_mut(wo)) {
+                for (j, d) in rm.iter_mut().enumerate() {
+                    let lo = (2 * j).saturating_sub(1);
+                    let hi = (2 * j + 1).min(w - 1);
+                    *d = src_row[lo..=hi]
+                        .iter()
+                        .fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+                }
+            }
+            // Vertical over three row-max rows.
+            for (i, drow) in dst.chunks_exact_mut(wo).enumerate() {
+                let lo = (2 * i).saturating_sub(1);
+                let hi = (2 * i + 1).min(h - 1);
+                drow.copy_from_slice(&rowmax[lo * wo..][..wo]);
+                for y in lo + 1..=hi {
+                    for (d, &v) in drow.iter_mut().zip(&rowmax[y * wo..][..wo]) {
+                        *d = d.max(v);
+                    }
+                }
+            }
+        }
+        Ok(())
+    })?;
+    Tensor::from_vec(out, (n, c, ho, wo), &Device::Cpu)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn direct_and_differentiable_pools_equal_candles_on_even_and_odd_maps() {
+        let dev = Device::Cpu;
+        for (b, h, w) in [(1, 8, 12), (2, 7, 9), (1, 1, 1), (2, 2, 3), (1, 48, 64)] {
+            let x = Tensor::rand(0f32, 1.0, (b, 3, h, w), &dev).unwrap();
+            let want = x
+                .pad_with_zeros(2, 1, 1)
+                .unwrap()
+                .pad_with_zeros(3, 1, 1)
+                .unwrap()
+                .max_pool2d_with_stride((3, 3), (2, 2))
+                .unwrap();
+            for got in [
+                max_pool_3x3_s2(&x).unwrap(),
+                max_pool_3x3_s2_differentiable(&x).unwrap(),
+            ] {
+                assert_eq!(got.dims(), want.dims(), "{b}×{h}×{w}");
+                let d = (got - &want)
+                    .unwrap()
+                    .abs()
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .max(0)
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap();
+                assert_eq!(d, 0.0, "{b}×{h}×{w}");
+            }
+        }
+    }
+
+    #[test]
+    fn direct_pool_ignores_padding_for_negative_input() {
+        // PyTorch pads with -inf: a negative corner value survives.
+        let x = Tensor::new(&[[-1f32, -2.0], [-3.0, -4.0]], &Device::Cpu)
+            .unwrap()
+            .reshape((1, 1, 2, 2))
+            .unwrap();
+        let y = max_pool_3x3_s2(&x).unwrap().flatten_all().unwrap();
+        assert_eq!(y.to_vec1::<f32>().unwrap(), vec![-1.0]);
+    }
+}
