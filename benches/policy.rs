@@ -1,7 +1,8 @@
 //! Policy speed: `select_action` with temporal ensembling on (the model runs every control
 //! step) for the sim configuration (2 cameras 96×128, small backbone, dims 32–512) and for
 //! LeRobot's default (2 cameras 480×640, ResNet18, dim 512, ffn 3200), plus training
-//! samples/s for the sim configuration. Results: docs/performance-policy.md.
+//! samples/s for the sim configuration (small backbone, and LeRobot's ResNet18 model of
+//! tools/peer_bench/bench_lerobot_act.py). Results: docs/performance-policy.md.
 //!
 //! `cargo bench --bench policy` (filter with e.g. `-- select_action/sim`).
 
@@ -132,10 +133,36 @@ fn train_step_sim(c: &mut Criterion) {
     g.finish();
 }
 
+/// The model of `tools/peer_bench/bench_lerobot_act.py`'s training measurement: ACT with
+/// LeRobot's ResNet18 backbone, two 96×128 cameras, batch 8, chunk 100, 8 heads,
+/// dim_feedforward 6.25·dim, 4 encoder / 1 decoder / 4 VAE-encoder layers.
+fn train_step_resnet18(c: &mut Criterion) {
+    let eps = episodes(2, 120, 96, 128);
+    let mut g = c.benchmark_group("train_step/sim_2x96x128_resnet18_batch8");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(10));
+    g.throughput(Throughput::Elements(8));
+    for dim in [32, 512] {
+        let opts = TrainOptions {
+            small_backbone: false,
+            chunk: 100,
+            dim_feedforward: Some(dim * 25 / 4),
+            ..sim_opts(dim, false)
+        };
+        let mut tr = Trainer::new(&eps, opts).expect("trainer");
+        g.bench_function(BenchmarkId::new("act", dim), |b| {
+            b.iter(|| tr.step().expect("step"))
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
     select_action_sim,
     select_action_lerobot_default,
-    train_step_sim
+    train_step_sim,
+    train_step_resnet18
 );
 criterion_main!(benches);

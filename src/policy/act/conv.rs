@@ -356,6 +356,10 @@ unsafe fn gemm_acc(
 
 /// Writes the im2col columns of output rows `i0..i1` of one image (C, H, W) into `cols`,
 /// (C·k·k, (i1 - i0)·Wo) row-major, row `c·k² + ky·k + kx`; taps in the padding are zero.
+///
+/// Tap kx of output column j reads padded column s·j + kx = s·(j + kx/s) + kx%s, so each
+/// input row is first split into its s zero-padded phases (`phase[r][t]` = padded column
+/// s·t + r) and every tap's segment is then one contiguous copy, whatever the stride.
 #[allow(clippy::too_many_arguments)]
 fn im2col_rows(
     img: &[f32],
@@ -370,36 +374,38 @@ fn im2col_rows(
 ) {
     let (k, s, p) = (g.kernel, g.stride, g.padding);
     let nb = (i1 - i0) * wo;
+    let gw = wo + (k - 1) / s;
+    let mut phases = vec![0f32; s * gw];
     for (ci, plane) in img.chunks_exact(h * w).take(c).enumerate() {
         for ky in 0..k {
-            for kx in 0..k {
-                let row = &mut cols[((ci * k + ky) * k + kx) * nb..][..nb];
-                // Output columns j whose input column s·j + kx - p lies inside 0..w.
-                let j_lo = p.saturating_sub(kx).div_ceil(s).min(wo);
-                let j_hi = if w + p > kx {
-                    ((w + p - kx - 1) / s + 1).min(wo)
-                } else {
-                    0
-                }
-                .max(j_lo);
-                for (seg, i) in row.chunks_exact_mut(wo).zip(i0..i1) {
-                    let iy = (i * s + ky) as isize - p as isize;
-                    if iy < 0 || iy as usize >= h || j_lo == j_hi {
-                        seg.fill(0.0);
-                        continue;
+            let tap_rows = &mut cols[(ci * k + ky) * k * nb..][..k * nb];
+            for (ii, i) in (i0..i1).enumerate() {
+                let iy = (i * s + ky) as isize - p as isize;
+                if iy < 0 || iy as usize >= h {
+                    for kx in 0..k {
+                        tap_rows[kx * nb + ii * wo..][..wo].fill(0.0);
                     }
-                    let src = &plane[iy as usize * w..][..w];
-                    seg[..j_lo].fill(0.0);
-                    seg[j_hi..].fill(0.0);
-                    let x0 = j_lo * s + kx - p;
-                    let seg = &mut seg[j_lo..j_hi];
-                    if s == 1 {
-                        seg.copy_from_slice(&src[x0..x0 + seg.len()]);
-                    } else {
-                        for (d, v) in seg.iter_mut().zip(src[x0..].iter().step_by(s)) {
-                            *d = *v;
+                    continue;
+                }
+                let src = &plane[iy as usize * w..][..w];
+                if s == 1 {
+                    // gw = w + 2p: the zero-padded row itself.
+                    phases[..p].fill(0.0);
+                    phases[p..p + w].copy_from_slice(src);
+                    phases[p + w..].fill(0.0);
+                } else {
+                    for r in 0..s {
+                        let ph = &mut phases[r * gw..][..gw];
+                        for (t, d) in ph.iter_mut().enumerate() {
+                            // Padded column s·t + r is input column s·t + r - p.
+                            let u = (s * t + r).wrapping_sub(p);
+                            *d = if u < w { src[u] } else { 0.0 };
                         }
                     }
+                }
+                for kx in 0..k {
+                    let ph = &phases[(kx % s) * gw + kx / s..][..wo];
+                    tap_rows[kx * nb + ii * wo..][..wo].copy_from_slice(ph);
                 }
             }
         }
@@ -433,7 +439,14 @@ mod tests {
         let dev = Device::Cpu;
         for (k, s, p) in KINDS.into_iter().chain([(1, 1, 0), (5, 3, 1)]) {
             let g = ConvGeometry::new(k, s, p);
-            for (b, h, w) in [(1, 8, 12), (2, 7, 9), (1, 1, 1), (2, 12, 5), (1, 3, 4)] {
+            for (b, h, w) in [
+                (1, 8, 12),
+                (2, 7, 9),
+                (1, 1, 1),
+                (2, 12, 5),
+                (1, 3, 4),
+                (2, 19, 30),
+            ] {
                 if h + 2 * p < k || w + 2 * p < k {
                     continue;
                 }
@@ -469,10 +482,12 @@ mod tests {
         let wt = Tensor::randn(0f32, 0.1, (8, 64, 3, 3), &dev).unwrap();
         let bias = Tensor::randn(0f32, 1.0, 8, &dev).unwrap();
         let fc = FrozenConv::new(&wt, &bias, g).unwrap();
-        assert!(
-            BLOCK_ELEMS / (64 * 9 * 70) < 37,
-            "test must cover several blocks"
-        );
+        const {
+            assert!(
+                BLOCK_ELEMS / (64 * 9 * 70) < 37,
+                "test must cover several blocks"
+            )
+        };
         let want = x
             .conv2d(&wt, 1, 1, 1, 1)
             .unwrap()

@@ -1,6 +1,7 @@
 //! ResNet18's stem max-pool (3×3, stride 2, padding 1) in two forms: from differentiable
 //! tensor ops for training (candle's `max_pool2d` has no backward when kernel ≠ stride), and a
-//! direct separable CPU kernel for inference. Padding taps are ignored, as in PyTorch.
+//! direct separable CPU kernel (rows, then columns) for inference. Padding taps are ignored,
+//! as in PyTorch.
 
 use candle_core::{Device, Result, Tensor};
 
@@ -36,7 +37,7 @@ pub fn max_pool_3x3_s2_differentiable(x: &Tensor) -> Result<Tensor> {
     m.index_select(&ri, 2)?.index_select(&ci, 3)
 }
 
-/// The same pool for inference: a direct separable kernel on the CPU (rows, then columns),
+/// The same pool for inference: a direct separable kernel on the CPU,
 /// candle's `max_pool2d` on a zero-padded map elsewhere. Any real input (padding ignored).
 pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
     if !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 {
@@ -50,27 +51,30 @@ pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
     let (ho, wo) = (out_side(h), out_side(w));
     let mut out = vec![0f32; n * c * ho * wo];
     with_cpu_f32(&x, |src| {
-        let mut rowmax = vec![0f32; h * wo];
+        // Rows first (three full rows, contiguous), then columns of the row maxima.
+        let mut colmax = vec![0f32; w];
         for (plane, dst) in src.chunks_exact(h * w).zip(out.chunks_exact_mut(ho * wo)) {
-            // Horizontal: rowmax[y][j] = max(x[y][2j-1], x[y][2j], x[y][2j+1]).
-            for (src_row, rm) in plane.chunks_exact(w).zip(rowmax.chunks_exact_mut(wo)) {
-                for (j, d) in rm.iter_mut().enumerate() {
-                    let lo = (2 * j).saturating_sub(1);
-                    let hi = (2 * j + 1).min(w - 1);
-                    *d = src_row[lo..=hi]
-                        .iter()
-                        .fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-                }
-            }
-            // Vertical over three row-max rows.
             for (i, drow) in dst.chunks_exact_mut(wo).enumerate() {
                 let lo = (2 * i).saturating_sub(1);
                 let hi = (2 * i + 1).min(h - 1);
-                drow.copy_from_slice(&rowmax[lo * wo..][..wo]);
+                colmax.copy_from_slice(&plane[lo * w..][..w]);
                 for y in lo + 1..=hi {
-                    for (d, &v) in drow.iter_mut().zip(&rowmax[y * wo..][..wo]) {
+                    for (d, &v) in colmax.iter_mut().zip(&plane[y * w..][..w]) {
                         *d = d.max(v);
                     }
+                }
+                // Output column j covers columns 2j-1, 2j, 2j+1 (those inside the map).
+                drow[0] = if w > 1 {
+                    colmax[0].max(colmax[1])
+                } else {
+                    colmax[0]
+                };
+                for (j, d) in drow.iter_mut().enumerate().skip(1) {
+                    let m = colmax[2 * j - 1].max(colmax[2 * j]);
+                    *d = match colmax.get(2 * j + 1) {
+                        Some(&v) => m.max(v),
+                        None => m,
+                    };
                 }
             }
         }
