@@ -1,10 +1,12 @@
 //! 2-D convolution (any square kernel, stride and zero padding; no dilation or groups) as
 //! im2col + one matrix product, in two forms:
 //!
-//! - [`conv2d_im2col`]: composed, differentiable tensor ops (pad, reshape, narrow, stack,
-//!   matmul) for training. Its backward runs through candle's fast matmul instead of the direct
-//!   convolution kernels (about 10× slower on CPU), and it is correct on odd feature maps,
-//!   where candle's transposed-convolution backward produces the wrong shape.
+//! - [`conv2d_im2col`]: differentiable, for training: the columns come from a CPU im2col kernel
+//!   whose backward is the matching col2im (scatter-add), or on other devices from composed
+//!   tensor ops (pad, reshape, narrow, stack); the product is candle's matmul. The backward
+//!   thus runs through the fast matmul instead of candle's direct convolution kernels (about
+//!   10× slower on CPU), and it is correct on odd feature maps, where candle's
+//!   transposed-convolution backward produces the wrong shape.
 //! - [`FrozenConv`]: a convolution with constant weights (inference) and a fused epilogue
 //!   (bias, optional residual add, optional ReLU). On the CPU the input is unfolded straight
 //!   from its f32 buffer into one contiguous column buffer, block of output rows by block of
@@ -15,7 +17,7 @@
 use std::cell::RefCell;
 use std::sync::Arc;
 
-use candle_core::{CpuStorage, Device, Error, Result, Storage, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Device, Error, Layout, Result, Shape, Storage, Tensor};
 
 /// Kernel size, stride and zero padding of a square convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -90,6 +92,24 @@ pub fn conv2d_im2col(x: &Tensor, w: &Tensor, g: ConvGeometry) -> Result<Tensor> 
             .broadcast_matmul(&x.reshape((n, c, h * wd))?)?;
         return y.reshape((n, o, ho, wo));
     }
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        // The same columns from a direct kernel whose backward is the matching col2im.
+        let cols = x.contiguous()?.apply_op1(Im2Col { geometry: g })?;
+        return w
+            .reshape((o, c * k * k))?
+            .broadcast_matmul(&cols)?
+            .reshape((n, o, ho, wo));
+    }
+    im2col_composed(x, g)
+        .and_then(|cols| w.reshape((o, c * k * k))?.broadcast_matmul(&cols))?
+        .reshape((n, o, ho, wo))
+}
+
+/// The im2col columns (B, C·k·k, Ho·Wo) from composed tensor ops (any device).
+fn im2col_composed(x: &Tensor, g: ConvGeometry) -> Result<Tensor> {
+    let (n, c, h, wd) = x.dims4()?;
+    let (k, s, p) = (g.kernel, g.stride, g.padding);
+    let (ho, wo) = (g.out_size(h)?, g.out_size(wd)?);
     // Output (i, j) with tap (ky, kx) reads padded (s·i + ky, s·j + kx). Split the padded rows
     // into (group, phase) with s rows per group: padded row s·i + ky is group i + ky/s, phase
     // ky%s, so every tap is a plain narrow of the split view.
@@ -108,15 +128,126 @@ pub fn conv2d_im2col(x: &Tensor, w: &Tensor, g: ConvGeometry) -> Result<Tensor> 
         }
     }
     // (B, C, k·k, Ho·Wo) → (B, C·k·k, Ho·Wo): row c·k² + ky·k + kx, as in w's layout.
-    let cols = Tensor::stack(&taps, 2)?.reshape((n, c * k * k, ho * wo))?;
-    w.reshape((o, c * k * k))?
-        .broadcast_matmul(&cols)?
-        .reshape((n, o, ho, wo))
+    Tensor::stack(&taps, 2)?.reshape((n, c * k * k, ho * wo))
+}
+
+/// CPU im2col as a custom op: (B, C, H, W) → (B, C·k·k, Ho·Wo); backward = [`Col2Im`].
+struct Im2Col {
+    geometry: ConvGeometry,
+}
+
+fn cpu_f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f32]> {
+    let CpuStorage::F32(data) = storage else {
+        return Err(Error::Msg("im2col / col2im expect f32".into()));
+    };
+    match layout.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => Err(Error::Msg(
+            "im2col / col2im expect a contiguous input".into(),
+        )),
+    }
+}
+
+impl CustomOp1 for Im2Col {
+    fn name(&self) -> &'static str {
+        "im2col"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = self.geometry;
+        let (n, c, h, w) = layout.shape().dims4()?;
+        let (ho, wo) = (g.out_size(h)?, g.out_size(w)?);
+        let (kdim, npix) = (c * g.kernel * g.kernel, ho * wo);
+        let src = cpu_f32_slice(storage, layout)?;
+        let mut out = vec![0f32; n * kdim * npix];
+        for (img, cols) in src
+            .chunks_exact(c * h * w)
+            .zip(out.chunks_exact_mut(kdim * npix))
+        {
+            im2col_rows(img, c, h, w, g, wo, 0, ho, cols, npix);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n, kdim, npix))))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let (_, c, h, w) = arg.dims4()?;
+        let op = Col2Im {
+            geometry: self.geometry,
+            c,
+            h,
+            w,
+        };
+        Ok(Some(grad_res.contiguous()?.apply_op1_no_bwd(&op)?))
+    }
+}
+
+/// The adjoint of [`Im2Col`]: sums every column entry back onto the input pixel it was read
+/// from. (B, C·k·k, Ho·Wo) → (B, C, H, W).
+struct Col2Im {
+    geometry: ConvGeometry,
+    c: usize,
+    h: usize,
+    w: usize,
+}
+
+impl CustomOp1 for Col2Im {
+    fn name(&self) -> &'static str {
+        "col2im"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (g, c, h, w) = (self.geometry, self.c, self.h, self.w);
+        let (k, s, p) = (g.kernel, g.stride, g.padding);
+        let (ho, wo) = (g.out_size(h)?, g.out_size(w)?);
+        let (n, kdim, npix) = layout.shape().dims3()?;
+        if kdim != c * k * k || npix != ho * wo {
+            return Err(Error::Msg(format!(
+                "col2im: columns {:?} do not fit a {c}×{h}×{w} input",
+                layout.shape().dims()
+            )));
+        }
+        let src = cpu_f32_slice(storage, layout)?;
+        let mut out = vec![0f32; n * c * h * w];
+        for (cols, img) in src
+            .chunks_exact(kdim * npix)
+            .zip(out.chunks_exact_mut(c * h * w))
+        {
+            for (ci, plane) in img.chunks_exact_mut(h * w).enumerate() {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        let row = &cols[((ci * k + ky) * k + kx) * npix..][..npix];
+                        let j_lo = p.saturating_sub(kx).div_ceil(s).min(wo);
+                        let j_hi = if w + p > kx {
+                            ((w + p - kx - 1) / s + 1).min(wo)
+                        } else {
+                            0
+                        }
+                        .max(j_lo);
+                        for (i, seg) in row.chunks_exact(wo).enumerate() {
+                            let iy = (i * s + ky) as isize - p as isize;
+                            if iy < 0 || iy as usize >= h || j_lo == j_hi {
+                                continue;
+                            }
+                            let dst = &mut plane[iy as usize * w..][..w];
+                            let x0 = j_lo * s + kx - p;
+                            for (d, &v) in dst[x0..].iter_mut().step_by(s).zip(&seg[j_lo..j_hi]) {
+                                *d += v;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
+    }
 }
 
 /// Column-buffer budget per block, in f32 elements (1 MiB: the block stays in L2 while gemm
 /// packs it).
 const BLOCK_ELEMS: usize = 1 << 18;
+
+/// Below this many output pixels per image, a batch goes through one merged product.
+const MERGE_BELOW: usize = 256;
 
 thread_local! {
     /// Reused column buffer (the first ResNet18 convolution at 480×640 would otherwise fault
@@ -245,7 +376,71 @@ impl FrozenConv {
             }
         };
         let par = parallelism();
-        with_cpu_f32(&x, |src| {
+        if n > 1 && npix < MERGE_BELOW && !g.is_pointwise() {
+            with_cpu_f32(&x, |src| {
+                self.merged_small_maps(p, src, (n, c, h, w), (ho, wo), &mut out, par);
+                Ok(())
+            })?;
+        } else {
+            with_cpu_f32(&x, |src| {
+                self.per_image(p, src, (n, c, h, w), (ho, wo), &mut out, par);
+                Ok(())
+            })?;
+        }
+        if relu {
+            out.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        Tensor::from_vec(out, (n, o, ho, wo), &Device::Cpu)
+    }
+
+    /// Small output maps of several images (ResNet18's last stages): one gemm over the columns
+    /// of all images side by side, (O, B·Ho·Wo), so the weights are packed once and gemm sees
+    /// a wider product; then added image by image into the NCHW output.
+    fn merged_small_maps(
+        &self,
+        p: &Packed,
+        src: &[f32],
+        (n, c, h, w): (usize, usize, usize, usize),
+        (ho, wo): (usize, usize),
+        out: &mut [f32],
+        par: gemm::Parallelism,
+    ) {
+        let g = self.geometry;
+        let (o, npix, kdim) = (p.bias.len(), ho * wo, c * g.kernel * g.kernel);
+        let ld = n * npix;
+        COLS.with_borrow_mut(|cols| {
+            cols.resize(kdim * ld + o * ld, 0.0);
+            let (cbuf, tbuf) = cols.split_at_mut(kdim * ld);
+            for (b, img) in src.chunks_exact(c * h * w).enumerate() {
+                im2col_rows(img, c, h, w, g, wo, 0, ho, &mut cbuf[b * npix..], ld);
+            }
+            tbuf.fill(0.0);
+            // SAFETY: tbuf is (o, ld) row-major, cbuf (kdim, ld) row-major, weight (o, kdim).
+            unsafe { gemm_acc(tbuf, ld, &p.weight, cbuf, o, ld, kdim, ld, par) };
+            for (b, dst) in out.chunks_exact_mut(o * npix).enumerate() {
+                for (drow, trow) in dst.chunks_exact_mut(npix).zip(tbuf.chunks_exact(ld)) {
+                    for (d, &t) in drow.iter_mut().zip(&trow[b * npix..][..npix]) {
+                        *d += t;
+                    }
+                }
+            }
+        });
+    }
+
+    /// One image at a time, in blocks of output rows that keep the columns in cache; gemm
+    /// accumulates straight into the NCHW output.
+    fn per_image(
+        &self,
+        p: &Packed,
+        src: &[f32],
+        (_, c, h, w): (usize, usize, usize, usize),
+        (ho, wo): (usize, usize),
+        out: &mut [f32],
+        par: gemm::Parallelism,
+    ) {
+        let g = self.geometry;
+        let (o, npix, kdim) = (p.bias.len(), ho * wo, c * g.kernel * g.kernel);
+        {
             for (img, dst) in src
                 .chunks_exact(c * h * w)
                 .zip(out.chunks_exact_mut(o * npix))
@@ -263,7 +458,7 @@ impl FrozenConv {
                         if cols.len() < kdim * nb {
                             cols.resize(kdim * nb, 0.0);
                         }
-                        im2col_rows(img, c, h, w, g, wo, i0, i1, &mut cols[..kdim * nb]);
+                        im2col_rows(img, c, h, w, g, wo, i0, i1, &mut cols[..kdim * nb], nb);
                         // SAFETY: the block (o, nb) starts at column i0·wo of the (o, npix)
                         // output; cols is (kdim, nb) row-major; weight (o, kdim).
                         unsafe {
@@ -282,12 +477,7 @@ impl FrozenConv {
                     }
                 });
             }
-            Ok(())
-        })?;
-        if relu {
-            out.iter_mut().for_each(|v| *v = v.max(0.0));
         }
-        Tensor::from_vec(out, (n, o, ho, wo), &Device::Cpu)
     }
 }
 
@@ -355,7 +545,8 @@ unsafe fn gemm_acc(
 }
 
 /// Writes the im2col columns of output rows `i0..i1` of one image (C, H, W) into `cols`,
-/// (C·k·k, (i1 - i0)·Wo) row-major, row `c·k² + ky·k + kx`; taps in the padding are zero.
+/// (C·k·k, (i1 - i0)·Wo) with row stride `ld`, row `c·k² + ky·k + kx`; taps in the padding
+/// are zero.
 ///
 /// Tap kx of output column j reads padded column s·j + kx = s·(j + kx/s) + kx%s, so each
 /// input row is first split into its s zero-padded phases (`phase[r][t]` = padded column
@@ -371,19 +562,19 @@ fn im2col_rows(
     i0: usize,
     i1: usize,
     cols: &mut [f32],
+    ld: usize,
 ) {
     let (k, s, p) = (g.kernel, g.stride, g.padding);
-    let nb = (i1 - i0) * wo;
     let gw = wo + (k - 1) / s;
     let mut phases = vec![0f32; s * gw];
     for (ci, plane) in img.chunks_exact(h * w).take(c).enumerate() {
         for ky in 0..k {
-            let tap_rows = &mut cols[(ci * k + ky) * k * nb..][..k * nb];
+            let base = (ci * k + ky) * k * ld;
             for (ii, i) in (i0..i1).enumerate() {
                 let iy = (i * s + ky) as isize - p as isize;
                 if iy < 0 || iy as usize >= h {
                     for kx in 0..k {
-                        tap_rows[kx * nb + ii * wo..][..wo].fill(0.0);
+                        cols[base + kx * ld + ii * wo..][..wo].fill(0.0);
                     }
                     continue;
                 }
@@ -405,7 +596,7 @@ fn im2col_rows(
                 }
                 for kx in 0..k {
                     let ph = &phases[(kx % s) * gw + kx / s..][..wo];
-                    tap_rows[kx * nb + ii * wo..][..wo].copy_from_slice(ph);
+                    cols[base + kx * ld + ii * wo..][..wo].copy_from_slice(ph);
                 }
             }
         }
@@ -506,6 +697,42 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("does not fit"), "{err}");
+    }
+
+    #[test]
+    fn im2col_kernel_equals_the_composed_columns_and_col2im_is_its_adjoint() {
+        let dev = Device::Cpu;
+        for (k, s, p) in KINDS {
+            let g = ConvGeometry::new(k, s, p);
+            let x = Tensor::randn(0f32, 1.0, (2, 3, 9, 6), &dev).unwrap();
+            let direct = x.apply_op1(Im2Col { geometry: g }).unwrap();
+            let composed = im2col_composed(&x, g).unwrap();
+            assert_eq!(direct.dims(), composed.dims(), "{k}/{s}/{p}");
+            assert_eq!(max_diff(&direct, &composed), 0.0, "{k}/{s}/{p}");
+            // <im2col(x), y> = <x, col2im(y)> for any y.
+            let y = Tensor::randn(0f32, 1.0, direct.dims(), &dev).unwrap();
+            let back = y
+                .apply_op1_no_bwd(&Col2Im {
+                    geometry: g,
+                    c: 3,
+                    h: 9,
+                    w: 6,
+                })
+                .unwrap();
+            let dot = |a: &Tensor, b: &Tensor| {
+                (a * b)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            };
+            let (l, r) = (dot(&direct, &y), dot(&x, &back));
+            assert!(
+                (l - r).abs() <= 1e-3 * l.abs().max(1.0),
+                "{k}/{s}/{p}: {l} vs {r}"
+            );
+        }
     }
 
     #[test]

@@ -304,8 +304,19 @@ impl ActModel {
                 input.images.len()
             )));
         }
-        for img in &input.images {
-            tokens.push(self.image_tokens(img)?);
+        // One backbone pass over all cameras when their images have the same size (the
+        // backbone is shared and per-sample): fewer, wider convolution products.
+        let same_size = input.images.windows(2).all(|p| p[0].dims() == p[1].dims());
+        if input.images.len() > 1 && same_size {
+            let rows = input.images[0].dim(0)?;
+            let all = self.image_tokens(&Tensor::cat(&input.images, 0)?)?;
+            for k in 0..input.images.len() {
+                tokens.push(all.narrow(0, k * rows, rows)?);
+            }
+        } else {
+            for img in &input.images {
+                tokens.push(self.image_tokens(img)?);
+            }
         }
         let x = Tensor::cat(&tokens, 1)?;
         let pos = match (&self.pos_cache, ctx.train) {
