@@ -92,17 +92,22 @@ pub fn conv2d_im2col(x: &Tensor, w: &Tensor, g: ConvGeometry) -> Result<Tensor> 
             .broadcast_matmul(&x.reshape((n, c, h * wd))?)?;
         return y.reshape((n, o, ho, wo));
     }
-    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-        // The same columns from a direct kernel whose backward is the matching col2im.
-        let cols = x.contiguous()?.apply_op1(Im2Col { geometry: g })?;
-        return w
-            .reshape((o, c * k * k))?
-            .broadcast_matmul(&cols)?
-            .reshape((n, o, ho, wo));
-    }
-    im2col_composed(x, g)
-        .and_then(|cols| w.reshape((o, c * k * k))?.broadcast_matmul(&cols))?
-        .reshape((n, o, ho, wo))
+    // Columns of the whole batch side by side, (C·k·k, B·Ho·Wo): one product for the batch, so
+    // the weight gradient is one gemm too (a per-image product would materialise a (B, O,
+    // C·k·k) gradient and sum it).
+    let kdim = c * k * k;
+    let cols = if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        // A direct kernel whose backward is the matching col2im.
+        x.contiguous()?.apply_op1(Im2Col { geometry: g })?
+    } else {
+        im2col_composed(x, g)?
+            .transpose(0, 1)?
+            .reshape((kdim, n * ho * wo))?
+    };
+    w.reshape((o, kdim))?
+        .matmul(&cols)?
+        .reshape((o, n, ho, wo))?
+        .transpose(0, 1)
 }
 
 /// The im2col columns (B, C·k·k, Ho·Wo) from composed tensor ops (any device).
@@ -131,7 +136,8 @@ fn im2col_composed(x: &Tensor, g: ConvGeometry) -> Result<Tensor> {
     Tensor::stack(&taps, 2)?.reshape((n, c * k * k, ho * wo))
 }
 
-/// CPU im2col as a custom op: (B, C, H, W) → (B, C·k·k, Ho·Wo); backward = [`Col2Im`].
+/// CPU im2col as a custom op: (B, C, H, W) → (C·k·k, B·Ho·Wo), image b in columns
+/// b·Ho·Wo…; backward = [`Col2Im`].
 struct Im2Col {
     geometry: ConvGeometry,
 }
@@ -160,13 +166,10 @@ impl CustomOp1 for Im2Col {
         let (kdim, npix) = (c * g.kernel * g.kernel, ho * wo);
         let src = cpu_f32_slice(storage, layout)?;
         let mut out = vec![0f32; n * kdim * npix];
-        for (img, cols) in src
-            .chunks_exact(c * h * w)
-            .zip(out.chunks_exact_mut(kdim * npix))
-        {
-            im2col_rows(img, c, h, w, g, wo, 0, ho, cols, npix);
+        for (b, img) in src.chunks_exact(c * h * w).enumerate() {
+            im2col_rows(img, c, h, w, g, wo, 0, ho, &mut out[b * npix..], n * npix);
         }
-        Ok((CpuStorage::F32(out), Shape::from((n, kdim, npix))))
+        Ok((CpuStorage::F32(out), Shape::from((kdim, n * npix))))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -182,7 +185,7 @@ impl CustomOp1 for Im2Col {
 }
 
 /// The adjoint of [`Im2Col`]: sums every column entry back onto the input pixel it was read
-/// from. (B, C·k·k, Ho·Wo) → (B, C, H, W).
+/// from. (C·k·k, B·Ho·Wo) → (B, C, H, W).
 struct Col2Im {
     geometry: ConvGeometry,
     c: usize,
@@ -199,8 +202,10 @@ impl CustomOp1 for Col2Im {
         let (g, c, h, w) = (self.geometry, self.c, self.h, self.w);
         let (k, s, p) = (g.kernel, g.stride, g.padding);
         let (ho, wo) = (g.out_size(h)?, g.out_size(w)?);
-        let (n, kdim, npix) = layout.shape().dims3()?;
-        if kdim != c * k * k || npix != ho * wo {
+        let (kdim, cols_n) = layout.shape().dims2()?;
+        let npix = ho * wo;
+        let n = cols_n / npix.max(1);
+        if kdim != c * k * k || n * npix != cols_n {
             return Err(Error::Msg(format!(
                 "col2im: columns {:?} do not fit a {c}×{h}×{w} input",
                 layout.shape().dims()
@@ -208,14 +213,11 @@ impl CustomOp1 for Col2Im {
         }
         let src = cpu_f32_slice(storage, layout)?;
         let mut out = vec![0f32; n * c * h * w];
-        for (cols, img) in src
-            .chunks_exact(kdim * npix)
-            .zip(out.chunks_exact_mut(c * h * w))
-        {
+        for (b, img) in out.chunks_exact_mut(c * h * w).enumerate() {
             for (ci, plane) in img.chunks_exact_mut(h * w).enumerate() {
                 for ky in 0..k {
                     for kx in 0..k {
-                        let row = &cols[((ci * k + ky) * k + kx) * npix..][..npix];
+                        let row = &src[((ci * k + ky) * k + kx) * cols_n + b * npix..][..npix];
                         let j_lo = p.saturating_sub(kx).div_ceil(s).min(wo);
                         let j_hi = if w + p > kx {
                             ((w + p - kx - 1) / s + 1).min(wo)
@@ -707,6 +709,12 @@ mod tests {
             let x = Tensor::randn(0f32, 1.0, (2, 3, 9, 6), &dev).unwrap();
             let direct = x.apply_op1(Im2Col { geometry: g }).unwrap();
             let composed = im2col_composed(&x, g).unwrap();
+            let (kd, np) = (composed.dim(1).unwrap(), composed.dim(2).unwrap());
+            let composed = composed
+                .transpose(0, 1)
+                .unwrap()
+                .reshape((kd, 2 * np))
+                .unwrap();
             assert_eq!(direct.dims(), composed.dims(), "{k}/{s}/{p}");
             assert_eq!(max_diff(&direct, &composed), 0.0, "{k}/{s}/{p}");
             // <im2col(x), y> = <x, col2im(y)> for any y.
