@@ -85,7 +85,7 @@ fn pad_to(x: &Tensor, dim: usize, before: usize, total: usize) -> Result<Tensor>
 pub fn conv2d_im2col(x: &Tensor, w: &Tensor, g: ConvGeometry) -> Result<Tensor> {
     let (n, _, h, wd) = x.dims4()?;
     let (o, c, ho, wo) = check_shapes(x, w, g)?;
-    let (k, s, p) = (g.kernel, g.stride, g.padding);
+    let k = g.kernel;
     if g.is_pointwise() {
         let y = w
             .reshape((o, c))?
@@ -355,7 +355,7 @@ impl FrozenConv {
         let x = x.contiguous()?;
         let (n, c, h, w) = x.dims4()?;
         let (o, ho, wo) = (p.bias.len(), g.out_size(h)?, g.out_size(w)?);
-        let (npix, kdim) = (ho * wo, c * g.kernel * g.kernel);
+        let npix = ho * wo;
         // Epilogue part 1: the output starts as bias (+ residual); gemm accumulates onto it.
         let mut out = match residual {
             Some(r) => {
