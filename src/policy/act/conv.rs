@@ -251,11 +251,6 @@ const BLOCK_ELEMS: usize = 1 << 18;
 /// Below this many output pixels per image, a batch goes through one merged product.
 const MERGE_BELOW: usize = 256;
 
-/// Below this many merged columns the product is computed channel-major (measured on this
-/// machine: ~15–20 % faster for ResNet18's layer4 on 96×128 images, 12 pixels; slower from 48
-/// pixels on).
-const CHANNEL_MAJOR_BELOW: usize = 32;
-
 thread_local! {
     /// Reused column buffer (the first ResNet18 convolution at 480×640 would otherwise fault
     /// in megabytes of fresh pages on every call).
@@ -267,9 +262,6 @@ thread_local! {
 struct Packed {
     /// (O, C·k·k), row-major.
     weight: Vec<f32>,
-    /// The same matrix column-major ((C·k·k, O) row-major), which gemm reads without packing
-    /// when the output channels are the vectorised dimension (small maps).
-    weight_cm: Vec<f32>,
     bias: Vec<f32>,
 }
 
@@ -303,11 +295,6 @@ impl FrozenConv {
         let packed = if weight.device().is_cpu() && weight.dtype() == candle_core::DType::F32 {
             Some(Arc::new(Packed {
                 weight: weight.reshape((o, c * kh * kw))?.flatten_all()?.to_vec1()?,
-                weight_cm: weight
-                    .reshape((o, c * kh * kw))?
-                    .t()?
-                    .flatten_all()?
-                    .to_vec1()?,
                 bias: bias.to_vec1()?,
             }))
         } else {
@@ -391,7 +378,7 @@ impl FrozenConv {
             }
         };
         let par = parallelism();
-        if npix < MERGE_BELOW && !g.is_pointwise() {
+        if n > 1 && npix < MERGE_BELOW && !g.is_pointwise() {
             with_cpu_f32(&x, |src| {
                 self.merged_small_maps(p, src, (n, c, h, w), (ho, wo), &mut out, par);
                 Ok(())
@@ -408,10 +395,9 @@ impl FrozenConv {
         Tensor::from_vec(out, (n, o, ho, wo), &Device::Cpu)
     }
 
-    /// Small output maps (ResNet18's last stages): one gemm over the columns of all images side
-    /// by side, (O, B·Ho·Wo), then added image by image into the NCHW output. Very few columns
-    /// are computed channel-major (the channels become gemm's vectorised dimension and the
-    /// column-major weights are read without packing).
+    /// Small output maps of several images (ResNet18's last stages): one gemm over the columns
+    /// of all images side by side, (O, B·Ho·Wo), so the weights are packed once and gemm sees
+    /// a wider product; then added image by image into the NCHW output.
     fn merged_small_maps(
         &self,
         p: &Packed,
@@ -430,50 +416,13 @@ impl FrozenConv {
             for (b, img) in src.chunks_exact(c * h * w).enumerate() {
                 im2col_rows(img, c, h, w, g, wo, 0, ho, &mut cbuf[b * npix..], ld);
             }
-            if ld >= CHANNEL_MAJOR_BELOW {
-                tbuf.fill(0.0);
-                // SAFETY: tbuf is (o, ld) row-major, cbuf (kdim, ld) row-major, weight
-                // (o, kdim) row-major.
-                unsafe { gemm_acc(tbuf, ld, &p.weight, cbuf, o, ld, kdim, ld, par) };
-                for (b, dst) in out.chunks_exact_mut(o * npix).enumerate() {
-                    for (drow, trow) in dst.chunks_exact_mut(npix).zip(tbuf.chunks_exact(ld)) {
-                        for (d, &t) in drow.iter_mut().zip(&trow[b * npix..][..npix]) {
-                            *d += t;
-                        }
-                    }
-                }
-                return;
-            }
-            // SAFETY: tbuf is (o, ld) column-major, cbuf (kdim, ld) row-major, weight_cm
-            // (o, kdim) column-major; gemm writes every element (read_dst = false).
-            unsafe {
-                gemm::gemm(
-                    o,
-                    ld,
-                    kdim,
-                    tbuf.as_mut_ptr(),
-                    o as isize,
-                    1,
-                    false,
-                    p.weight_cm.as_ptr(),
-                    o as isize,
-                    1,
-                    cbuf.as_ptr(),
-                    1,
-                    ld as isize,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    par,
-                )
-            };
+            tbuf.fill(0.0);
+            // SAFETY: tbuf is (o, ld) row-major, cbuf (kdim, ld) row-major, weight (o, kdim).
+            unsafe { gemm_acc(tbuf, ld, &p.weight, cbuf, o, ld, kdim, ld, par) };
             for (b, dst) in out.chunks_exact_mut(o * npix).enumerate() {
-                for (oi, drow) in dst.chunks_exact_mut(npix).enumerate() {
-                    let col0 = b * npix;
-                    for (jj, d) in drow.iter_mut().enumerate() {
-                        *d += tbuf[(col0 + jj) * o + oi];
+                for (drow, trow) in dst.chunks_exact_mut(npix).zip(tbuf.chunks_exact(ld)) {
+                    for (d, &t) in drow.iter_mut().zip(&trow[b * npix..][..npix]) {
+                        *d += t;
                     }
                 }
             }
