@@ -17,7 +17,9 @@
 use std::cell::RefCell;
 use std::sync::Arc;
 
-use candle_core::{CpuStorage, CustomOp1, Device, Error, Layout, Result, Shape, Storage, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Device, Error, Layout, Result, Shape, Tensor};
+
+use super::cpu_f32::{storage_slice, with_tensor};
 
 /// Kernel size, stride and zero padding of a square convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -142,18 +144,6 @@ struct Im2Col {
     geometry: ConvGeometry,
 }
 
-fn cpu_f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f32]> {
-    let CpuStorage::F32(data) = storage else {
-        return Err(Error::Msg("im2col / col2im expect f32".into()));
-    };
-    match layout.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => Err(Error::Msg(
-            "im2col / col2im expect a contiguous input".into(),
-        )),
-    }
-}
-
 impl CustomOp1 for Im2Col {
     fn name(&self) -> &'static str {
         "im2col"
@@ -164,7 +154,7 @@ impl CustomOp1 for Im2Col {
         let (n, c, h, w) = layout.shape().dims4()?;
         let (ho, wo) = (g.out_size(h)?, g.out_size(w)?);
         let (kdim, npix) = (c * g.kernel * g.kernel, ho * wo);
-        let src = cpu_f32_slice(storage, layout)?;
+        let src = storage_slice(storage, layout, self.name())?;
         let mut out = vec![0f32; n * kdim * npix];
         for (b, img) in src.chunks_exact(c * h * w).enumerate() {
             im2col_rows(img, c, h, w, g, wo, 0, ho, &mut out[b * npix..], n * npix);
@@ -211,7 +201,7 @@ impl CustomOp1 for Col2Im {
                 layout.shape().dims()
             )));
         }
-        let src = cpu_f32_slice(storage, layout)?;
+        let src = storage_slice(storage, layout, self.name())?;
         let mut out = vec![0f32; n * c * h * w];
         for (b, img) in out.chunks_exact_mut(c * h * w).enumerate() {
             for (ci, plane) in img.chunks_exact_mut(h * w).enumerate() {
@@ -360,7 +350,7 @@ impl FrozenConv {
         let mut out = match residual {
             Some(r) => {
                 let r = r.contiguous()?;
-                let mut v = with_cpu_f32(&r, |s| Ok(s.to_vec()))?;
+                let mut v = with_tensor(&r, "conv", |s| Ok(s.to_vec()))?;
                 for plane in v.chunks_exact_mut(npix).enumerate() {
                     let b = p.bias[plane.0 % o];
                     plane.1.iter_mut().for_each(|e| *e += b);
@@ -379,12 +369,12 @@ impl FrozenConv {
         };
         let par = parallelism();
         if n > 1 && npix < MERGE_BELOW && !g.is_pointwise() {
-            with_cpu_f32(&x, |src| {
+            with_tensor(&x, "conv", |src| {
                 self.merged_small_maps(p, src, (n, c, h, w), (ho, wo), &mut out, par);
                 Ok(())
             })?;
         } else {
-            with_cpu_f32(&x, |src| {
+            with_tensor(&x, "conv", |src| {
                 self.per_image(p, src, (n, c, h, w), (ho, wo), &mut out, par);
                 Ok(())
             })?;
@@ -480,18 +470,6 @@ impl FrozenConv {
                 });
             }
         }
-    }
-}
-
-/// Runs `f` on the f32 elements of a contiguous CPU tensor.
-pub(crate) fn with_cpu_f32<T>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<T>) -> Result<T> {
-    let (storage, layout) = t.storage_and_layout();
-    let Storage::Cpu(CpuStorage::F32(data)) = &*storage else {
-        return Err(Error::Msg("expected an f32 tensor on the CPU".into()));
-    };
-    match layout.contiguous_offsets() {
-        Some((a, b)) => f(&data[a..b]),
-        None => Err(Error::Msg("expected a contiguous tensor".into())),
     }
 }
 

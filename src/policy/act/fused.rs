@@ -17,6 +17,8 @@
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, D};
 
+use super::cpu_f32::storage_slice;
+
 /// Layer norm over the last dimension with weight and bias (both of that dimension's size).
 pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Result<Tensor> {
     if !fusable(&[x, w, b]) {
@@ -84,8 +86,8 @@ impl CustomOp2 for BiasSplit {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let x = slice(s1, l1, self.name())?;
-        let b = slice(s2, l2, self.name())?;
+        let x = storage_slice(s1, l1, self.name())?;
+        let b = storage_slice(s2, l2, self.name())?;
         let mut y = x.to_vec();
         for block in y.chunks_exact_mut(self.mid * self.inner) {
             for (run, &bv) in block.chunks_exact_mut(self.inner).zip(b) {
@@ -119,7 +121,7 @@ impl CustomOp1 for SumToMid {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = slice(s, l, self.name())?;
+        let g = storage_slice(s, l, self.name())?;
         let BiasSplit { mid, inner, .. } = self.0;
         let mut db = vec![0f32; mid];
         for block in g.chunks_exact(mid * inner) {
@@ -138,17 +140,6 @@ impl CustomOp1 for SumToMid {
 fn fusable(ts: &[&Tensor]) -> bool {
     ts.iter()
         .all(|t| t.device().is_cpu() && t.dtype() == candle_core::DType::F32 && t.rank() >= 1)
-}
-
-/// The contiguous f32 slice of a CPU storage (the wrappers above make every input contiguous).
-fn slice<'a>(s: &'a CpuStorage, l: &Layout, op: &'static str) -> Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => Err(candle_core::Error::Msg(format!(
-            "{op}: non-contiguous input"
-        ))),
-    }
 }
 
 fn last_dim(l: &Layout) -> Result<usize> {
@@ -186,9 +177,9 @@ impl CustomOp3 for LayerNormOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let x = slice(s1, l1, self.name())?;
-        let w = slice(s2, l2, self.name())?;
-        let b = slice(s3, l3, self.name())?;
+        let x = storage_slice(s1, l1, self.name())?;
+        let w = storage_slice(s2, l2, self.name())?;
+        let b = storage_slice(s3, l3, self.name())?;
         let d = last_dim(l1)?;
         if w.len() != d || b.len() != d {
             return Err(candle_core::Error::Msg(format!(
@@ -248,9 +239,9 @@ impl CustomOp3 for LayerNormGradOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let x = slice(s1, l1, self.name())?;
-        let w = slice(s2, l2, self.name())?;
-        let g = slice(s3, l3, self.name())?;
+        let x = storage_slice(s1, l1, self.name())?;
+        let w = storage_slice(s2, l2, self.name())?;
+        let g = storage_slice(s3, l3, self.name())?;
         let d = last_dim(l1)?;
         let rows = x.len() / d;
         let mut out = vec![0f32; (rows + 2) * d];
@@ -290,7 +281,7 @@ impl CustomOp1 for SoftmaxOp {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = slice(s, l, self.name())?;
+        let x = storage_slice(s, l, self.name())?;
         let d = last_dim(l)?;
         let mut y = vec![0f32; x.len()];
         for (row, out) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
@@ -328,8 +319,8 @@ impl CustomOp2 for SoftmaxGradOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let y = slice(s1, l1, self.name())?;
-        let g = slice(s2, l2, self.name())?;
+        let y = storage_slice(s1, l1, self.name())?;
+        let g = storage_slice(s2, l2, self.name())?;
         let d = last_dim(l1)?;
         let mut dx = vec![0f32; y.len()];
         for ((yr, gr), out) in y

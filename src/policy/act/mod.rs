@@ -5,6 +5,7 @@
 pub mod backbone;
 pub mod config;
 pub mod conv;
+mod cpu_f32;
 pub mod decoder;
 pub mod encoder;
 pub mod fused;

@@ -5,7 +5,7 @@
 
 use candle_core::{Device, Result, Tensor};
 
-use super::conv::with_cpu_f32;
+use super::cpu_f32::with_tensor;
 
 /// Output side of the 3×3 / 2 / pad-1 pool: ⌊(n − 1) / 2⌋ + 1 = ⌈n / 2⌉.
 fn out_side(n: usize) -> usize {
@@ -50,7 +50,7 @@ pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
     let (n, c, h, w) = x.dims4()?;
     let (ho, wo) = (out_side(h), out_side(w));
     let mut out = vec![0f32; n * c * ho * wo];
-    with_cpu_f32(&x, |src| {
+    with_tensor(&x, "max-pool", |src| {
         // Rows first (three full rows, contiguous), then columns of the row maxima.
         let mut colmax = vec![0f32; w];
         for (plane, dst) in src.chunks_exact(h * w).zip(out.chunks_exact_mut(ho * wo)) {
