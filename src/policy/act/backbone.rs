@@ -196,6 +196,7 @@ pub fn resnet18_out(n: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::act::test_util::max_abs_diff;
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
@@ -237,14 +238,7 @@ mod tests {
             (resnet18_out(480), resnet18_out(640), resnet18_out(96)),
             (15, 20, 3)
         );
-        let diff = (a - &b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = max_abs_diff(&a, &b);
         let scale = b
             .abs()
             .unwrap()
@@ -261,14 +255,7 @@ mod tests {
             let x = Tensor::rand(0f32, 1f32, (bsz, 3, h, w), &dev).unwrap();
             let want = reference_forward(&vm, &x);
             for got in [raw.forward(&x).unwrap(), folded.forward(&x).unwrap()] {
-                let d = (got - &want)
-                    .unwrap()
-                    .abs()
-                    .unwrap()
-                    .max_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap();
+                let d = max_abs_diff(&got, &want);
                 assert!(d <= 1e-4 * scale.max(1.0), "{bsz}×{h}×{w}: diff {d}");
             }
         }

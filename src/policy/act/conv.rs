@@ -586,20 +586,8 @@ fn im2col_rows(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::act::test_util::{assert_gradients_match_finite_differences, max_abs_diff};
     use candle_core::Var;
-
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    }
 
     /// Every convolution kind of ResNet18 (and of the small backbone), with channel counts
     /// that are not multiples of anything.
@@ -627,7 +615,7 @@ mod tests {
                 let want = x.conv2d(&wt, p, s, 1, 1).unwrap();
                 let ours = conv2d_im2col(&x, &wt, g).unwrap();
                 assert_eq!(ours.dims(), want.dims(), "{k}/{s}/{p} {b}×{h}×{w}");
-                assert!(max_diff(&ours, &want) < 1e-4, "{k}/{s}/{p} {b}×{h}×{w}");
+                assert!(max_abs_diff(&ours, &want) < 1e-4, "{k}/{s}/{p} {b}×{h}×{w}");
 
                 let fc = FrozenConv::new(&wt, &bias, g).unwrap();
                 let want_b = want
@@ -635,11 +623,17 @@ mod tests {
                     .unwrap();
                 let fast = fc.forward(&x, None, false).unwrap();
                 assert_eq!(fast.dims(), want.dims());
-                assert!(max_diff(&fast, &want_b) < 1e-4, "{k}/{s}/{p} {b}×{h}×{w}");
+                assert!(
+                    max_abs_diff(&fast, &want_b) < 1e-4,
+                    "{k}/{s}/{p} {b}×{h}×{w}"
+                );
                 let res = Tensor::randn(0f32, 1.0, want.dims(), &dev).unwrap();
                 let fused = fc.forward(&x, Some(&res), true).unwrap();
                 let want_f = (want_b + &res).unwrap().relu().unwrap();
-                assert!(max_diff(&fused, &want_f) < 1e-4, "{k}/{s}/{p} {b}×{h}×{w}");
+                assert!(
+                    max_abs_diff(&fused, &want_f) < 1e-4,
+                    "{k}/{s}/{p} {b}×{h}×{w}"
+                );
             }
         }
     }
@@ -664,7 +658,7 @@ mod tests {
             .unwrap()
             .broadcast_add(&bias.reshape((1, 8, 1, 1)).unwrap())
             .unwrap();
-        assert!(max_diff(&fc.forward(&x, None, false).unwrap(), &want) < 1e-4);
+        assert!(max_abs_diff(&fc.forward(&x, None, false).unwrap(), &want) < 1e-4);
         let bad = Tensor::zeros((1, 8, 36, 70), candle_core::DType::F32, &dev).unwrap();
         let err = fc.forward(&x, Some(&bad), false).unwrap_err().to_string();
         assert!(err.contains("residual"), "{err}");
@@ -694,7 +688,7 @@ mod tests {
                 .reshape((kd, 2 * np))
                 .unwrap();
             assert_eq!(direct.dims(), composed.dims(), "{k}/{s}/{p}");
-            assert_eq!(max_diff(&direct, &composed), 0.0, "{k}/{s}/{p}");
+            assert_eq!(max_abs_diff(&direct, &composed), 0.0, "{k}/{s}/{p}");
             // <im2col(x), y> = <x, col2im(y)> for any y.
             let y = Tensor::randn(0f32, 1.0, direct.dims(), &dev).unwrap();
             let back = y
@@ -730,54 +724,20 @@ mod tests {
                 Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 2, 7, 5), &dev).unwrap()).unwrap();
             let w =
                 Var::from_tensor(&Tensor::randn(0f32, 0.5, (3, 2, k, k), &dev).unwrap()).unwrap();
-            let f = |x: &Tensor, w: &Tensor| -> f32 {
-                conv2d_im2col(x, w, g)
-                    .unwrap()
-                    .sqr()
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap()
-            };
-            let loss = conv2d_im2col(x.as_tensor(), w.as_tensor(), g)
-                .unwrap()
-                .sqr()
-                .unwrap()
-                .sum_all()
-                .unwrap();
-            let grads = loss.backward().unwrap();
-            for (var, other, is_x) in [(&x, &w, true), (&w, &x, false)] {
-                let grad = grads.get(var.as_tensor()).unwrap();
-                assert_eq!(grad.dims(), var.as_tensor().dims());
-                let grad = grad.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-                let base = var
-                    .as_tensor()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1::<f32>()
-                    .unwrap();
-                for idx in [0usize, 3, base.len() / 2, base.len() - 1] {
-                    let eps = 1e-2f32;
-                    let bump = |d: f32| {
-                        let mut v = base.clone();
-                        v[idx] += d;
-                        let t = Tensor::from_vec(v, var.as_tensor().dims(), &dev).unwrap();
-                        if is_x {
-                            f(&t, other.as_tensor())
-                        } else {
-                            f(other.as_tensor(), &t)
-                        }
-                    };
-                    let fd = (bump(eps) - bump(-eps)) / (2.0 * eps);
-                    let an = grad[idx];
-                    assert!(
-                        (fd - an).abs() <= 2e-2 * (1.0 + an.abs()),
-                        "{k}/{s}/{p} d/d{} [{idx}]: analytic {an}, finite difference {fd}",
-                        if is_x { "x" } else { "w" }
-                    );
-                }
-            }
+            assert_gradients_match_finite_differences(
+                |x, w| {
+                    conv2d_im2col(x, w, g)
+                        .unwrap()
+                        .sqr()
+                        .unwrap()
+                        .sum_all()
+                        .unwrap()
+                },
+                &x,
+                &w,
+                |n| [0, 3, n / 2, n - 1],
+                &format!("{k}/{s}/{p}"),
+            );
         }
     }
 }

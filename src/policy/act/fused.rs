@@ -340,20 +340,8 @@ impl CustomOp2 for SoftmaxGradOp {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::act::test_util::max_abs_diff;
     use candle_core::{Device, Var};
-
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    }
 
     /// A loss that weights every output differently, so each gradient entry is distinct.
     fn weighted_sum(y: &Tensor, weights: &Tensor) -> Tensor {
@@ -374,7 +362,7 @@ mod tests {
             let loss_w = Tensor::randn(0f32, 1.0, shape.as_slice(), &dev).unwrap();
             let ours = layer_norm(&x, &w, &b, 1e-5).unwrap();
             let theirs = candle_nn::ops::layer_norm_slow(&x, &w, &b, 1e-5).unwrap();
-            assert!(max_diff(&ours, &theirs) < 1e-5, "{shape:?}");
+            assert!(max_abs_diff(&ours, &theirs) < 1e-5, "{shape:?}");
             let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
             let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
             for (v, name) in [(&x, "x"), (&w, "w"), (&b, "b")] {
@@ -382,9 +370,9 @@ mod tests {
                 let e = g2.get(v.as_tensor()).unwrap();
                 assert_eq!(a.dims(), e.dims());
                 assert!(
-                    max_diff(a, e) < 1e-4,
+                    max_abs_diff(a, e) < 1e-4,
                     "d{name} {shape:?}: {}",
-                    max_diff(a, e)
+                    max_abs_diff(a, e)
                 );
             }
         }
@@ -399,14 +387,18 @@ mod tests {
             let loss_w = Tensor::randn(0f32, 1.0, shape.as_slice(), &dev).unwrap();
             let ours = softmax_last_dim(&x).unwrap();
             let theirs = candle_nn::ops::softmax(&x, D::Minus1).unwrap();
-            assert!(max_diff(&ours, &theirs) < 1e-6, "{shape:?}");
+            assert!(max_abs_diff(&ours, &theirs) < 1e-6, "{shape:?}");
             let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
             let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
             let (a, e) = (
                 g1.get(x.as_tensor()).unwrap(),
                 g2.get(x.as_tensor()).unwrap(),
             );
-            assert!(max_diff(a, e) < 1e-5, "{shape:?}: {}", max_diff(a, e));
+            assert!(
+                max_abs_diff(a, e) < 1e-5,
+                "{shape:?}: {}",
+                max_abs_diff(a, e)
+            );
         }
     }
 
@@ -419,14 +411,14 @@ mod tests {
             .unwrap();
         let ours = softmax_last_dim(&x).unwrap();
         let theirs = candle_nn::ops::softmax(&x, D::Minus1).unwrap();
-        assert!(max_diff(&ours, &theirs) < 1e-6);
+        assert!(max_abs_diff(&ours, &theirs) < 1e-6);
         let sums = ours.sum(D::Minus1).unwrap().to_vec1::<f32>().unwrap();
         assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5), "{sums:?}");
         let w = Tensor::ones(6, candle_core::DType::F32, &dev).unwrap();
         let b = Tensor::zeros(6, candle_core::DType::F32, &dev).unwrap();
         let ln = layer_norm(&x, &w, &b, 1e-5).unwrap();
         let ln2 = candle_nn::ops::layer_norm_slow(&x, &w, &b, 1e-5).unwrap();
-        assert!(max_diff(&ln, &ln2) < 1e-4);
+        assert!(max_abs_diff(&ln, &ln2) < 1e-4);
     }
 
     #[test]
@@ -446,7 +438,7 @@ mod tests {
             let loss_w = Tensor::randn(0f32, 1.0, xs, &dev).unwrap();
             let ours = broadcast_add(&x, &b).unwrap();
             let theirs = x.broadcast_add(&b).unwrap();
-            assert_eq!(max_diff(&ours, &theirs), 0.0, "{xs:?} {bs:?}");
+            assert_eq!(max_abs_diff(&ours, &theirs), 0.0, "{xs:?} {bs:?}");
             let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
             let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
             for v in [&x, &b] {
@@ -455,7 +447,7 @@ mod tests {
                     g2.get(v.as_tensor()).unwrap(),
                 );
                 assert_eq!(a.dims(), e.dims());
-                assert!(max_diff(a, e) < 1e-5, "{xs:?} {bs:?}");
+                assert!(max_abs_diff(a, e) < 1e-5, "{xs:?} {bs:?}");
             }
         }
         // Shapes it does not cover still broadcast, through candle.

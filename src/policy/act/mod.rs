@@ -15,4 +15,6 @@ pub mod normalize;
 pub mod pool;
 pub mod position;
 pub mod small_backbone;
+#[cfg(test)]
+mod test_util;
 pub mod vae;

@@ -86,6 +86,7 @@ pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::act::test_util::max_abs_diff;
 
     #[test]
     fn direct_and_differentiable_pools_equal_candles_on_even_and_odd_maps() {
@@ -104,17 +105,7 @@ mod tests {
                 max_pool_3x3_s2_differentiable(&x).unwrap(),
             ] {
                 assert_eq!(got.dims(), want.dims(), "{b}×{h}×{w}");
-                let d = (got - &want)
-                    .unwrap()
-                    .abs()
-                    .unwrap()
-                    .flatten_all()
-                    .unwrap()
-                    .max(0)
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap();
-                assert_eq!(d, 0.0, "{b}×{h}×{w}");
+                assert_eq!(max_abs_diff(&got, &want), 0.0, "{b}×{h}×{w}");
             }
         }
     }

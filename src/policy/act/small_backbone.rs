@@ -64,20 +64,8 @@ pub fn small_out(n: usize, layers: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::act::test_util::{assert_gradients_match_finite_differences, max_abs_diff};
     use candle_core::{Device, Var};
-
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    }
 
     #[test]
     fn equals_candle_conv2d_on_even_and_odd_sizes() {
@@ -93,7 +81,7 @@ mod tests {
                 .broadcast_add(&b.reshape((1, 4, 1, 1)).unwrap())
                 .unwrap();
             assert_eq!(ours.dims(), theirs.dims(), "{h}x{w}");
-            assert!(max_diff(&ours, &theirs) < 1e-4, "{h}x{w}");
+            assert!(max_abs_diff(&ours, &theirs) < 1e-4, "{h}x{w}");
         }
     }
 
@@ -103,51 +91,19 @@ mod tests {
         let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (1, 2, 5, 7), &dev).unwrap()).unwrap();
         let k = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, 2, 3, 3), &dev).unwrap()).unwrap();
         let b = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
-        let f = |x: &Tensor, k: &Tensor| -> f32 {
-            conv3x3_s2(x, k, &b)
-                .unwrap()
-                .sqr()
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        };
-        let loss = conv3x3_s2(x.as_tensor(), k.as_tensor(), &b)
-            .unwrap()
-            .sqr()
-            .unwrap()
-            .sum_all()
-            .unwrap();
-        let g = loss.backward().unwrap();
-        for (var, other, is_x) in [(&x, &k, true), (&k, &x, false)] {
-            let grad = g.get(var.as_tensor()).unwrap().flatten_all().unwrap();
-            let base = var
-                .as_tensor()
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap();
-            for idx in [0usize, 5, base.len() / 2, base.len() - 1] {
-                let eps = 1e-2f32;
-                let bump = |d: f32| {
-                    let mut v = base.clone();
-                    v[idx] += d;
-                    let t = Tensor::from_vec(v, var.as_tensor().dims(), &dev).unwrap();
-                    if is_x {
-                        f(&t, other.as_tensor())
-                    } else {
-                        f(other.as_tensor(), &t)
-                    }
-                };
-                let fd = (bump(eps) - bump(-eps)) / (2.0 * eps);
-                let an = grad.get(idx).unwrap().to_scalar::<f32>().unwrap();
-                assert!(
-                    (fd - an).abs() <= 2e-2 * (1.0 + an.abs()),
-                    "d/d{} [{idx}]: analytic {an}, finite difference {fd}",
-                    if is_x { "x" } else { "w" }
-                );
-            }
-        }
+        assert_gradients_match_finite_differences(
+            |x, k| {
+                conv3x3_s2(x, k, &b)
+                    .unwrap()
+                    .sqr()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+            },
+            &x,
+            &k,
+            |n| [0, 5, n / 2, n - 1],
+            "3x3/2",
+        );
     }
 }

@@ -1,0 +1,61 @@
+//! Checks shared by the unit tests of the policy kernels: the largest element-wise difference
+//! of two tensors, and analytic gradients against central finite differences.
+
+use candle_core::{Device, Tensor, Var};
+
+/// max |a − b| over all elements.
+pub(crate) fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
+/// Backpropagates the scalar `loss(x, w)` once, then checks the gradient of each input at the
+/// flat indices `at(len)` against the central difference `(L(v + ε) − L(v − ε)) / 2ε`,
+/// ε = 1e-2, within 2e-2 · (1 + |analytic|); also checks each gradient has its input's shape.
+pub(crate) fn assert_gradients_match_finite_differences(
+    loss: impl Fn(&Tensor, &Tensor) -> Tensor,
+    x: &Var,
+    w: &Var,
+    at: impl Fn(usize) -> [usize; 4],
+    label: &str,
+) {
+    let value = |x: &Tensor, w: &Tensor| loss(x, w).to_scalar::<f32>().unwrap();
+    let grads = loss(x.as_tensor(), w.as_tensor()).backward().unwrap();
+    for (var, other, is_x) in [(x, w, true), (w, x, false)] {
+        let grad = grads.get(var.as_tensor()).unwrap();
+        assert_eq!(grad.dims(), var.as_tensor().dims(), "{label}");
+        let grad = grad.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let base = var
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        for idx in at(base.len()) {
+            let eps = 1e-2f32;
+            let bump = |d: f32| {
+                let mut v = base.clone();
+                v[idx] += d;
+                let t = Tensor::from_vec(v, var.as_tensor().dims(), &Device::Cpu).unwrap();
+                if is_x {
+                    value(&t, other.as_tensor())
+                } else {
+                    value(other.as_tensor(), &t)
+                }
+            };
+            let fd = (bump(eps) - bump(-eps)) / (2.0 * eps);
+            let an = grad[idx];
+            assert!(
+                (fd - an).abs() <= 2e-2 * (1.0 + an.abs()),
+                "{label} d/d{} [{idx}]: analytic {an}, finite difference {fd}",
+                if is_x { "x" } else { "w" }
+            );
+        }
+    }
+}
