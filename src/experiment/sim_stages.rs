@@ -37,6 +37,17 @@ pub fn bench_session(task: &str, seed: u64, camera_hw: (u32, u32)) -> Result<Ses
     Ok(s)
 }
 
+/// Arm `mode`; when the pre-flight refuses, close the loop and name its reasons.
+fn arm(lp: &mut ControlLoop, mode: ArmedMode, what: &str) -> Result<(), StageError> {
+    lp.handle(Command::Arm(mode));
+    if lp.snapshot().safety.is_armed() {
+        return Ok(());
+    }
+    let why = lp.snapshot().preflight_failures.join("; ");
+    lp.close();
+    Err(format!("{what}: refused to arm: {why}").into())
+}
+
 /// Records demonstrations with the sim's scripted demonstrator.
 #[derive(Debug, Clone)]
 pub struct SimRecorder {
@@ -68,12 +79,7 @@ impl Recorder for SimRecorder {
             ..Default::default()
         };
         let mut lp = ControlLoop::with_options(bench, session.clone(), opts)?;
-        lp.handle(Command::Arm(ArmedMode::Record));
-        if !lp.snapshot().safety.is_armed() {
-            let why = lp.snapshot().preflight_failures.join("; ");
-            lp.close();
-            return Err(format!("recording {task}: refused to arm: {why}").into());
-        }
+        arm(&mut lp, ArmedMode::Record, &format!("recording {task}"))?;
         // Each demonstration plus its reset phase, with room to spare.
         let per_episode = session.max_episode_frames()
             + (session.session.reset_time_s * session.session.fps as f64) as usize
@@ -188,12 +194,7 @@ impl Evaluator for SimEvaluator {
             ..Default::default()
         };
         let mut lp = ControlLoop::with_options(bench, session.clone(), opts)?;
-        lp.handle(Command::Arm(ArmedMode::Policy));
-        if !lp.snapshot().safety.is_armed() {
-            let why = lp.snapshot().preflight_failures.join("; ");
-            lp.close();
-            return Err(format!("{job}: refused to arm: {why}").into());
-        }
+        arm(&mut lp, ArmedMode::Policy, &job.to_string())?;
         // The shoulder lift: the joint whose motion dominates every task.
         let joint = 1;
         let (mut raw, mut ensembled) = (Vec::new(), Vec::new());
