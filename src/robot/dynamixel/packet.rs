@@ -4,7 +4,7 @@
 
 use super::crc::crc16;
 use super::stuffing::{stuff, unstuff};
-use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
+use crate::robot::frame::{locate, push_sync_write_items, wire_codes, Direction, Frame, Parse};
 
 /// Packet header including the reserved byte.
 pub const HEADER: [u8; 4] = [0xFF, 0xFF, 0xFD, 0x00];
@@ -17,41 +17,21 @@ pub const STATUS: u8 = 0x55;
 /// Longest LEN field accepted.
 pub const MAX_LEN: usize = 1024;
 
-/// Protocol 2.0 instruction codes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum Instruction {
-    Ping = 0x01,
-    Read = 0x02,
-    Write = 0x03,
-    RegWrite = 0x04,
-    Action = 0x05,
-    FactoryReset = 0x06,
-    Reboot = 0x08,
-    Clear = 0x10,
-    SyncRead = 0x82,
-    SyncWrite = 0x83,
-    BulkRead = 0x92,
-    BulkWrite = 0x93,
-}
-
-impl Instruction {
-    pub fn from_code(code: u8) -> Option<Instruction> {
-        Some(match code {
-            0x01 => Instruction::Ping,
-            0x02 => Instruction::Read,
-            0x03 => Instruction::Write,
-            0x04 => Instruction::RegWrite,
-            0x05 => Instruction::Action,
-            0x06 => Instruction::FactoryReset,
-            0x08 => Instruction::Reboot,
-            0x10 => Instruction::Clear,
-            0x82 => Instruction::SyncRead,
-            0x83 => Instruction::SyncWrite,
-            0x92 => Instruction::BulkRead,
-            0x93 => Instruction::BulkWrite,
-            _ => return None,
-        })
+wire_codes! {
+    /// Protocol 2.0 instruction codes.
+    pub enum Instruction {
+        Ping = 0x01,
+        Read = 0x02,
+        Write = 0x03,
+        RegWrite = 0x04,
+        Action = 0x05,
+        FactoryReset = 0x06,
+        Reboot = 0x08,
+        Clear = 0x10,
+        SyncRead = 0x82,
+        SyncWrite = 0x83,
+        BulkRead = 0x92,
+        BulkWrite = 0x93,
     }
 }
 

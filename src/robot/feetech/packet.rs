@@ -1,7 +1,7 @@
 //! Feetech packet layout `FF FF | ID | LEN | INSTR/ERROR | params | CHK`, the checksum, the
 //! instruction builders and a parser that resynchronises on the next `FF FF` header.
 
-use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
+use crate::robot::frame::{locate, push_sync_write_items, wire_codes, Direction, Frame, Parse};
 
 /// Packet header.
 pub const HEADER: [u8; 2] = [0xFF, 0xFF];
@@ -10,33 +10,17 @@ pub const BROADCAST_ID: u8 = 0xFE;
 /// Largest packet the vendor SDK sends or accepts.
 pub const MAX_PACKET_LEN: usize = 250;
 
-/// Feetech instruction codes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum Instruction {
-    Ping = 0x01,
-    Read = 0x02,
-    Write = 0x03,
-    RegWrite = 0x04,
-    Action = 0x05,
-    Reset = 0x0A,
-    SyncRead = 0x82,
-    SyncWrite = 0x83,
-}
-
-impl Instruction {
-    pub fn from_code(code: u8) -> Option<Instruction> {
-        Some(match code {
-            0x01 => Instruction::Ping,
-            0x02 => Instruction::Read,
-            0x03 => Instruction::Write,
-            0x04 => Instruction::RegWrite,
-            0x05 => Instruction::Action,
-            0x0A => Instruction::Reset,
-            0x82 => Instruction::SyncRead,
-            0x83 => Instruction::SyncWrite,
-            _ => return None,
-        })
+wire_codes! {
+    /// Feetech instruction codes.
+    pub enum Instruction {
+        Ping = 0x01,
+        Read = 0x02,
+        Write = 0x03,
+        RegWrite = 0x04,
+        Action = 0x05,
+        Reset = 0x0A,
+        SyncRead = 0x82,
+        SyncWrite = 0x83,
     }
 }
 
