@@ -50,6 +50,9 @@ pub struct TableArgs {
     /// Training steps for every model (default: per dim from the profile).
     #[arg(long)]
     pub steps: Option<usize>,
+    /// AdamW learning rate for every model (default: per dim, 1e-3 at dim 32, 1e-4 above).
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// The quick profile: dims 32,128, 10 demos, 10 trials, 300 steps per model.
     #[arg(long)]
     pub quick: bool,
@@ -96,6 +99,7 @@ fn plan_from(a: &TableArgs) -> anyhow::Result<BenchPlan> {
         a.demos.unwrap_or_else(|| profile.demos()),
         a.trials.unwrap_or_else(|| profile.trials()),
         a.steps,
+        a.lr,
         profile,
         &a.out,
     )?)
@@ -202,8 +206,12 @@ fn print_plan(plan: &BenchPlan) -> anyhow::Result<()> {
         plan.demos,
         plan.trials
     );
-    for (d, s) in plan.dims.iter().zip(&plan.train_steps) {
-        println!("  dim {d:>3}: {s} training steps, batch {}", plan.batch);
+    for (i, (d, s)) in plan.dims.iter().zip(&plan.train_steps).enumerate() {
+        let lr = plan.lr_at(i);
+        println!(
+            "  dim {d:>3}: {s} training steps, batch {}, lr {lr:e}",
+            plan.batch
+        );
     }
     println!(
         "  seeds: demos from {}, training from {}, evaluation from {} (disjoint ranges)",

@@ -79,6 +79,19 @@ impl Profile {
             Profile::Quick => 10,
         }
     }
+    /// AdamW learning rate for a model of width `dim` (backbone included): 1e-3 at dim 32,
+    /// LeRobot's 1e-4 above. Measured on the feeding demos (PACT, batch 8, seed 2 000 000,
+    /// validation loss after the profile's steps, docs/results.md): dim 32, 1000 steps: 0.382 /
+    /// 0.354 / 0.331 / 0.667 (diverged) with lr 1e-4 / 3e-4 / 1e-3 / 3e-3; dim 64, 800 steps:
+    /// 0.393 / 0.396 with 1e-4 / 1e-3; dim 128, 500 steps: 0.399 / 0.403 / 0.668 (diverged)
+    /// with 1e-4 / 3e-4 / 1e-3. Only the smallest model gains from the larger rate.
+    pub fn train_lr(self, dim: usize) -> f64 {
+        match dim {
+            0..=32 => 1e-3,
+            _ => 1e-4,
+        }
+    }
+
     /// Training steps for a model of width `dim` (batch 8).
     pub fn train_steps(self, dim: usize) -> usize {
         match self {
@@ -93,6 +106,9 @@ impl Profile {
         }
     }
 }
+
+/// The learning rate of every model before the plan had one (LeRobot's default).
+pub const LEGACY_LR: f64 = 1e-4;
 
 /// Seed ranges (disjoint by construction: every seed is `base + index` below the next base).
 pub const RECORD_SEED_BASE: u64 = 1_000_000;
@@ -112,19 +128,25 @@ pub struct BenchPlan {
     pub trials: usize,
     /// Training steps per dim (same order as `dims`).
     pub train_steps: Vec<usize>,
+    /// Learning rate per dim (same order as `dims`). State files written before it existed
+    /// ran LeRobot's 1e-4 everywhere.
+    #[serde(default)]
+    pub train_lr: Vec<f64>,
     pub batch: usize,
     #[serde(skip)]
     pub out: PathBuf,
 }
 
 /// One model to train.
-#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TrainJob {
     pub task: String,
     pub arch: Arch,
     pub dim: usize,
     pub steps: usize,
     pub batch: usize,
+    /// AdamW learning rate.
+    pub lr: f64,
     pub seed: u64,
 }
 
@@ -148,7 +170,7 @@ impl std::fmt::Display for TrainJob {
 }
 
 /// One evaluation cell.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct EvalJob {
     pub train: TrainJob,
     pub te: bool,
@@ -190,6 +212,7 @@ impl BenchPlan {
         demos: usize,
         trials: usize,
         steps: Option<usize>,
+        lr: Option<f64>,
         profile: Profile,
         out: &Path,
     ) -> Result<BenchPlan, ExperimentError> {
@@ -221,6 +244,11 @@ impl BenchPlan {
         if steps == Some(0) {
             return bad("--steps must be at least 1".into());
         }
+        if let Some(lr) = lr.filter(|lr| !(lr.is_finite() && *lr > 0.0 && *lr < 1.0)) {
+            return bad(format!(
+                "--lr {lr}: use a learning rate in (0, 1), e.g. 1e-3"
+            ));
+        }
         let dedup = |v: &mut Vec<String>| {
             let mut seen = Vec::new();
             v.retain(|x| {
@@ -241,6 +269,10 @@ impl BenchPlan {
             .iter()
             .map(|d| steps.unwrap_or_else(|| profile.train_steps(*d)))
             .collect();
+        let train_lr = dims
+            .iter()
+            .map(|d| lr.unwrap_or_else(|| profile.train_lr(*d)))
+            .collect();
         Ok(BenchPlan {
             tasks,
             dims,
@@ -249,9 +281,15 @@ impl BenchPlan {
             demos,
             trials,
             train_steps,
+            train_lr,
             batch: 8,
             out: out.to_path_buf(),
         })
+    }
+
+    /// The learning rate of the `i`-th dim (1e-4 for plans from before rates were planned).
+    pub fn lr_at(&self, i: usize) -> f64 {
+        self.train_lr.get(i).copied().unwrap_or(LEGACY_LR)
     }
 
     fn task_index(&self, task: &str) -> u64 {
@@ -277,6 +315,7 @@ impl BenchPlan {
                         dim: *dim,
                         steps: *steps,
                         batch: self.batch,
+                        lr: self.lr_at(di),
                         seed: TRAIN_SEED_BASE + ti * SEEDS_PER_SLOT + di as u64 * 10 + ai,
                     });
                 }
@@ -334,6 +373,7 @@ mod tests {
             TeMode::Both,
             profile.demos(),
             profile.trials(),
+            None,
             None,
             profile,
             Path::new("results"),
@@ -399,6 +439,7 @@ mod tests {
                 demos,
                 trials,
                 steps,
+                None,
                 Profile::Quick,
                 Path::new("r"),
             )
@@ -409,6 +450,23 @@ mod tests {
         assert!(e(vec![32], 1, 10, None).contains("--demos 1"));
         assert!(e(vec![32], 10, 0, None).contains("--trials"));
         assert!(e(vec![32], 10, 10, Some(0)).contains("--steps"));
+        for lr in [0.0, -1e-3, 1.5, f64::NAN] {
+            let err = BenchPlan::new(
+                vec!["feeding".into()],
+                vec![32],
+                vec![Arch::Act],
+                TeMode::On,
+                10,
+                10,
+                None,
+                Some(lr),
+                Profile::Quick,
+                Path::new("r"),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains("--lr"), "{err}");
+        }
         let p = BenchPlan::new(
             vec!["a".into(), "a".into()],
             vec![64, 32, 64],
@@ -417,6 +475,7 @@ mod tests {
             5,
             5,
             Some(7),
+            None,
             Profile::Full,
             Path::new("r"),
         )
@@ -430,5 +489,40 @@ mod tests {
             ),
             (1, vec![32, 64], vec![Arch::Act, Arch::Pact], vec![7, 7])
         );
+    }
+
+    #[test]
+    fn learning_rates_follow_the_dim_unless_given_and_reach_every_job() {
+        let p = plan(Profile::Full);
+        assert_eq!(p.train_lr, vec![1e-3, 1e-4, 1e-4, 1e-4, 1e-4]);
+        let lr_of = |p: &BenchPlan, key: &str| {
+            p.train_jobs()
+                .into_iter()
+                .find(|j| j.key() == key)
+                .map(|j| j.lr)
+        };
+        assert_eq!(lr_of(&p, "wiping-act-32"), Some(1e-3));
+        assert_eq!(lr_of(&p, "wiping-act-64"), Some(1e-4));
+        assert_eq!(lr_of(&p, "fetching-pact-512"), Some(1e-4));
+        let fixed = BenchPlan::new(
+            vec!["feeding".into()],
+            vec![32, 512],
+            vec![Arch::Pact],
+            TeMode::On,
+            5,
+            5,
+            None,
+            Some(2e-4),
+            Profile::Full,
+            Path::new("r"),
+        )
+        .unwrap();
+        assert_eq!(fixed.train_lr, vec![2e-4, 2e-4]);
+        // A state file from before learning rates were planned: LeRobot's 1e-4 everywhere.
+        let mut json = serde_json::to_value(&p).unwrap();
+        json.as_object_mut().unwrap().remove("train_lr");
+        let old: BenchPlan = serde_json::from_value(json).unwrap();
+        assert_eq!(old.lr_at(0), LEGACY_LR);
+        assert_eq!(old.train_jobs()[0].lr, 1e-4);
     }
 }

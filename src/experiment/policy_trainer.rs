@@ -38,6 +38,7 @@ impl PolicyTrainer {
             dim: job.dim,
             steps: job.steps,
             batch: job.batch.max(1),
+            lr: job.lr,
             chunk: self.chunk.max(1),
             seed: job.seed,
             small_backbone: true,
@@ -165,6 +166,7 @@ mod tests {
             dim: 32,
             steps: 2,
             batch: 2,
+            lr: 1e-3,
             seed: 2_000_001,
         };
         let mut t = PolicyTrainer {
@@ -213,6 +215,7 @@ mod tests {
                 dim,
                 steps: 4,
                 batch: 8,
+                lr: 1e-4,
                 seed: 1,
             };
             let mut t = PolicyTrainer {

@@ -553,6 +553,7 @@ mod tests {
             4,
             8,
             Some(3),
+            None,
             Profile::Quick,
             out,
         )

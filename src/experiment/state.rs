@@ -132,5 +132,9 @@ fn describe_difference(old: &BenchPlan, new: &BenchPlan) -> String {
             old.train_steps, new.train_steps
         ));
     }
+    let lrs = |p: &BenchPlan| (0..p.dims.len()).map(|i| p.lr_at(i)).collect::<Vec<_>>();
+    if lrs(old) != lrs(new) {
+        d.push(format!("learning rates {:?} vs {:?}", lrs(old), lrs(new)));
+    }
     format!("was {}", d.join(", "))
 }
