@@ -24,30 +24,6 @@ pub enum Parse {
     Incomplete,
 }
 
-/// A `#[repr(u8)]` enum of wire codes with `from_code(u8) -> Option<Self>`: each protocol
-/// lists its instruction bytes once, and decoding cannot drift from the declaration.
-macro_rules! wire_codes {
-    ($(#[$meta:meta])* $vis:vis enum $name:ident { $($(#[$vmeta:meta])* $variant:ident = $code:literal),+ $(,)? }) => {
-        $(#[$meta])*
-        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-        #[repr(u8)]
-        $vis enum $name {
-            $($(#[$vmeta])* $variant = $code),+
-        }
-
-        impl $name {
-            /// The code's variant, or `None` for a byte this protocol does not define.
-            pub fn from_code(code: u8) -> Option<$name> {
-                match code {
-                    $($code => Some($name::$variant),)+
-                    _ => None,
-                }
-            }
-        }
-    };
-}
-pub(crate) use wire_codes;
-
 /// Which way a packet travels; status and instruction packets obey different header rules.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Direction {

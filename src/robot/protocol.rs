@@ -14,8 +14,11 @@ pub enum Protocol {
     Dynamixel,
 }
 
-/// Instructions both protocols share (same codes in both).
+/// The instructions pact sends, with their codes, which are the same in both protocols
+/// (Feetech kept Dynamixel 1.0's). Codes only one protocol defines (Dynamixel's REBOOT, BULK_READ,
+/// …; Feetech's RESET) are never sent; the emulator answers them as unknown.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
 pub enum Op {
     Ping = 0x01,
     Read = 0x02,
@@ -27,17 +30,19 @@ pub enum Op {
 }
 
 impl Op {
+    const ALL: [Op; 7] = [
+        Op::Ping,
+        Op::Read,
+        Op::Write,
+        Op::RegWrite,
+        Op::Action,
+        Op::SyncRead,
+        Op::SyncWrite,
+    ];
+
+    /// The instruction with this code, or `None` for a code pact does not implement.
     pub fn from_code(code: u8) -> Option<Op> {
-        Some(match code {
-            0x01 => Op::Ping,
-            0x02 => Op::Read,
-            0x03 => Op::Write,
-            0x04 => Op::RegWrite,
-            0x05 => Op::Action,
-            0x82 => Op::SyncRead,
-            0x83 => Op::SyncWrite,
-            _ => return None,
-        })
+        Op::ALL.into_iter().find(|op| *op as u8 == code)
     }
 }
 
@@ -148,6 +153,26 @@ impl Protocol {
         match self {
             Protocol::Feetech => 6 + n,
             Protocol::Dynamixel => 11 + n,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_code_decodes_to_its_instruction_and_others_to_none() {
+        let known: Vec<u8> = vec![0x01, 0x02, 0x03, 0x04, 0x05, 0x82, 0x83];
+        for code in 0..=u8::MAX {
+            match Op::from_code(code) {
+                Some(op) => assert_eq!(op as u8, code),
+                None => assert!(!known.contains(&code), "{code:#04x} must decode"),
+            }
+        }
+        // Codes of only one protocol: Dynamixel REBOOT and BULK_READ, Feetech RESET.
+        for code in [0x08, 0x92, 0x0A] {
+            assert_eq!(Op::from_code(code), None);
         }
     }
 }

@@ -7,4 +7,4 @@ pub mod stuffing;
 pub mod table;
 
 pub use crc::crc16;
-pub use packet::{encode_instruction, encode_status, parse, Instruction, BROADCAST_ID, HEADER};
+pub use packet::{encode_instruction, encode_status, parse, BROADCAST_ID, HEADER};

@@ -4,7 +4,7 @@
 
 use super::crc::crc16;
 use super::stuffing::{stuff, unstuff};
-use crate::robot::frame::{locate, push_sync_write_items, wire_codes, Direction, Frame, Parse};
+use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
 
 /// Packet header including the reserved byte.
 pub const HEADER: [u8; 4] = [0xFF, 0xFF, 0xFD, 0x00];
@@ -16,24 +16,6 @@ pub const MAX_ID: u8 = 252;
 pub const STATUS: u8 = 0x55;
 /// Longest LEN field accepted.
 pub const MAX_LEN: usize = 1024;
-
-wire_codes! {
-    /// Protocol 2.0 instruction codes.
-    pub enum Instruction {
-        Ping = 0x01,
-        Read = 0x02,
-        Write = 0x03,
-        RegWrite = 0x04,
-        Action = 0x05,
-        FactoryReset = 0x06,
-        Reboot = 0x08,
-        Clear = 0x10,
-        SyncRead = 0x82,
-        SyncWrite = 0x83,
-        BulkRead = 0x92,
-        BulkWrite = 0x93,
-    }
-}
 
 /// Status error byte: bit 7 is the hardware alert, bits 0–6 an error number.
 pub const ERR_ALERT: u8 = 0x80;

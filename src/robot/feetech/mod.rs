@@ -5,5 +5,5 @@
 pub mod packet;
 pub mod table;
 
-pub use packet::{checksum, encode, parse, Instruction, BROADCAST_ID, HEADER, MAX_PACKET_LEN};
+pub use packet::{checksum, encode, parse, BROADCAST_ID, HEADER, MAX_PACKET_LEN};
 pub use table::{ByteOrder, Register, STS3215};

@@ -1,7 +1,7 @@
 //! Feetech packet layout `FF FF | ID | LEN | INSTR/ERROR | params | CHK`, the checksum, the
 //! instruction builders and a parser that resynchronises on the next `FF FF` header.
 
-use crate::robot::frame::{locate, push_sync_write_items, wire_codes, Direction, Frame, Parse};
+use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
 
 /// Packet header.
 pub const HEADER: [u8; 2] = [0xFF, 0xFF];
@@ -9,20 +9,6 @@ pub const HEADER: [u8; 2] = [0xFF, 0xFF];
 pub const BROADCAST_ID: u8 = 0xFE;
 /// Largest packet the vendor SDK sends or accepts.
 pub const MAX_PACKET_LEN: usize = 250;
-
-wire_codes! {
-    /// Feetech instruction codes.
-    pub enum Instruction {
-        Ping = 0x01,
-        Read = 0x02,
-        Write = 0x03,
-        RegWrite = 0x04,
-        Action = 0x05,
-        Reset = 0x0A,
-        SyncRead = 0x82,
-        SyncWrite = 0x83,
-    }
-}
 
 /// `~(sum of bytes) & 0xFF` over everything after the header except the checksum itself.
 pub fn checksum(body_from_id: &[u8]) -> u8 {
