@@ -75,6 +75,10 @@ impl BenchState {
                 message: format!("{e}; the progress file is damaged — delete it to start over"),
             })?;
         st.plan.out = plan.out.clone();
+        if st.plan.train_lr.is_empty() {
+            // Written before learning rates were planned: every model ran the legacy rate.
+            st.plan.train_lr = (0..st.plan.dims.len()).map(|i| st.plan.lr_at(i)).collect();
+        }
         if st.plan != *plan {
             return Err(ExperimentError::StateMismatch {
                 path,
@@ -132,9 +136,57 @@ fn describe_difference(old: &BenchPlan, new: &BenchPlan) -> String {
             old.train_steps, new.train_steps
         ));
     }
-    let lrs = |p: &BenchPlan| (0..p.dims.len()).map(|i| p.lr_at(i)).collect::<Vec<_>>();
-    if lrs(old) != lrs(new) {
-        d.push(format!("learning rates {:?} vs {:?}", lrs(old), lrs(new)));
+    if old.train_lr != new.train_lr {
+        d.push(format!(
+            "learning rates {:?} vs {:?}",
+            old.train_lr, new.train_lr
+        ));
     }
     format!("was {}", d.join(", "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::plan::{Profile, TeMode};
+    use crate::report::table::Arch;
+
+    fn plan(out: &Path, lr: Option<f64>) -> BenchPlan {
+        BenchPlan::new(
+            vec!["feeding".into()],
+            vec![32, 64],
+            vec![Arch::Pact],
+            TeMode::On,
+            4,
+            3,
+            Some(5),
+            lr,
+            Profile::Full,
+            out,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_state_from_before_learning_rates_resumes_only_at_the_legacy_rate() {
+        let dir = tempfile::tempdir().unwrap();
+        let legacy = plan(dir.path(), Some(1e-4));
+        let st = BenchState::open(&legacy).unwrap();
+        st.save().unwrap();
+        // Strip the field, as a state file of the earlier format has it.
+        let path = BenchState::path(dir.path());
+        let mut json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        json["plan"].as_object_mut().unwrap().remove("train_lr");
+        std::fs::write(&path, json.to_string()).unwrap();
+
+        assert!(BenchState::open(&legacy).is_ok());
+        let err = BenchState::open(&plan(dir.path(), None))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("learning rates [0.0001, 0.0001] vs [0.001, 0.0001]"),
+            "{err}"
+        );
+    }
 }
