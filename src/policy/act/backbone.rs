@@ -1,24 +1,25 @@
 //! torchvision ResNet18 trunk (`conv1 … layer4`, no pooling head) with LeRobot's frozen batch
 //! norm. For inference every FrozenBatchNorm2d is folded into the preceding convolution at load
 //! (`W' = W·scale`, `b' = shift`) and the convolutions run as [`FrozenConv`] (im2col + gemm with
-//! bias, residual add and ReLU fused, on the CPU); for training the conv weights stay trainable,
-//! the frozen norm's fixed affine map is applied to them inside the graph (`W·scale`, bias
-//! `shift`: the same function, and the gradient reaches `W`), and the convolutions are
-//! [`conv2d_im2col`], whose backward runs through matmul.
+//! bias, residual add and ReLU fused, on the CPU); for training the conv weights stay trainable
+//! and each convolution with its frozen norm (a constant per-channel scale and shift) and ReLU
+//! is one graph node with a hand-written backward ([`conv_affine_act`]), as are the residual
+//! add + ReLU ([`add_relu`]) and the stem max-pool ([`max_pool_3x3_s2_train`]).
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::conv::{conv2d_im2col, ConvGeometry, FrozenConv};
-use super::pool::{max_pool_3x3_s2, max_pool_3x3_s2_differentiable};
+use super::conv::{ConvGeometry, FrozenConv};
+use super::fused_conv::{add_relu, conv_affine_act};
+use super::pool::{max_pool_3x3_s2, max_pool_3x3_s2_train};
 
 /// A bias-free convolution followed by a frozen batch norm.
 #[derive(Debug, Clone)]
 enum ConvBn {
     /// Norm folded into the weights (inference).
     Folded(FrozenConv),
-    /// Trainable weight (O, C, k, k) and the norm's per-channel scale (O, 1, 1, 1) and shift
-    /// (1, O, 1, 1).
+    /// Trainable weight (O, C, k, k) and the norm's constant per-channel scale and shift, (O)
+    /// each.
     Trainable {
         weight: Tensor,
         scale: Tensor,
@@ -43,15 +44,16 @@ impl ConvBn {
         let rv = vb_bn.get(c, "running_var")?;
         let scale = w.mul(&(rv + 1e-5)?.sqrt()?.recip()?)?.detach();
         let shift = (b - rm.mul(&scale)?)?.detach();
-        let scale = scale.reshape((c, 1, 1, 1))?;
         if fold {
-            let fw = weight.detach().broadcast_mul(&scale)?;
+            let fw = weight
+                .detach()
+                .broadcast_mul(&scale.reshape((c, 1, 1, 1))?)?;
             Ok(ConvBn::Folded(FrozenConv::new(&fw, &shift, geometry)?))
         } else {
             Ok(ConvBn::Trainable {
                 weight,
                 scale,
-                shift: shift.reshape((1, c, 1, 1))?,
+                shift,
                 geometry,
             })
         }
@@ -66,17 +68,17 @@ impl ConvBn {
                 scale,
                 shift,
                 geometry,
-            } => {
-                let w = weight.broadcast_mul(scale)?;
-                let mut y = conv2d_im2col(x, &w, *geometry)?.broadcast_add(shift)?;
-                if let Some(r) = residual {
-                    y = (y + r)?;
+            } => match residual {
+                None => conv_affine_act(x, weight, Some(scale), shift, *geometry, relu),
+                Some(r) => {
+                    let y = conv_affine_act(x, weight, Some(scale), shift, *geometry, false)?;
+                    if relu {
+                        add_relu(&y, r)
+                    } else {
+                        y + r
+                    }
                 }
-                if relu {
-                    y = y.relu()?;
-                }
-                Ok(y)
-            }
+            },
         }
     }
 }
@@ -139,7 +141,7 @@ impl BasicBlock {
 pub struct Resnet18 {
     stem: ConvBn,
     blocks: Vec<BasicBlock>,
-    /// Use the differentiable max-pool (candle's has no backward for kernel ≠ stride).
+    /// Use the max-pool with a backward pass.
     train: bool,
 }
 
@@ -173,7 +175,7 @@ impl Resnet18 {
         let x = self.stem.forward(x, None, true)?;
         // maxpool 3×3 / 2 / pad 1 of the post-ReLU stem output.
         let mut x = if self.train {
-            max_pool_3x3_s2_differentiable(&x)?
+            max_pool_3x3_s2_train(&x)?
         } else {
             max_pool_3x3_s2(&x)?
         };

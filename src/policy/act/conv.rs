@@ -190,7 +190,7 @@ impl CustomOp1 for Col2Im {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let (g, c, h, w) = (self.geometry, self.c, self.h, self.w);
-        let (k, s, p) = (g.kernel, g.stride, g.padding);
+        let k = g.kernel;
         let (ho, wo) = (g.out_size(h)?, g.out_size(w)?);
         let (kdim, cols_n) = layout.shape().dims2()?;
         let npix = ho * wo;
@@ -204,33 +204,53 @@ impl CustomOp1 for Col2Im {
         let src = storage_slice(storage, layout, self.name())?;
         let mut out = vec![0f32; n * c * h * w];
         for (b, img) in out.chunks_exact_mut(c * h * w).enumerate() {
-            for (ci, plane) in img.chunks_exact_mut(h * w).enumerate() {
-                for ky in 0..k {
-                    for kx in 0..k {
-                        let row = &src[((ci * k + ky) * k + kx) * cols_n + b * npix..][..npix];
-                        let j_lo = p.saturating_sub(kx).div_ceil(s).min(wo);
-                        let j_hi = if w + p > kx {
-                            ((w + p - kx - 1) / s + 1).min(wo)
-                        } else {
-                            0
-                        }
-                        .max(j_lo);
-                        for (i, seg) in row.chunks_exact(wo).enumerate() {
-                            let iy = (i * s + ky) as isize - p as isize;
-                            if iy < 0 || iy as usize >= h || j_lo == j_hi {
-                                continue;
-                            }
-                            let dst = &mut plane[iy as usize * w..][..w];
-                            let x0 = j_lo * s + kx - p;
-                            for (d, &v) in dst[x0..].iter_mut().step_by(s).zip(&seg[j_lo..j_hi]) {
-                                *d += v;
-                            }
-                        }
+            col2im_add(src, cols_n, b * npix, c, h, w, g, (ho, wo), img);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
+    }
+}
+
+/// Adds the columns `col0..col0 + Ho·Wo` of a (C·k·k, `ld`) column matrix (one image's
+/// im2col layout, as [`im2col_rows`] writes it) back onto the pixels of `img` (C, H, W) they
+/// were read from; taps in the padding are dropped.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn col2im_add(
+    src: &[f32],
+    ld: usize,
+    col0: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    g: ConvGeometry,
+    (ho, wo): (usize, usize),
+    img: &mut [f32],
+) {
+    let (k, s, p) = (g.kernel, g.stride, g.padding);
+    let npix = ho * wo;
+    for (ci, plane) in img.chunks_exact_mut(h * w).take(c).enumerate() {
+        for ky in 0..k {
+            for kx in 0..k {
+                let row = &src[((ci * k + ky) * k + kx) * ld + col0..][..npix];
+                let j_lo = p.saturating_sub(kx).div_ceil(s).min(wo);
+                let j_hi = if w + p > kx {
+                    ((w + p - kx - 1) / s + 1).min(wo)
+                } else {
+                    0
+                }
+                .max(j_lo);
+                for (i, seg) in row.chunks_exact(wo).enumerate() {
+                    let iy = (i * s + ky) as isize - p as isize;
+                    if iy < 0 || iy as usize >= h || j_lo == j_hi {
+                        continue;
+                    }
+                    let dst = &mut plane[iy as usize * w..][..w];
+                    let x0 = j_lo * s + kx - p;
+                    for (d, &v) in dst[x0..].iter_mut().step_by(s).zip(&seg[j_lo..j_hi]) {
+                        *d += v;
                     }
                 }
             }
         }
-        Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
     }
 }
 
@@ -474,7 +494,7 @@ impl FrozenConv {
 }
 
 /// gemm's parallelism for candle's thread setting (as candle's own matmul chooses it).
-fn parallelism() -> gemm::Parallelism {
+pub(super) fn parallelism() -> gemm::Parallelism {
     match candle_core::utils::get_num_threads() {
         n if n > 1 => gemm::Parallelism::Rayon(n),
         _ => gemm::Parallelism::None,
@@ -532,7 +552,7 @@ unsafe fn gemm_acc(
 /// input row is first split into its s zero-padded phases (`phase[r][t]` = padded column
 /// s·t + r) and every tap's segment is then one contiguous copy, whatever the stride.
 #[allow(clippy::too_many_arguments)]
-fn im2col_rows(
+pub(super) fn im2col_rows(
     img: &[f32],
     c: usize,
     h: usize,

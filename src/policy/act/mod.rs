@@ -9,6 +9,7 @@ mod cpu_f32;
 pub mod decoder;
 pub mod encoder;
 pub mod fused;
+pub mod fused_conv;
 pub mod layers;
 pub mod model;
 pub mod normalize;

@@ -2,14 +2,15 @@
 //! convolutions with bias and ReLU, channel widths from `small_backbone_channels`. Weights live
 //! under `model.backbone.layers.{i}` so they can be initialised from a user safetensors file.
 //!
-//! The convolution is [`conv2d_im2col`] (im2col + one matmul from composed tensor ops): its
-//! backward pass runs through the fast matmul instead of candle's direct convolution kernels,
-//! and it handles odd feature-map sizes.
+//! Each convolution with its bias and ReLU is one graph node ([`conv_affine_act`]: im2col +
+//! one gemm forward, a hand-written backward through gemm and col2im), which also handles odd
+//! feature-map sizes.
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::conv::{conv2d_im2col, ConvGeometry};
+use super::conv::ConvGeometry;
+use super::fused_conv::conv_affine_act;
 
 #[derive(Debug, Clone)]
 pub struct SmallBackbone {
@@ -34,7 +35,7 @@ impl SmallBackbone {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
         for (w, b) in &self.convs {
-            x = conv3x3_s2(&x, w, b)?.relu()?;
+            x = conv3x3_s2(&x, w, b, true)?;
         }
         Ok(x)
     }
@@ -44,12 +45,10 @@ impl SmallBackbone {
     }
 }
 
-/// `conv2d(x, w, stride 2, padding 1) + b` for a 3×3 kernel, as im2col + matmul
-/// ([`conv2d_im2col`]). x: (B, C, H, W), w: (O, C, 3, 3), b: (O) → (B, O, ⌈H/2⌉, ⌈W/2⌉).
-pub fn conv3x3_s2(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
-    let o = w.dim(0)?;
-    let y = conv2d_im2col(x, w, ConvGeometry::new(3, 2, 1))?;
-    super::fused::broadcast_add(&y, &b.reshape((1, o, 1, 1))?)
+/// `relu?(conv2d(x, w, stride 2, padding 1) + b)` for a 3×3 kernel, one graph node
+/// ([`conv_affine_act`]). x: (B, C, H, W), w: (O, C, 3, 3), b: (O) → (B, O, ⌈H/2⌉, ⌈W/2⌉).
+pub fn conv3x3_s2(x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> Result<Tensor> {
+    conv_affine_act(x, w, None, b, ConvGeometry::new(3, 2, 1), relu)
 }
 
 /// Output side after `layers` 3×3/2/pad-1 convolutions: each maps n ↦ ⌈n/2⌉.
@@ -74,7 +73,7 @@ mod tests {
             let x = Tensor::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap();
             let k = Tensor::randn(0f32, 1.0, (4, 3, 3, 3), &dev).unwrap();
             let b = Tensor::randn(0f32, 1.0, 4, &dev).unwrap();
-            let ours = conv3x3_s2(&x, &k, &b).unwrap();
+            let ours = conv3x3_s2(&x, &k, &b, false).unwrap();
             let theirs = x
                 .conv2d(&k, 1, 2, 1, 1)
                 .unwrap()
@@ -93,7 +92,7 @@ mod tests {
         let b = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
         assert_gradients_match_finite_differences(
             |x, k| {
-                conv3x3_s2(x, k, &b)
+                conv3x3_s2(x, k, &b, false)
                     .unwrap()
                     .sqr()
                     .unwrap()
