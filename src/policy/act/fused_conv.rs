@@ -83,7 +83,7 @@ pub fn conv_affine_act(
         geometry,
         scale,
         relu,
-        keep_cols: x.track_op() || w.track_op() || shift.track_op(),
+        keep_cols: w.track_op(),
         cols: Mutex::new(None),
     };
     x.contiguous()?
@@ -112,8 +112,8 @@ struct ConvAffineAct {
     geometry: ConvGeometry,
     scale: Option<Vec<f32>>,
     relu: bool,
-    /// Keep the forward pass's columns for the weight gradient (only when there will be a
-    /// backward pass).
+    /// Keep the forward pass's columns for the weight gradient (only when the weight is
+    /// trainable: saliency differentiates with respect to the image alone).
     keep_cols: bool,
     cols: Mutex<Option<Vec<f32>>>,
 }
