@@ -198,7 +198,7 @@ pub fn resnet18_out(n: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::max_abs_diff;
+    use crate::policy::act::test_util::assert_close_relative;
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
@@ -240,25 +240,13 @@ mod tests {
             (resnet18_out(480), resnet18_out(640), resnet18_out(96)),
             (15, 20, 3)
         );
-        let diff = max_abs_diff(&a, &b);
-        let scale = b
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        assert!(
-            scale > 0.0 && diff <= 1e-4 * scale.max(1.0),
-            "diff {diff} scale {scale}"
-        );
+        assert_close_relative(&a, &b, 1e-4, "raw vs folded");
         // Both equal the plain candle conv2d + frozen-norm ResNet18, batch 1 and 2, odd sizes.
         for (bsz, h, w) in [(1, 40, 70), (2, 33, 45)] {
             let x = Tensor::rand(0f32, 1f32, (bsz, 3, h, w), &dev).unwrap();
             let want = reference_forward(&vm, &x);
             for got in [raw.forward(&x).unwrap(), folded.forward(&x).unwrap()] {
-                let d = max_abs_diff(&got, &want);
-                assert!(d <= 1e-4 * scale.max(1.0), "{bsz}×{h}×{w}: diff {d}");
+                assert_close_relative(&got, &want, 1e-4, &format!("{bsz}×{h}×{w}"));
             }
         }
     }

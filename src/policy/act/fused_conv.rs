@@ -454,7 +454,10 @@ fn gemm_strided(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::{assert_gradients_match_finite_differences, max_abs_diff};
+    use crate::policy::act::test_util::{
+        assert_close_relative as assert_close, assert_gradients_match_finite_differences,
+        max_abs_diff,
+    };
     use candle_core::{Device, Var};
 
     /// Every convolution kind of ResNet18 and of the small backbone.
@@ -491,23 +494,6 @@ mod tests {
         } else {
             y
         }
-    }
-
-    /// |a − e| ≤ tol · max(1, max |e|).
-    fn assert_close(a: &Tensor, e: &Tensor, tol: f32, label: &str) {
-        assert_eq!(a.dims(), e.dims(), "{label}");
-        let scale = e
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        let d = max_abs_diff(a, e);
-        assert!(
-            d <= tol * scale.max(1.0),
-            "{label}: diff {d}, scale {scale}"
-        );
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Checks shared by the unit tests of the policy kernels: the largest element-wise difference
-//! of two tensors, and analytic gradients against central finite differences.
+//! of two tensors, closeness relative to the expected values' scale, and analytic gradients
+//! against central finite differences.
 
 use candle_core::{Device, Tensor, Var};
 
@@ -13,6 +14,23 @@ pub(crate) fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
         .unwrap()
         .to_scalar::<f32>()
         .unwrap()
+}
+
+/// |a − e| ≤ tol · max(1, max |e|) element-wise, with equal shapes.
+pub(crate) fn assert_close_relative(a: &Tensor, e: &Tensor, tol: f32, label: &str) {
+    assert_eq!(a.dims(), e.dims(), "{label}");
+    let scale = e
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    let d = max_abs_diff(a, e);
+    assert!(
+        d <= tol * scale.max(1.0),
+        "{label}: diff {d}, scale {scale}"
+    );
 }
 
 /// Backpropagates the scalar `loss(x, w)` once, then checks the gradient of each input at the
