@@ -5,7 +5,7 @@
 pub mod backbone;
 pub mod config;
 pub mod conv;
-mod cpu_f32;
+pub(crate) mod cpu_f32;
 pub mod decoder;
 pub mod encoder;
 pub mod fused;
@@ -17,5 +17,5 @@ pub mod pool;
 pub mod position;
 pub mod small_backbone;
 #[cfg(test)]
-mod test_util;
+pub(crate) mod test_util;
 pub mod vae;

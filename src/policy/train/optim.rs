@@ -1,10 +1,91 @@
 //! AdamW (torch semantics: decoupled weight decay applied before the Adam step) with global
 //! gradient-norm clipping. The moment estimates are exposed so training can resume exactly.
+//! On the CPU each parameter is updated in one pass over its elements; elsewhere with tensor
+//! ops (the same arithmetic, tested equal).
 
 use std::collections::HashMap;
 
 use candle_core::backprop::GradStore;
-use candle_core::{Result, Tensor, Var};
+use candle_core::{DType, Result, Tensor, Var};
+
+use crate::policy::act::cpu_f32::with_tensor;
+
+/// The scalars of one update, as f32 (what candle's tensor-scalar ops compute with).
+#[derive(Debug, Clone, Copy)]
+struct Coefs {
+    clip: f32,
+    beta1: f32,
+    one_minus_beta1: f32,
+    beta2: f32,
+    one_minus_beta2: f32,
+    decay: f32,
+    inv_bc1: f32,
+    inv_bc2: f32,
+    eps: f32,
+    lr: f32,
+}
+
+/// Runs `f` on the f32 slice of `t`, or of nothing when `t` is absent (a first step).
+fn with_optional<T>(t: Option<&Tensor>, f: impl FnOnce(Option<&[f32]>) -> Result<T>) -> Result<T> {
+    match t {
+        Some(t) => with_tensor(t, "adamw", |s| f(Some(s))),
+        None => f(None),
+    }
+}
+
+/// True when every tensor is a contiguous f32 CPU tensor of `n` elements.
+fn fusable(n: usize, ts: &[Option<&Tensor>]) -> bool {
+    ts.iter().flatten().all(|t| {
+        t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous() && t.elem_count() == n
+    })
+}
+
+/// One AdamW update of `p` in a single pass: the new parameter and moments, or `None` when the
+/// tensors are not contiguous f32 CPU tensors (the caller then uses tensor ops).
+fn fused_update(
+    p: &Tensor,
+    g: &Tensor,
+    m: Option<&Tensor>,
+    v: Option<&Tensor>,
+    k: Coefs,
+) -> Result<Option<(Tensor, Tensor, Tensor)>> {
+    let n = p.elem_count();
+    if !fusable(n, &[Some(p), Some(g), m, v]) {
+        return Ok(None);
+    }
+    let (mut p2, mut m2, mut v2) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    with_tensor(p, "adamw", |ps| {
+        with_tensor(g, "adamw", |gs| {
+            with_optional(m, |ms| {
+                with_optional(v, |vs| {
+                    for i in 0..n {
+                        let gi = gs[i] * k.clip;
+                        let mi = match ms {
+                            Some(ms) => ms[i] * k.beta1 + gi * k.one_minus_beta1,
+                            None => gi * k.one_minus_beta1,
+                        };
+                        let vi = match vs {
+                            Some(vs) => vs[i] * k.beta2 + gi * gi * k.one_minus_beta2,
+                            None => gi * gi * k.one_minus_beta2,
+                        };
+                        let upd = (mi * k.inv_bc1) / ((vi * k.inv_bc2).sqrt() + k.eps);
+                        p2[i] = ps[i] * k.decay - upd * k.lr;
+                        m2[i] = mi;
+                        v2[i] = vi;
+                    }
+                    Ok(())
+                })
+            })
+        })
+    })?;
+    let shape = p.shape();
+    let dev = p.device();
+    Ok(Some((
+        Tensor::from_vec(p2, shape, dev)?,
+        Tensor::from_vec(m2, shape, dev)?,
+        Tensor::from_vec(v2, shape, dev)?,
+    )))
+}
 
 pub struct AdamW {
     pub vars: Vec<(String, Var)>,
@@ -17,6 +98,8 @@ pub struct AdamW {
     pub step: usize,
     pub m: HashMap<String, Tensor>,
     pub v: HashMap<String, Tensor>,
+    /// Always use the tensor-op form (for tests comparing the two).
+    composed: bool,
 }
 
 impl AdamW {
@@ -32,6 +115,7 @@ impl AdamW {
             step: 0,
             m: HashMap::new(),
             v: HashMap::new(),
+            composed: false,
         }
     }
 
@@ -58,10 +142,32 @@ impl AdamW {
         let t = self.step as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
+        let k = Coefs {
+            clip: clip as f32,
+            beta1: self.beta1 as f32,
+            one_minus_beta1: (1.0 - self.beta1) as f32,
+            beta2: self.beta2 as f32,
+            one_minus_beta2: (1.0 - self.beta2) as f32,
+            decay: (1.0 - self.lr * self.weight_decay) as f32,
+            inv_bc1: (1.0 / bc1) as f32,
+            inv_bc2: (1.0 / bc2) as f32,
+            eps: self.eps as f32,
+            lr: self.lr as f32,
+        };
         for (name, var) in &self.vars {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
+            if !self.composed {
+                let fused =
+                    fused_update(var.as_tensor(), g, self.m.get(name), self.v.get(name), k)?;
+                if let Some((p, m, v)) = fused {
+                    var.set(&p)?;
+                    self.m.insert(name.clone(), m);
+                    self.v.insert(name.clone(), v);
+                    continue;
+                }
+            }
             let g = (g * clip)?;
             let m = match self.m.get(name) {
                 Some(m) => ((m * self.beta1)? + (&g * (1.0 - self.beta1))?)?,
@@ -79,5 +185,71 @@ impl AdamW {
             self.v.insert(name.clone(), v.detach());
         }
         Ok(norm)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::act::test_util::max_abs_diff;
+    use candle_core::Device;
+
+    fn vars(seed: f64) -> Vec<(String, Var)> {
+        let dev = Device::Cpu;
+        [("a", vec![3, 5]), ("b", vec![7]), ("frozen", vec![2])]
+            .into_iter()
+            .map(|(n, shape)| {
+                let len: usize = shape.iter().product();
+                let vals: Vec<f32> = (0..len)
+                    .map(|i| ((i as f64 * 0.37 + seed).sin() * 2.0) as f32)
+                    .collect();
+                let t = Tensor::from_vec(vals, shape, &dev).unwrap();
+                (n.to_string(), Var::from_tensor(&t).unwrap())
+            })
+            .collect()
+    }
+
+    /// sum(p³ / 3 + c·p) over "a" and "b" only: "frozen" gets no gradient.
+    fn grads(vars: &[(String, Var)], c: f64) -> GradStore {
+        let mut loss = Tensor::new(0f32, &Device::Cpu).unwrap();
+        for (_, v) in vars.iter().filter(|(n, _)| n != "frozen") {
+            let p = v.as_tensor();
+            let term = ((p.powf(3.0).unwrap() / 3.0).unwrap() + (p * c).unwrap()).unwrap();
+            loss = (loss + term.sum_all().unwrap()).unwrap();
+        }
+        loss.backward().unwrap()
+    }
+
+    #[test]
+    fn the_single_pass_update_equals_the_tensor_op_form() {
+        // clip_norm 1.0 clips every step here; 1e9 never does.
+        for clip_norm in [1.0, 1e9] {
+            let (va, vb) = (vars(0.3), vars(0.3));
+            let mut fused = AdamW::new(va.clone(), 1e-2, 1e-2, clip_norm);
+            let mut composed = AdamW::new(vb.clone(), 1e-2, 1e-2, clip_norm);
+            composed.composed = true;
+            for step in 0..4 {
+                let c = 0.5 - step as f64 * 0.3;
+                let na = fused.step(&grads(&va, c)).unwrap();
+                let nb = composed.step(&grads(&vb, c)).unwrap();
+                assert!((na - nb).abs() <= 1e-6 * nb.max(1.0));
+                for ((name, a), (_, b)) in va.iter().zip(&vb) {
+                    let d = max_abs_diff(a.as_tensor(), b.as_tensor());
+                    assert!(d <= 1e-6, "{name} step {step} clip {clip_norm}: {d}");
+                }
+                for key in ["a", "b"] {
+                    for (ma, mb) in [(&fused.m, &composed.m), (&fused.v, &composed.v)] {
+                        let d = max_abs_diff(&ma[key], &mb[key]);
+                        assert!(d <= 1e-6, "moment of {key} step {step}: {d}");
+                    }
+                }
+            }
+            // The parameters moved, and the one without a gradient did not.
+            let start = vars(0.3);
+            let moved = |i: usize| max_abs_diff(va[i].1.as_tensor(), start[i].1.as_tensor());
+            assert!(moved(0) > 1e-3 && moved(1) > 1e-3);
+            assert_eq!(moved(2), 0.0);
+            assert!(!fused.m.contains_key("frozen"));
+        }
     }
 }
