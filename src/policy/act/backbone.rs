@@ -198,7 +198,7 @@ pub fn resnet18_out(n: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::assert_close_relative;
+    use crate::policy::act::test_util::{assert_close_relative, sum_of_squares};
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
@@ -260,7 +260,7 @@ mod tests {
         let x = Tensor::rand(0f32, 1f32, (2, 3, 37, 45), &dev).unwrap();
         let y = net.forward(&x).unwrap();
         assert_eq!(y.dims(), &[2, 512, 2, 2]);
-        let grads = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+        let grads = sum_of_squares(&y).backward().unwrap();
         let data = vm.data().lock().unwrap();
         for (name, var) in data.iter().filter(|(n, _)| n.ends_with("weight")) {
             if var.as_tensor().rank() == 4 {

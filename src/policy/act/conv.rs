@@ -57,7 +57,11 @@ impl ConvGeometry {
 }
 
 /// Checks `w` against `x` and the geometry → (O, C, Ho, Wo).
-fn check_shapes(x: &Tensor, w: &Tensor, g: ConvGeometry) -> Result<(usize, usize, usize, usize)> {
+pub(super) fn check_shapes(
+    x: &Tensor,
+    w: &Tensor,
+    g: ConvGeometry,
+) -> Result<(usize, usize, usize, usize)> {
     let (_, c, h, wd) = x.dims4()?;
     let (o, cw, kh, kw) = w.dims4()?;
     if cw != c || kh != g.kernel || kw != g.kernel {
@@ -606,7 +610,9 @@ pub(super) fn im2col_rows(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::{assert_gradients_match_finite_differences, max_abs_diff};
+    use crate::policy::act::test_util::{
+        assert_gradients_match_finite_differences, max_abs_diff, sum_of_squares,
+    };
     use candle_core::Var;
 
     /// Every convolution kind of ResNet18 (and of the small backbone), with channel counts
@@ -745,14 +751,7 @@ mod tests {
             let w =
                 Var::from_tensor(&Tensor::randn(0f32, 0.5, (3, 2, k, k), &dev).unwrap()).unwrap();
             assert_gradients_match_finite_differences(
-                |x, w| {
-                    conv2d_im2col(x, w, g)
-                        .unwrap()
-                        .sqr()
-                        .unwrap()
-                        .sum_all()
-                        .unwrap()
-                },
+                |x, w| sum_of_squares(&conv2d_im2col(x, w, g).unwrap()),
                 &x,
                 &w,
                 |n| [0, 3, n / 2, n - 1],

@@ -21,7 +21,9 @@ use std::sync::Mutex;
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
 
-use super::conv::{col2im_add, conv2d_im2col, im2col_rows, parallelism, ConvGeometry};
+use super::conv::{
+    check_shapes, col2im_add, conv2d_im2col, im2col_rows, parallelism, ConvGeometry,
+};
 use super::cpu_f32::{storage_slice, with_tensor};
 
 /// Column-gradient budget of one block of images in the backward pass, in f32 elements
@@ -41,18 +43,7 @@ pub fn conv_affine_act(
     geometry: ConvGeometry,
     relu: bool,
 ) -> Result<Tensor> {
-    let (_, c, h, wd) = x.dims4()?;
-    let (o, cw, kh, kw) = w.dims4()?;
-    if cw != c || kh != geometry.kernel || kw != geometry.kernel {
-        return Err(Error::Msg(format!(
-            "convolution weight {:?} does not fit a {c}-channel input with a {}×{} kernel",
-            w.dims(),
-            geometry.kernel,
-            geometry.kernel
-        )));
-    }
-    geometry.out_size(h)?;
-    geometry.out_size(wd)?;
+    let (o, ..) = check_shapes(x, w, geometry)?;
     for (t, name) in [(Some(shift), "shift"), (scale, "scale")] {
         if let Some(t) = t {
             if t.elem_count() != o {
@@ -456,7 +447,7 @@ mod tests {
     use super::*;
     use crate::policy::act::test_util::{
         assert_close_relative as assert_close, assert_gradients_match_finite_differences,
-        max_abs_diff,
+        max_abs_diff, sum_of_squares,
     };
     use candle_core::{Device, Var};
 
@@ -540,12 +531,7 @@ mod tests {
             // enough across the kink.
             assert_gradients_match_finite_differences(
                 |x, w| {
-                    conv_affine_act(x, w, Some(&scale), &shift, g, true)
-                        .unwrap()
-                        .sqr()
-                        .unwrap()
-                        .sum_all()
-                        .unwrap()
+                    sum_of_squares(&conv_affine_act(x, w, Some(&scale), &shift, g, true).unwrap())
                 },
                 &x,
                 &w,
@@ -563,15 +549,11 @@ mod tests {
         let w = var(&[4, 3, 7, 7], 0.2);
         let shift = Tensor::new(&[0.1f32, 0.0, -0.1, 0.2], &dev).unwrap();
         let y = conv_affine_act(&x, &w, None, &shift, g, true).unwrap();
-        let loss = y.sqr().unwrap().sum_all().unwrap();
+        let loss = sum_of_squares(&y);
         let first = loss.backward().unwrap();
         assert!(first.get(&x).is_none());
         assert!(first.get(&shift).is_none());
-        let want = composed(&x, &w, None, &shift, g, true)
-            .sqr()
-            .unwrap()
-            .sum_all()
-            .unwrap()
+        let want = sum_of_squares(&composed(&x, &w, None, &shift, g, true))
             .backward()
             .unwrap();
         let (a, e) = (first.get(&w).unwrap(), want.get(&w).unwrap());
@@ -627,7 +609,7 @@ mod tests {
                 assert_eq!(max_abs_diff(x, e), 0.0);
             }
             assert_gradients_match_finite_differences(
-                |a, b| add_relu(a, b).unwrap().sqr().unwrap().sum_all().unwrap(),
+                |a, b| sum_of_squares(&add_relu(a, b).unwrap()),
                 &a,
                 &b,
                 |n| [0, 7, n / 2, n - 1],

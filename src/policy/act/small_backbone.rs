@@ -63,7 +63,9 @@ pub fn small_out(n: usize, layers: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::{assert_gradients_match_finite_differences, max_abs_diff};
+    use crate::policy::act::test_util::{
+        assert_gradients_match_finite_differences, max_abs_diff, sum_of_squares,
+    };
     use candle_core::{Device, Var};
 
     #[test]
@@ -91,14 +93,7 @@ mod tests {
         let k = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, 2, 3, 3), &dev).unwrap()).unwrap();
         let b = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
         assert_gradients_match_finite_differences(
-            |x, k| {
-                conv3x3_s2(x, k, &b, false)
-                    .unwrap()
-                    .sqr()
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-            },
+            |x, k| sum_of_squares(&conv3x3_s2(x, k, &b, false).unwrap()),
             &x,
             &k,
             |n| [0, 5, n / 2, n - 1],

@@ -16,6 +16,11 @@ pub(crate) fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
         .unwrap()
 }
 
+/// Σ t², the scalar loss the gradient checks differentiate.
+pub(crate) fn sum_of_squares(t: &Tensor) -> Tensor {
+    t.sqr().unwrap().sum_all().unwrap()
+}
+
 /// |a − e| ≤ tol · max(1, max |e|) element-wise, with equal shapes.
 pub(crate) fn assert_close_relative(a: &Tensor, e: &Tensor, tol: f32, label: &str) {
     assert_eq!(a.dims(), e.dims(), "{label}");
