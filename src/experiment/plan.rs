@@ -42,19 +42,20 @@ impl TeMode {
 ///
 /// Sized by measurement on the 2-core CPU this project runs on (`pact bench table --jobs 2`:
 /// two models at once, one thread each; two 48×64 cameras, small backbone, chunk 50,
-/// batch 8). Seconds per training step, one thread, idle machine: 0.13 at dim 32, 0.35 at
-/// 128, 3.5 at 512; with two models training side by side (the committed run's
-/// bench_state.json): 0.2 / 0.21–0.27 / 0.4 / 1.0–1.2 / 6.0 at dims 32 / 64 / 128 / 256 / 512;
-/// one TE control step (the model runs every tick): 2 ms at dim 32, 3.4 ms at 128,
-/// 42 ms at 512. Evaluation with TE at dim 512 is the largest single cost (10 trials × up to
-/// 900 ticks × 42 ms ≈ 5 min per cell), and the per-step training cost grows about 30× from
-/// dim 32 to 512, so the wide models get fewer steps: every model gets a comparable share of
-/// the CPU, not the same number of steps.
+/// batch 8). Seconds per training step with two models training side by side (release build
+/// of session 4, `pact train … --steps N` pairs, validation and loading included): 0.065–0.10
+/// / 0.125 / 0.15 / 0.38 / 1.2–1.45 at dims 32 / 64 / 128 / 256 / 512. One TE control step
+/// (the model runs every tick, `pact policy bench`): 2 ms at dim 32, 28 ms at 512.
+/// Evaluation with TE at dim 512 is the largest single cost (10 trials × up to 900 ticks ×
+/// 28 ms ≈ 4–5 min per cell, about 100 CPU-minutes of evaluation in all), so training gets
+/// about 200 CPU-minutes: 5–10 minutes per model. The per-step cost grows about 15× from dim
+/// 32 to 512, so the wide models get fewer steps: every model gets a comparable share of the
+/// CPU, not the same number of steps, and the small models (the paper's case) the most.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {
     /// The whole table: 5 dims × 2 archs × 3 tasks, 50 demos per task, 10 trials per cell,
-    /// 1000 → 80 training steps from dim 32 to 512: about 2 h with `--jobs 2` (measured: 75 min
-    /// for everything but wiping and fetching at dim 512, docs/results.md).
+    /// 6000 → 200 training steps from dim 32 to 512: about 2.5 h with `--jobs 2` (the measured
+    /// wall time is in docs/results.md).
     Full,
     /// Dims 32 and 128, 10 demos, 10 trials, 300 steps: about 12 minutes with `--jobs 2`.
     Quick,
@@ -81,7 +82,7 @@ impl Profile {
     }
     /// AdamW learning rate for a model of width `dim` (backbone included): 1e-3 at dim 32,
     /// LeRobot's 1e-4 above. Measured on the feeding demos (PACT, batch 8, seed 2 000 000,
-    /// validation loss after the profile's steps, docs/results.md): dim 32, 1000 steps: 0.382 /
+    /// validation loss, docs/results.md): dim 32, 1000 steps: 0.382 /
     /// 0.354 / 0.331 / 0.667 (diverged) with lr 1e-4 / 3e-4 / 1e-3 / 3e-3; dim 64, 800 steps:
     /// 0.393 / 0.396 with 1e-4 / 1e-3; dim 128, 500 steps: 0.399 / 0.403 / 0.668 (diverged)
     /// with 1e-4 / 3e-4 / 1e-3. Only the smallest model gains from the larger rate.
@@ -96,11 +97,11 @@ impl Profile {
     pub fn train_steps(self, dim: usize) -> usize {
         match self {
             Profile::Full => match dim {
-                0..=32 => 1000,
-                33..=64 => 800,
-                65..=128 => 500,
-                129..=256 => 200,
-                _ => 80,
+                0..=32 => 6000,
+                33..=64 => 5000,
+                65..=128 => 2000,
+                129..=256 => 700,
+                _ => 200,
             },
             Profile::Quick => 300,
         }
