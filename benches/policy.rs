@@ -2,7 +2,8 @@
 //! step) for the sim configuration (2 cameras 96×128, small backbone, dims 32–512) and for
 //! LeRobot's default (2 cameras 480×640, ResNet18, dim 512, ffn 3200), plus training
 //! samples/s for the sim configuration (small backbone, and LeRobot's ResNet18 model of
-//! tools/peer_bench/bench_lerobot_act.py). Results: docs/performance-policy.md.
+//! tools/peer_bench/bench_lerobot_act.py), and the frozen 3×3 convolutions of ResNet18 at
+//! inference (Winograd above a few tiles). Results: docs/performance-policy.md.
 //!
 //! `cargo bench --bench policy` (filter with e.g. `-- select_action/sim`).
 
@@ -158,8 +159,40 @@ fn train_step_resnet18(c: &mut Criterion) {
     g.finish();
 }
 
+/// One frozen 3×3 / stride 1 convolution (C → C channels, two images) at each ResNet18 stage,
+/// for the sim cameras (96×128) and LeRobot's default (480×640). Throughput: the direct
+/// convolution's multiply-adds.
+fn frozen_conv3x3(c: &mut Criterion) {
+    use candle_core::{DType, Device, Tensor};
+    use pact::policy::act::conv::{ConvGeometry, FrozenConv};
+    let mut g = c.benchmark_group("frozen_conv3x3");
+    g.sample_size(20).measurement_time(Duration::from_secs(4));
+    for (ch, h, w) in [
+        (64, 24, 32),
+        (128, 12, 16),
+        (256, 6, 8),
+        (512, 3, 4),
+        (64, 120, 160),
+        (128, 60, 80),
+        (256, 30, 40),
+        (512, 15, 20),
+    ] {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (2, ch, h, w), &dev).expect("input");
+        let k = Tensor::randn(0f32, 0.05, (ch, ch, 3, 3), &dev).expect("kernel");
+        let b = Tensor::zeros(ch, DType::F32, &dev).expect("bias");
+        let conv = FrozenConv::new(&k, &b, ConvGeometry::new(3, 1, 1)).expect("conv");
+        g.throughput(Throughput::Elements((2 * ch * ch * h * w * 9) as u64));
+        g.bench_function(format!("2x{ch}x{h}x{w}"), |bn| {
+            bn.iter(|| conv.forward(&x, None, true).expect("forward"))
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    frozen_conv3x3,
     select_action_sim,
     select_action_lerobot_default,
     train_step_sim,

@@ -12,7 +12,9 @@
 //!   from its f32 buffer into one contiguous column buffer, block of output rows by block of
 //!   output rows, and multiplied with the weights pre-packed at load as an (O, C·k·k) matrix by
 //!   one `gemm` call per block that accumulates onto the bias (and residual) already written
-//!   into the NCHW output. On other devices it falls back to candle's `conv2d`.
+//!   into the NCHW output. 3×3 / stride 1 / padding 1 kernels on maps with enough 2×2 tiles
+//!   run as Winograd F(2×2, 3×3) instead ([`super::winograd`]: 2.25× fewer multiplications).
+//!   On other devices it falls back to candle's `conv2d`.
 
 use std::cell::RefCell;
 use std::sync::Arc;
@@ -20,6 +22,7 @@ use std::sync::Arc;
 use candle_core::{CpuStorage, CustomOp1, Device, Error, Layout, Result, Shape, Tensor};
 
 use super::cpu_f32::{storage_slice, with_tensor};
+use super::winograd::Winograd;
 
 /// Kernel size, stride and zero padding of a square convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -277,6 +280,8 @@ struct Packed {
     /// (O, C·k·k), row-major.
     weight: Vec<f32>,
     bias: Vec<f32>,
+    /// The kernel in the Winograd domain, for 3×3 / stride 1 / padding 1.
+    winograd: Option<Winograd>,
 }
 
 /// A convolution with constant weights and bias, with the epilogue fused on the CPU.
@@ -307,9 +312,13 @@ impl FrozenConv {
         let weight = weight.detach().contiguous()?;
         let bias = bias.detach();
         let packed = if weight.device().is_cpu() && weight.dtype() == candle_core::DType::F32 {
+            let flat: Vec<f32> = weight.flatten_all()?.to_vec1()?;
+            let winograd =
+                (geometry == ConvGeometry::new(3, 1, 1)).then(|| Winograd::new(&flat, o, c));
             Some(Arc::new(Packed {
-                weight: weight.reshape((o, c * kh * kw))?.flatten_all()?.to_vec1()?,
+                weight: flat,
                 bias: bias.to_vec1()?,
+                winograd,
             }))
         } else {
             None
@@ -392,7 +401,12 @@ impl FrozenConv {
             }
         };
         let par = parallelism();
-        if n > 1 && npix < MERGE_BELOW && !g.is_pointwise() {
+        if let Some(wg) = p.winograd.as_ref().filter(|_| Winograd::pays(n, h, w)) {
+            with_tensor(&x, "conv", |src| {
+                wg.accumulate(src, (n, h, w), &mut out, par);
+                Ok(())
+            })?;
+        } else if n > 1 && npix < MERGE_BELOW && !g.is_pointwise() {
             with_tensor(&x, "conv", |src| {
                 self.merged_small_maps(p, src, (n, c, h, w), (ho, wo), &mut out, par);
                 Ok(())
@@ -666,26 +680,27 @@ mod tests {
 
     #[test]
     fn frozen_conv_blocks_large_maps_and_checks_the_residual_shape() {
-        // Wide enough that the column buffer is filled in several row blocks.
+        // Wide enough that the column buffer is filled in several row blocks (stride 2: the
+        // stride-1 3×3 kernel takes the Winograd path on a map this large).
         let dev = Device::Cpu;
-        let g = ConvGeometry::new(3, 1, 1);
+        let g = ConvGeometry::new(3, 2, 1);
         let x = Tensor::randn(0f32, 1.0, (1, 64, 37, 70), &dev).unwrap();
         let wt = Tensor::randn(0f32, 0.1, (8, 64, 3, 3), &dev).unwrap();
         let bias = Tensor::randn(0f32, 1.0, 8, &dev).unwrap();
         let fc = FrozenConv::new(&wt, &bias, g).unwrap();
         const {
             assert!(
-                BLOCK_ELEMS / (64 * 9 * 70) < 37,
+                BLOCK_ELEMS / (64 * 9 * 35) < 19,
                 "test must cover several blocks"
             )
         };
         let want = x
-            .conv2d(&wt, 1, 1, 1, 1)
+            .conv2d(&wt, 1, 2, 1, 1)
             .unwrap()
             .broadcast_add(&bias.reshape((1, 8, 1, 1)).unwrap())
             .unwrap();
         assert!(max_abs_diff(&fc.forward(&x, None, false).unwrap(), &want) < 1e-4);
-        let bad = Tensor::zeros((1, 8, 36, 70), candle_core::DType::F32, &dev).unwrap();
+        let bad = Tensor::zeros((1, 8, 18, 35), candle_core::DType::F32, &dev).unwrap();
         let err = fc.forward(&x, Some(&bad), false).unwrap_err().to_string();
         assert!(err.contains("residual"), "{err}");
         let err = fc

@@ -19,3 +19,4 @@ pub mod small_backbone;
 #[cfg(test)]
 pub(crate) mod test_util;
 pub mod vae;
+mod winograd;

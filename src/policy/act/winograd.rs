@@ -1,0 +1,383 @@
+//! Winograd F(2×2, 3×3) for the frozen 3×3 / stride 1 / padding 1 convolutions of ResNet18 at
+//! inference (Lavin & Gray, "Fast Algorithms for Convolutional Neural Networks", 2016).
+//!
+//! Each 2×2 tile of the output comes from the 4×4 input patch around it: the patch is
+//! transformed (`V = Bᵀ d B`), multiplied element by element with the transformed kernel
+//! (`U = G g Gᵀ`, computed once at load) and summed over the input channels, then transformed
+//! back (`Y = Aᵀ M A`). Summing over channels turns the 16 element-wise products into 16
+//! matrix products `M_ξ (O, tiles) = U_ξ (O, C) · V_ξ (C, tiles)`, which is 16 multiplications
+//! per channel pair and tile where the direct convolution needs 36: 2.25× fewer. The transform
+//! constants are 0, ±1 and ½, so only the order of the additions (the rounding) differs from
+//! the direct convolution.
+//!
+//! The transformed kernel is 16/9 the size of the direct one, so on small maps (few tiles per
+//! product, ResNet18's last stage) the products are bound by reading the weights, and the
+//! direct path stays ([`Winograd::pays`]).
+
+use std::cell::RefCell;
+
+/// Below this many tiles in a batch the direct im2col path is used (measured at 96×128 and
+/// 480×640, docs/performance-policy.md).
+const MIN_TILES: usize = 16;
+
+/// Scratch budget per block of tile rows, in f32 elements (transformed input + products):
+/// 2 MiB, so a block stays in L2 while the 16 products run over it.
+const BLOCK_ELEMS: usize = 1 << 19;
+
+/// The fewest columns (tiles) per block of the 16 products.
+const MIN_COLS: usize = 256;
+
+thread_local! {
+    /// Reused transform buffers (fresh megabytes per call would fault in new pages each time).
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// A 3×3 kernel (O, C, 3, 3) in the Winograd domain.
+#[derive(Debug)]
+pub(super) struct Winograd {
+    /// The 16 matrices `U_ξ`, ξ = 4·i + j, each (O, C) column-major (the layout gemm packs
+    /// fastest): `u[(ξ·C + c)·O + o]`.
+    u: Vec<f32>,
+    o: usize,
+    c: usize,
+}
+
+impl Winograd {
+    /// `weight`: (O, C, 3, 3) row-major.
+    pub(super) fn new(weight: &[f32], o: usize, c: usize) -> Winograd {
+        assert_eq!(
+            weight.len(),
+            o * c * 9,
+            "Winograd: weight is not (O, C, 3, 3)"
+        );
+        let mut u = vec![0f32; 16 * o * c];
+        for (oc, g) in weight.chunks_exact(9).enumerate() {
+            // G g: the rows of g combined (4 × 3), then (G g) Gᵀ: its columns (4 × 4).
+            let mut gg = [[0f32; 3]; 4];
+            for col in 0..3 {
+                let (g0, g1, g2) = (g[col], g[3 + col], g[6 + col]);
+                gg[0][col] = g0;
+                gg[1][col] = 0.5 * (g0 + g1 + g2);
+                gg[2][col] = 0.5 * (g0 - g1 + g2);
+                gg[3][col] = g2;
+            }
+            for (i, row) in gg.iter().enumerate() {
+                let [t0, t1, t2] = *row;
+                let ui = [t0, 0.5 * (t0 + t1 + t2), 0.5 * (t0 - t1 + t2), t2];
+                for (j, v) in ui.into_iter().enumerate() {
+                    let (oi, ci) = (oc / c, oc % c);
+                    u[((4 * i + j) * c + ci) * o + oi] = v;
+                }
+            }
+        }
+        Winograd { u, o, c }
+    }
+
+    /// Whether a batch of `n` maps of `h × w` has enough tiles for the transform to pay.
+    pub(super) fn pays(n: usize, h: usize, w: usize) -> bool {
+        n * h.div_ceil(2) * w.div_ceil(2) >= MIN_TILES
+    }
+
+    /// `out (N, O, H, W) += conv3x3(src (N, C, H, W))`, stride 1, zero padding 1.
+    pub(super) fn accumulate(
+        &self,
+        src: &[f32],
+        (n, h, w): (usize, usize, usize),
+        out: &mut [f32],
+        par: gemm::Parallelism,
+    ) {
+        let (o, c) = (self.o, self.c);
+        assert_eq!(
+            src.len(),
+            n * c * h * w,
+            "Winograd: input is not (N, C, H, W)"
+        );
+        assert_eq!(
+            out.len(),
+            n * o * h * w,
+            "Winograd: output is not (N, O, H, W)"
+        );
+        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        // Blocks of whole tile rows; a tile row of one image is `tw` columns of the products.
+        let rows = n * th;
+        let rows_per_block = rows_per_block(c + o, tw, rows);
+        SCRATCH.with_borrow_mut(|scratch| {
+            let cap = 16 * (c + o) * rows_per_block * tw;
+            if scratch.len() < cap {
+                scratch.resize(cap, 0.0);
+            }
+            for r0 in (0..rows).step_by(rows_per_block) {
+                let r1 = (r0 + rows_per_block).min(rows);
+                let nb = (r1 - r0) * tw;
+                let (v, m) = scratch[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
+                self.transform_input(src, (h, w), (r0, r1), v);
+                for xi in 0..16 {
+                    let (uu, vv) = (&self.u[xi * o * c..][..o * c], &v[xi * c * nb..][..c * nb]);
+                    let mm = &mut m[xi * o * nb..][..o * nb];
+                    // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb)
+                    // row-major, each exactly that long.
+                    unsafe { product_tile_major(mm, uu, vv, (o, nb, c), par) };
+                }
+                self.transform_output(m, (h, w), (r0, r1), out);
+            }
+        });
+    }
+
+    /// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch), into
+    /// `v[(ξ·C + c)·nb + col]` with col = (row − r0)·tw + tx.
+    ///
+    /// Tile tx reads padded columns 2·tx .. 2·tx + 3 of its four input rows (padded column x
+    /// is input column x − 1). Each padded row is split into its even and odd columns, so
+    /// those four are `e[tx], od[tx], e[tx + 1], od[tx + 1]` and every step below is an
+    /// element-wise operation on contiguous slices.
+    fn transform_input(
+        &self,
+        src: &[f32],
+        (h, w): (usize, usize),
+        (r0, r1): (usize, usize),
+        v: &mut [f32],
+    ) {
+        let c = self.c;
+        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let nb = (r1 - r0) * tw;
+        let n1 = tw + 1;
+        // Rows 0..4 of the patch, even columns then odd columns: pad[(2·i + parity)·n1 ..].
+        let mut pad = vec![0f32; 8 * n1];
+        // Bᵀ applied along the rows, same layout.
+        let mut d = vec![0f32; 8 * n1];
+        for row in r0..r1 {
+            let (img, ty) = (row / th, row % th);
+            let col0 = (row - r0) * tw;
+            for ci in 0..c {
+                let plane = &src[(img * c + ci) * h * w..][..h * w];
+                for (i, eo) in pad.chunks_exact_mut(2 * n1).enumerate() {
+                    eo.fill(0.0);
+                    let y = (2 * ty + i).wrapping_sub(1);
+                    if y < h {
+                        let (even, odd) = eo.split_at_mut(n1);
+                        split_padded_row(&plane[y * w..][..w], even, odd);
+                    }
+                }
+                // Bᵀ along the rows: d0 = p0 − p2, d1 = p1 + p2, d2 = p2 − p1, d3 = p1 − p3.
+                let p = |i: usize| &pad[2 * i * n1..][..2 * n1];
+                let (d0, rest) = d.split_at_mut(2 * n1);
+                let (d1, rest) = rest.split_at_mut(2 * n1);
+                let (d2, d3) = rest.split_at_mut(2 * n1);
+                zip_map(d0, p(0), p(2), |a, b| a - b);
+                zip_map(d1, p(1), p(2), |a, b| a + b);
+                zip_map(d2, p(2), p(1), |a, b| a - b);
+                zip_map(d3, p(1), p(3), |a, b| a - b);
+                // B along the columns: q0 − q2, q1 + q2, q2 − q1, q1 − q3.
+                for i in 0..4 {
+                    let (e, od) = d[2 * i * n1..][..2 * n1].split_at(n1);
+                    let dst = |j: usize| ((4 * i + j) * c + ci) * nb + col0;
+                    let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &od[..tw], &od[1..]);
+                    zip_map(&mut v[dst(0)..][..tw], e0, e1, |a, b| a - b);
+                    zip_map(&mut v[dst(1)..][..tw], o0, e1, |a, b| a + b);
+                    zip_map(&mut v[dst(2)..][..tw], e1, o0, |a, b| a - b);
+                    zip_map(&mut v[dst(3)..][..tw], o0, o1, |a, b| a - b);
+                }
+            }
+        }
+    }
+
+    /// `out += Aᵀ M A` of every tile in tile rows `r0..r1`, clipped to the map (odd sides).
+    /// `m` is tile-major: `m[(ξ·nb + col)·O + o]`, so each step runs over the O channels.
+    fn transform_output(
+        &self,
+        m: &[f32],
+        (h, w): (usize, usize),
+        (r0, r1): (usize, usize),
+        out: &mut [f32],
+    ) {
+        let o = self.o;
+        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let nb = (r1 - r0) * tw;
+        // Aᵀ along the rows (s0 = m0 + m1 + m2, s1 = m1 − m2 − m3, per column j), then A
+        // along the columns: y[a][0] = s_a0 + s_a1 + s_a2, y[a][1] = s_a1 − s_a2 − s_a3.
+        let mut s = vec![0f32; 8 * o];
+        let mut y = vec![0f32; 4 * o];
+        for row in r0..r1 {
+            let (img, ty) = (row / th, row % th);
+            for tx in 0..tw {
+                let col = (row - r0) * tw + tx;
+                let mk = |xi: usize| &m[(xi * nb + col) * o..][..o];
+                for j in 0..4 {
+                    let (s0, s1) = s[2 * j * o..][..2 * o].split_at_mut(o);
+                    zip3_map(s0, mk(j), mk(4 + j), mk(8 + j), |a, b, c| a + b + c);
+                    zip3_map(s1, mk(4 + j), mk(8 + j), mk(12 + j), |a, b, c| a - b - c);
+                }
+                // s[(2·j + a)·O ..] holds s_a,j; y[(2·a + b)·O ..] output (2·ty + a, 2·tx + b).
+                let sj = |a: usize, j: usize| &s[(2 * j + a) * o..][..o];
+                for a in 0..2 {
+                    let (y0, y1) = y[2 * a * o..][..2 * o].split_at_mut(o);
+                    zip3_map(y0, sj(a, 0), sj(a, 1), sj(a, 2), |p, q, r| p + q + r);
+                    zip3_map(y1, sj(a, 1), sj(a, 2), sj(a, 3), |p, q, r| p - q - r);
+                }
+                let planes = &mut out[img * o * h * w..][..o * h * w];
+                for (ab, ys) in y.chunks_exact(o).enumerate() {
+                    let (yy, xx) = (2 * ty + ab / 2, 2 * tx + ab % 2);
+                    if yy < h && xx < w {
+                        let at = yy * w + xx;
+                        for (plane, &v) in planes.chunks_exact_mut(h * w).zip(ys) {
+                            plane[at] += v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Splits a row of `w` inputs, zero-padded by one on the left (and right), into its even and
+/// odd padded columns: `even[t]` = input column 2·t − 1, `odd[t]` = input column 2·t (zero
+/// outside the row). Both have ⌈w/2⌉ + 1 elements and arrive zeroed.
+#[inline]
+fn split_padded_row(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    let pairs = row.chunks_exact(2);
+    if let &[last] = pairs.remainder() {
+        odd[row.len() / 2] = last;
+    }
+    for ((o, e), pair) in odd.iter_mut().zip(&mut even[1..]).zip(pairs) {
+        *o = pair[0];
+        *e = pair[1];
+    }
+}
+
+/// `dst[i] = f(a[i], b[i])`.
+#[inline]
+fn zip_map(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
+    for ((d, &x), &y) in dst.iter_mut().zip(a).zip(b) {
+        *d = f(x, y);
+    }
+}
+
+/// `dst[i] = f(a[i], b[i], c[i])`.
+#[inline]
+fn zip3_map(dst: &mut [f32], a: &[f32], b: &[f32], c: &[f32], f: impl Fn(f32, f32, f32) -> f32) {
+    for (((d, &x), &y), &z) in dst.iter_mut().zip(a).zip(b).zip(c) {
+        *d = f(x, y, z);
+    }
+}
+
+/// Tile rows per block: blocks that stay in L2, but at least [`MIN_COLS`] columns per product
+/// (the 16 transformed weight matrices are packed again for every block).
+fn rows_per_block(channels: usize, tw: usize, rows: usize) -> usize {
+    (BLOCK_ELEMS / (16 * channels * tw))
+        .max(MIN_COLS.div_ceil(tw))
+        .clamp(1, rows)
+}
+
+/// `dst = lhs (m, k) · rhs (k, n)` stored transposed, as (n, m) row-major, so that gemm's
+/// register tiles run along `m` (the output channels: multiples of 64 in ResNet18) however
+/// few the tiles `n` are. `lhs` is column-major, `rhs` row-major.
+///
+/// # Safety
+/// `dst` must hold `m·n` elements, `lhs` `m·k`, `rhs` `k·n`.
+unsafe fn product_tile_major(
+    dst: &mut [f32],
+    lhs: &[f32],
+    rhs: &[f32],
+    (m, n, k): (usize, usize, usize),
+    par: gemm::Parallelism,
+) {
+    debug_assert!(dst.len() >= m * n && lhs.len() >= m * k && rhs.len() >= k * n);
+    gemm::gemm(
+        m,
+        n,
+        k,
+        dst.as_mut_ptr(),
+        m as isize,
+        1,
+        false,
+        lhs.as_ptr(),
+        m as isize,
+        1,
+        rhs.as_ptr(),
+        1,
+        n as isize,
+        0.0,
+        1.0,
+        false,
+        false,
+        false,
+        par,
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Tensor};
+
+    /// The direct convolution (candle's conv2d, padding 1) of random data, against the
+    /// Winograd path, on even and odd sides, one and several images, blocks of one tile row
+    /// and of many.
+    #[test]
+    fn equals_the_direct_convolution_on_even_and_odd_maps() {
+        let dev = Device::Cpu;
+        for (n, c, o, h, w) in [
+            (1, 3, 4, 2, 2),
+            (1, 5, 6, 1, 1),
+            (2, 5, 6, 7, 9),
+            (3, 4, 2, 8, 6),
+            (1, 6, 5, 1, 7),
+            (2, 64, 64, 24, 32),
+            (1, 300, 260, 9, 11),
+        ] {
+            let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
+            let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
+            let want = x.conv2d(&k, 1, 1, 1, 1).unwrap();
+            let base = Tensor::randn(0f32, 1.0, (n, o, h, w), &dev).unwrap();
+            let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
+            let mut out = base.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            wg.accumulate(&src, (n, h, w), &mut out, gemm::Parallelism::None);
+            let want = (want + base).unwrap().flatten_all().unwrap();
+            let want = want.to_vec1::<f32>().unwrap();
+            let scale = (c * 9) as f32;
+            let worst = out
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            // Sums of c·9 unit-variance products: rounding grows like √(c·9)·ε·|terms|.
+            assert!(worst < 2e-6 * scale, "{n}×{c}→{o} {h}×{w}: max |Δ| {worst}");
+        }
+    }
+
+    #[test]
+    fn several_row_blocks_give_the_direct_result() {
+        // Enough tile rows that they are split into three blocks, the last one partial.
+        let (n, c, o, h, w) = (2, 64, 48, 29usize, 40usize);
+        let rows = n * h.div_ceil(2);
+        let per = rows_per_block(c + o, w.div_ceil(2), rows);
+        assert!(
+            rows > 2 * per && rows % per != 0,
+            "{rows} rows, {per} per block"
+        );
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
+        let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
+        let want = x.conv2d(&k, 1, 1, 1, 1).unwrap().flatten_all().unwrap();
+        let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
+        let mut out = vec![0f32; n * o * h * w];
+        let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        wg.accumulate(&src, (n, h, w), &mut out, gemm::Parallelism::None);
+        let worst = out
+            .iter()
+            .zip(want.to_vec1::<f32>().unwrap())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 2e-6 * (c * 9) as f32, "max |Δ| {worst}");
+    }
+
+    #[test]
+    fn the_transform_pays_only_with_enough_tiles() {
+        // ResNet18 at 96×128, two cameras: layer 3 (6×8) yes, layer 4 (3×4) no.
+        assert!(Winograd::pays(2, 6, 8));
+        assert!(!Winograd::pays(2, 3, 4));
+        assert!(Winograd::pays(1, 8, 8));
+        assert!(!Winograd::pays(1, 6, 7));
+    }
+}
