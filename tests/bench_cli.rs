@@ -28,7 +28,11 @@ fn plan_only_prints_the_papers_grid_and_the_quick_one() {
         ),
         "{text}"
     );
-    assert!(text.contains("dim 512: 80 training steps"), "{text}");
+    assert!(text.contains("dim 512: 200 training steps"), "{text}");
+    assert!(
+        text.contains("dim  32: 6000 training steps, batch 8, lr 1e-3"),
+        "{text}"
+    );
     assert!(
         text.contains("already done: 0 datasets, 0 models, 0 cells"),
         "{text}"
