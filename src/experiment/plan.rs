@@ -54,8 +54,8 @@ impl TeMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Profile {
     /// The whole table: 5 dims × 2 archs × 3 tasks, 50 demos per task, 10 trials per cell,
-    /// 6000 → 200 training steps from dim 32 to 512: about 2.5 h with `--jobs 2` (the measured
-    /// wall time is in docs/results.md).
+    /// 6000 → 200 training steps from dim 32 to 512: about 2 h with `--jobs 2` (measured:
+    /// 1 h 58 min on a machine shared with builds, docs/results.md).
     Full,
     /// Dims 32 and 128, 10 demos, 10 trials, 300 steps: about 12 minutes with `--jobs 2`.
     Quick,
