@@ -16,6 +16,8 @@
 
 use std::cell::RefCell;
 
+use rayon::prelude::*;
+
 /// Below this many tiles in a batch the direct im2col path is used (measured at 96×128 and
 /// 480×640, docs/performance-policy.md).
 const MIN_TILES: usize = 16;
@@ -111,12 +113,21 @@ impl Winograd {
                 let nb = (r1 - r0) * tw;
                 let (v, m) = scratch[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
                 self.transform_input(src, (h, w), (r0, r1), v);
-                for xi in 0..16 {
+                let v: &[f32] = v;
+                let one = |(xi, mm): (usize, &mut [f32])| {
                     let (uu, vv) = (&self.u[xi * o * c..][..o * c], &v[xi * c * nb..][..c * nb]);
-                    let mm = &mut m[xi * o * nb..][..o * nb];
                     // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb)
                     // row-major, each exactly that long.
-                    unsafe { product_tile_major(mm, uu, vv, (o, nb, c), par) };
+                    unsafe { product_tile_major(mm, uu, vv, (o, nb, c), gemm::Parallelism::None) };
+                };
+                // With several threads the 16 independent products are shared out, each on
+                // one thread: splitting each small product across threads costs more than it
+                // gains (2.2× slower at 2×64×24×32 with two threads).
+                match par {
+                    gemm::Parallelism::Rayon(n) if n > 1 => {
+                        m.par_chunks_exact_mut(o * nb).enumerate().for_each(one)
+                    }
+                    _ => m.chunks_exact_mut(o * nb).enumerate().for_each(one),
                 }
                 self.transform_output(m, (h, w), (r0, r1), out);
             }
@@ -370,6 +381,22 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0f32, f32::max);
         assert!(worst < 2e-6 * (c * 9) as f32, "max |Δ| {worst}");
+    }
+
+    #[test]
+    fn several_threads_give_the_same_bits_as_one() {
+        let (n, c, o, h, w) = (2, 16, 24, 13, 18);
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
+        let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
+        let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
+        let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let mut one = vec![0f32; n * o * h * w];
+        wg.accumulate(&src, (n, h, w), &mut one, gemm::Parallelism::None);
+        let mut two = vec![0f32; n * o * h * w];
+        wg.accumulate(&src, (n, h, w), &mut two, gemm::Parallelism::Rayon(2));
+        assert_eq!(one, two);
+        assert!(one.iter().any(|&v| v != 0.0));
     }
 
     #[test]
