@@ -319,7 +319,18 @@ unsafe fn product_tile_major(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::act::test_util::max_abs_diff;
     use candle_core::{Device, Tensor};
+
+    /// `base + conv3x3(x, k)` through the Winograd path, as a tensor of `base`'s shape.
+    fn winograd_conv(x: &Tensor, k: &Tensor, base: &Tensor, par: gemm::Parallelism) -> Tensor {
+        let ((n, c, h, w), (o, ..)) = (x.dims4().unwrap(), k.dims4().unwrap());
+        let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
+        let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let mut out = base.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        wg.accumulate(&src, (n, h, w), &mut out, par);
+        Tensor::from_vec(out, base.dims(), base.device()).unwrap()
+    }
 
     /// The direct convolution (candle's conv2d, padding 1) of random data, against the
     /// Winograd path, on even and odd sides, one and several images, blocks of one tile row
@@ -338,21 +349,12 @@ mod tests {
         ] {
             let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
             let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
-            let want = x.conv2d(&k, 1, 1, 1, 1).unwrap();
             let base = Tensor::randn(0f32, 1.0, (n, o, h, w), &dev).unwrap();
-            let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
-            let mut out = base.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            wg.accumulate(&src, (n, h, w), &mut out, gemm::Parallelism::None);
-            let want = (want + base).unwrap().flatten_all().unwrap();
-            let want = want.to_vec1::<f32>().unwrap();
-            let scale = (c * 9) as f32;
-            let worst = out
-                .iter()
-                .zip(&want)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0f32, f32::max);
+            let want = (x.conv2d(&k, 1, 1, 1, 1).unwrap() + &base).unwrap();
+            let got = winograd_conv(&x, &k, &base, gemm::Parallelism::None);
+            let worst = max_abs_diff(&got, &want);
             // Sums of c·9 unit-variance products: rounding grows like √(c·9)·ε·|terms|.
+            let scale = (c * 9) as f32;
             assert!(worst < 2e-6 * scale, "{n}×{c}→{o} {h}×{w}: max |Δ| {worst}");
         }
     }
@@ -370,16 +372,12 @@ mod tests {
         let dev = Device::Cpu;
         let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
         let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
-        let want = x.conv2d(&k, 1, 1, 1, 1).unwrap().flatten_all().unwrap();
-        let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
-        let mut out = vec![0f32; n * o * h * w];
-        let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        wg.accumulate(&src, (n, h, w), &mut out, gemm::Parallelism::None);
-        let worst = out
-            .iter()
-            .zip(want.to_vec1::<f32>().unwrap())
-            .map(|(a, b)| (a - b).abs())
-            .fold(0f32, f32::max);
+        let want = x.conv2d(&k, 1, 1, 1, 1).unwrap();
+        let zero = want.zeros_like().unwrap();
+        let worst = max_abs_diff(
+            &winograd_conv(&x, &k, &zero, gemm::Parallelism::None),
+            &want,
+        );
         assert!(worst < 2e-6 * (c * 9) as f32, "max |Δ| {worst}");
     }
 
@@ -389,13 +387,13 @@ mod tests {
         let dev = Device::Cpu;
         let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
         let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
-        let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
-        let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let mut one = vec![0f32; n * o * h * w];
-        wg.accumulate(&src, (n, h, w), &mut one, gemm::Parallelism::None);
-        let mut two = vec![0f32; n * o * h * w];
-        wg.accumulate(&src, (n, h, w), &mut two, gemm::Parallelism::Rayon(2));
-        assert_eq!(one, two);
+        let zero = Tensor::zeros((n, o, h, w), candle_core::DType::F32, &dev).unwrap();
+        let bits = |par| {
+            let t = winograd_conv(&x, &k, &zero, par);
+            t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        };
+        let one = bits(gemm::Parallelism::None);
+        assert_eq!(one, bits(gemm::Parallelism::Rayon(2)));
         assert!(one.iter().any(|&v| v != 0.0));
     }
 
