@@ -8,7 +8,10 @@
 //!   Backward: the ReLU mask from the saved output, `dshift = Σ g`, `dw = scale · g · colsᵀ`
 //!   (one gemm over the whole batch, on the columns kept from the forward pass) and
 //!   `dx = col2im(wᵀ · scale · g)` (gemm and col2im block of images by block of images), each
-//!   only for the inputs that need a gradient (the image itself does not).
+//!   only for the inputs that need a gradient (the image itself does not). 3×3 / stride 1 /
+//!   padding 1 kernels on batches with enough 2×2 output tiles run all three products as
+//!   Winograd F(2×2, 3×3) instead ([`super::winograd_train`]: 2.25× fewer multiplications, no
+//!   column matrix).
 //! - [`add_relu`]: `relu(a + b)`, the end of a residual block; backward masks by `y > 0`.
 //!
 //! candle's composed versions cost five to eight graph nodes per convolution, and candle's
@@ -25,6 +28,8 @@ use super::conv::{
     check_shapes, col2im_add, conv2d_im2col, im2col_rows, parallelism, ConvGeometry,
 };
 use super::cpu_f32::{storage_slice, with_tensor};
+use super::winograd::Winograd;
+use super::winograd_train;
 
 /// Column-gradient budget of one block of images in the backward pass, in f32 elements
 /// (4 MiB: the block's columns are scattered back while they are still in cache).
@@ -42,6 +47,18 @@ pub fn conv_affine_act(
     shift: &Tensor,
     geometry: ConvGeometry,
     relu: bool,
+) -> Result<Tensor> {
+    conv_affine_act_via(x, w, (scale, shift), geometry, relu, true)
+}
+
+/// [`conv_affine_act`], with the Winograd path allowed or not.
+fn conv_affine_act_via(
+    x: &Tensor,
+    w: &Tensor,
+    (scale, shift): (Option<&Tensor>, &Tensor),
+    geometry: ConvGeometry,
+    relu: bool,
+    winograd: bool,
 ) -> Result<Tensor> {
     let (o, ..) = check_shapes(x, w, geometry)?;
     for (t, name) in [(Some(shift), "shift"), (scale, "scale")] {
@@ -74,6 +91,7 @@ pub fn conv_affine_act(
         geometry,
         scale,
         relu,
+        winograd,
         keep_cols: w.track_op(),
         cols: Mutex::new(None),
     };
@@ -103,8 +121,12 @@ struct ConvAffineAct {
     geometry: ConvGeometry,
     scale: Option<Vec<f32>>,
     relu: bool,
-    /// Keep the forward pass's columns for the weight gradient (only when the weight is
-    /// trainable: saliency differentiates with respect to the image alone).
+    /// Run 3×3 / stride 1 / padding 1 kernels as Winograd F(2×2, 3×3) when the batch has
+    /// enough tiles ([`super::winograd_train`]); off only to test it against im2col.
+    winograd: bool,
+    /// Keep what the weight gradient needs from the forward pass (only when the weight is
+    /// trainable: saliency differentiates with respect to the image alone): the im2col
+    /// columns, or on the Winograd path the transformed input.
     keep_cols: bool,
     cols: Mutex<Option<Vec<f32>>>,
 }
@@ -146,6 +168,16 @@ impl Dims {
     fn kdim(&self, g: ConvGeometry) -> usize {
         self.c * g.kernel * g.kernel
     }
+
+    fn winograd(&self) -> winograd_train::Sizes {
+        winograd_train::Sizes {
+            n: self.n,
+            c: self.c,
+            h: self.h,
+            w: self.w,
+            o: self.o,
+        }
+    }
 }
 
 /// im2col of the whole batch: (C·k·k, B·Ho·Wo), image b in columns b·Ho·Wo….
@@ -169,6 +201,48 @@ fn batch_cols(x: &[f32], d: Dims, g: ConvGeometry) -> Vec<f32> {
     cols
 }
 
+impl ConvAffineAct {
+    fn uses_winograd(&self, d: Dims) -> bool {
+        self.winograd
+            && self.geometry == ConvGeometry::new(3, 1, 1)
+            && Winograd::pays(d.n, d.h, d.w)
+    }
+
+    fn scale_of(&self, oc: usize) -> f32 {
+        self.scale.as_ref().map_or(1.0, |s| s[oc])
+    }
+
+    /// The raw convolution (B, O, Ho, Wo) and what the weight gradient needs from it.
+    fn convolve(&self, x: &[f32], w: &[f32], d: Dims) -> (Vec<f32>, Vec<f32>) {
+        let g = self.geometry;
+        let (kdim, npix, ld) = (d.kdim(g), d.npix(), d.n * d.npix());
+        let mut out = vec![0f32; d.n * d.o * npix];
+        if self.uses_winograd(d) {
+            let kernel = Winograd::new(w, d.o, d.c);
+            let v = winograd_train::forward(x, &kernel, d.winograd(), &mut out);
+            return (out, v);
+        }
+        let cols = batch_cols(x, d, g);
+        let mut prod = vec![0f32; d.o * ld];
+        // prod (o, ld) = w (o, kdim) · cols (kdim, ld), all row-major.
+        gemm_strided(
+            (d.o, ld, kdim),
+            (&mut prod, ld),
+            (w, kdim, 1),
+            (&cols, ld, 1),
+            false,
+            parallelism(),
+        );
+        // (O, B·P) → (B, O, P).
+        for (b, dst) in out.chunks_exact_mut(d.o * npix).enumerate() {
+            for (oc, drow) in dst.chunks_exact_mut(npix).enumerate() {
+                drow.copy_from_slice(&prod[oc * ld + b * npix..][..npix]);
+            }
+        }
+        (out, cols)
+    }
+}
+
 impl CustomOp3 for ConvAffineAct {
     fn name(&self) -> &'static str {
         "pact-conv-affine-act"
@@ -188,32 +262,20 @@ impl CustomOp3 for ConvAffineAct {
         let x = storage_slice(s1, l1, self.name())?;
         let w = storage_slice(s2, l2, self.name())?;
         let shift = storage_slice(s3, l3, self.name())?;
-        let (kdim, npix, ld) = (d.kdim(g), d.npix(), d.n * d.npix());
-        let cols = batch_cols(x, d, g);
-        let mut prod = vec![0f32; d.o * ld];
-        // prod (o, ld) = w (o, kdim) · cols (kdim, ld), all row-major.
-        gemm_strided(
-            (d.o, ld, kdim),
-            (&mut prod, ld),
-            (w, kdim, 1),
-            (&cols, ld, 1),
-            false,
-        );
-        // (O, B·P) → (B, O, P) with the affine map and ReLU.
-        let mut out = vec![0f32; d.n * d.o * npix];
-        for (b, dst) in out.chunks_exact_mut(d.o * npix).enumerate() {
-            for (oc, drow) in dst.chunks_exact_mut(npix).enumerate() {
-                let src = &prod[oc * ld + b * npix..][..npix];
-                let (sc, sh) = (self.scale.as_ref().map_or(1.0, |s| s[oc]), shift[oc]);
-                for (y, &v) in drow.iter_mut().zip(src) {
-                    let z = sc * v + sh;
+        let (mut out, kept) = self.convolve(x, w, d);
+        // The affine map and ReLU, in place.
+        for plane in out.chunks_exact_mut(d.o * d.npix()) {
+            for (oc, row) in plane.chunks_exact_mut(d.npix()).enumerate() {
+                let (sc, sh) = (self.scale_of(oc), shift[oc]);
+                for y in row {
+                    let z = sc * *y + sh;
                     *y = if self.relu { z.max(0.0) } else { z };
                 }
             }
         }
         if self.keep_cols {
-            if let Ok(mut kept) = self.cols.lock() {
-                *kept = Some(cols);
+            if let Ok(mut slot) = self.cols.lock() {
+                *slot = Some(kept);
             }
         }
         Ok((CpuStorage::F32(out), Shape::from((d.n, d.o, d.ho, d.wo))))
@@ -233,9 +295,11 @@ impl CustomOp3 for ConvAffineAct {
         }
         let g = self.geometry;
         let d = Dims::of(x.dims(), w.dims(), g)?;
-        let (kdim, npix, ld) = (d.kdim(g), d.npix(), d.n * d.npix());
+        let winograd = self.uses_winograd(d);
+        let (npix, ld) = (d.npix(), d.n * d.npix());
         let (y, grad) = (y.contiguous()?, grad.contiguous()?);
-        // The masked output gradient (for dshift) and, scaled, as (O, B·P) (for the products).
+        // The masked output gradient (for dshift) and, scaled, as (B, O, P) for the Winograd
+        // path or (O, B·P) for the im2col products.
         let mut dshift = vec![0f32; d.o];
         let mut gz = vec![0f32; d.o * ld];
         with_tensor(&grad, self.name(), |gs| {
@@ -248,10 +312,14 @@ impl CustomOp3 for ConvAffineAct {
                     for (oc, (grow, yrow)) in
                         gb.chunks_exact(npix).zip(yb.chunks_exact(npix)).enumerate()
                     {
-                        let sc = self.scale.as_ref().map_or(1.0, |s| s[oc]);
-                        let dst = &mut gz[oc * ld + b * npix..][..npix];
+                        let sc = self.scale_of(oc);
+                        let at = if winograd {
+                            (b * d.o + oc) * npix
+                        } else {
+                            oc * ld + b * npix
+                        };
                         let mut sum = 0f32;
-                        for ((z, &gv), &yv) in dst.iter_mut().zip(grow).zip(yrow) {
+                        for ((z, &gv), &yv) in gz[at..][..npix].iter_mut().zip(grow).zip(yrow) {
                             let v = if self.relu && yv <= 0.0 { 0.0 } else { gv };
                             sum += v;
                             *z = sc * v;
@@ -262,8 +330,84 @@ impl CustomOp3 for ConvAffineAct {
                 Ok(())
             })
         })?;
+        let kept = if need_w {
+            self.cols.lock().ok().and_then(|mut c| c.take())
+        } else {
+            None
+        };
+        let (dw, dx) = if winograd {
+            self.winograd_grads(x, w, &gz, kept, d, (need_x, need_w))?
+        } else {
+            self.im2col_grads(x, w, &gz, kept, d, (need_x, need_w))?
+        };
+        let dw = dw
+            .map(|v| Tensor::from_vec(v, w.shape(), w.device()))
+            .transpose()?;
+        let dx = dx
+            .map(|v| Tensor::from_vec(v, x.shape(), x.device()))
+            .transpose()?;
+        let ds = if need_s {
+            Some(Tensor::from_vec(dshift, shift.shape(), shift.device())?)
+        } else {
+            None
+        };
+        Ok((dx, dw, ds))
+    }
+}
+
+/// The weight and input gradients of one call, each computed only when asked for.
+type Grads = (Option<Vec<f32>>, Option<Vec<f32>>);
+
+impl ConvAffineAct {
+    /// `gz`: the masked, scaled output gradient (B, O, Ho, Wo).
+    fn winograd_grads(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        gz: &[f32],
+        kept: Option<Vec<f32>>,
+        d: Dims,
+        (need_x, need_w): (bool, bool),
+    ) -> Result<Grads> {
+        let s = d.winograd();
+        let dm = winograd_train::transform_grad(gz, s);
         let dw = if need_w {
-            let kept = self.cols.lock().ok().and_then(|mut c| c.take());
+            let v = match kept {
+                Some(v) => v,
+                None => {
+                    let x = x.contiguous()?;
+                    with_tensor(&x, self.name(), |xs| {
+                        Ok(winograd_train::transformed_input(xs, s))
+                    })?
+                }
+            };
+            Some(winograd_train::grad_weight(&dm, &v, s))
+        } else {
+            None
+        };
+        let dx = if need_x {
+            let w = w.contiguous()?;
+            let kernel = with_tensor(&w, self.name(), |ws| Ok(Winograd::new(ws, d.o, d.c)))?;
+            Some(winograd_train::grad_input(&dm, &kernel, s))
+        } else {
+            None
+        };
+        Ok((dw, dx))
+    }
+
+    /// `gz`: the masked, scaled output gradient as (O, B·Ho·Wo).
+    fn im2col_grads(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        gz: &[f32],
+        kept: Option<Vec<f32>>,
+        d: Dims,
+        (need_x, need_w): (bool, bool),
+    ) -> Result<Grads> {
+        let g = self.geometry;
+        let (kdim, npix, ld) = (d.kdim(g), d.npix(), d.n * d.npix());
+        let dw = if need_w {
             let cols = match kept {
                 Some(c) => c,
                 None => {
@@ -277,11 +421,12 @@ impl CustomOp3 for ConvAffineAct {
             gemm_strided(
                 (d.o, kdim, ld),
                 (&mut dw, kdim),
-                (&gz, ld, 1),
+                (gz, ld, 1),
                 (&cols, 1, ld),
                 false,
+                parallelism(),
             );
-            Some(Tensor::from_vec(dw, w.shape(), w.device())?)
+            Some(dw)
         } else {
             None
         };
@@ -302,6 +447,7 @@ impl CustomOp3 for ConvAffineAct {
                         (ws, 1, kdim),
                         (&gz[b0 * npix..], ld, 1),
                         false,
+                        parallelism(),
                     );
                     let img_len = d.c * d.h * d.w;
                     for j in 0..nb {
@@ -311,16 +457,11 @@ impl CustomOp3 for ConvAffineAct {
                 }
                 Ok(())
             })?;
-            Some(Tensor::from_vec(dx, x.shape(), x.device())?)
+            Some(dx)
         } else {
             None
         };
-        let ds = if need_s {
-            Some(Tensor::from_vec(dshift, shift.shape(), shift.device())?)
-        } else {
-            None
-        };
-        Ok((dx, dw, ds))
+        Ok((dw, dx))
     }
 }
 
@@ -381,12 +522,13 @@ impl CustomOp2 for AddRelu {
 /// `rhs` (k, n) given as (slice, row stride, column stride); `accumulate` adds to `dst`.
 /// Panics, before gemm reads anything, when a slice is shorter than the matrix its strides
 /// describe.
-fn gemm_strided(
+pub(super) fn gemm_strided(
     (m, n, k): (usize, usize, usize),
     (dst, dst_rs): (&mut [f32], usize),
     (lhs, lhs_rs, lhs_cs): (&[f32], usize, usize),
     (rhs, rhs_rs, rhs_cs): (&[f32], usize, usize),
     accumulate: bool,
+    par: gemm::Parallelism,
 ) {
     if m == 0 || n == 0 {
         return;
@@ -437,7 +579,7 @@ fn gemm_strided(
             false,
             false,
             false,
-            parallelism(),
+            par,
         )
     };
 }
@@ -561,6 +703,45 @@ mod tests {
         // The kept columns went to the first backward pass; the second rebuilds them.
         let second = loss.backward().unwrap();
         assert_eq!(max_abs_diff(second.get(&w).unwrap(), a), 0.0);
+    }
+
+    /// Both paths of the 3×3 / stride 1 kernels, on batches with enough tiles for Winograd:
+    /// odd and even sides, more and fewer output than input channels, ResNet18's last stage
+    /// at 96×128 (16 images of 3×4).
+    #[test]
+    fn the_winograd_path_equals_im2col_forward_and_backward() {
+        let dev = Device::Cpu;
+        let g = ConvGeometry::new(3, 1, 1);
+        for (n, c, o, h, w) in [(3, 20, 12, 9, 14), (2, 8, 24, 10, 6), (16, 64, 64, 3, 4)] {
+            let label = format!("{n}×{c}→{o} {h}×{w}");
+            assert!(Winograd::pays(n, h, w), "{label}");
+            let x = var(&[n, c, h, w], 1.0);
+            let wt = var(&[o, c, 3, 3], 0.3);
+            let shift = var(&[o], 0.5);
+            let scale = Tensor::rand(0.5f32, 1.5, o, &dev).unwrap();
+            let loss_w = Tensor::randn(0f32, 1.0, (n, o, h, w), &dev).unwrap();
+            let run = |winograd| {
+                let y = conv_affine_act_via(&x, &wt, (Some(&scale), &shift), g, true, winograd)
+                    .unwrap();
+                let loss = weighted_sum(&y, &loss_w);
+                let grads = loss.backward().unwrap();
+                (y, loss, grads)
+            };
+            let (ya, loss, ga) = run(true);
+            let (yb, _, gb) = run(false);
+            assert_close(&ya, &yb, 1e-5, &label);
+            for (v, name) in [(&x, "x"), (&wt, "w"), (&shift, "shift")] {
+                let (a, e) = (
+                    ga.get(v.as_tensor()).unwrap(),
+                    gb.get(v.as_tensor()).unwrap(),
+                );
+                assert_close(a, e, 1e-5, &format!("d{name} {label}"));
+            }
+            // The transformed input went to the first backward pass; the second rebuilds it.
+            let again = loss.backward().unwrap();
+            let dw = ga.get(wt.as_tensor()).unwrap();
+            assert_eq!(max_abs_diff(again.get(wt.as_tensor()).unwrap(), dw), 0.0);
+        }
     }
 
     #[test]

@@ -20,3 +20,4 @@ pub mod small_backbone;
 pub(crate) mod test_util;
 pub mod vae;
 mod winograd;
+mod winograd_train;

@@ -53,22 +53,24 @@ impl Winograd {
             "Winograd: weight is not (O, C, 3, 3)"
         );
         let mut u = vec![0f32; 16 * o * c];
-        for (oc, g) in weight.chunks_exact(9).enumerate() {
-            // G g: the rows of g combined (4 × 3), then (G g) Gᵀ: its columns (4 × 4).
-            let mut gg = [[0f32; 3]; 4];
-            for col in 0..3 {
-                let (g0, g1, g2) = (g[col], g[3 + col], g[6 + col]);
-                gg[0][col] = g0;
-                gg[1][col] = 0.5 * (g0 + g1 + g2);
-                gg[2][col] = 0.5 * (g0 - g1 + g2);
-                gg[3][col] = g2;
-            }
-            for (i, row) in gg.iter().enumerate() {
-                let [t0, t1, t2] = *row;
-                let ui = [t0, 0.5 * (t0 + t1 + t2), 0.5 * (t0 - t1 + t2), t2];
-                for (j, v) in ui.into_iter().enumerate() {
-                    let (oi, ci) = (oc / c, oc % c);
-                    u[((4 * i + j) * c + ci) * o + oi] = v;
+        // For each input channel, the kernels of LANES output channels at a time, tap-major
+        // in `taps`, so that every step below runs across the lanes (vectorised) and each of
+        // the 16 matrices is written along its contiguous output-channel columns (the kernel
+        // is transformed at every training step, [`super::winograd_train`]).
+        let mut taps = [[0f32; LANES]; 9];
+        let mut tile = [[0f32; LANES]; 16];
+        for ci in 0..c {
+            for o0 in (0..o).step_by(LANES) {
+                let lanes = LANES.min(o - o0);
+                for (l, oi) in (o0..o0 + lanes).enumerate() {
+                    let g = &weight[(oi * c + ci) * 9..][..9];
+                    for (k, &v) in g.iter().enumerate() {
+                        taps[k][l] = v;
+                    }
+                }
+                kernel_tiles(&taps, &mut tile);
+                for (xi, row) in tile.iter().enumerate() {
+                    u[(xi * c + ci) * o + o0..][..lanes].copy_from_slice(&row[..lanes]);
                 }
             }
         }
@@ -112,7 +114,7 @@ impl Winograd {
                 let r1 = (r0 + rows_per_block).min(rows);
                 let nb = (r1 - r0) * tw;
                 let (v, m) = scratch[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
-                self.transform_input(src, (h, w), (r0, r1), v);
+                transform_input(src, c, (h, w), (r0, r1), v);
                 let v: &[f32] = v;
                 let one = |(xi, mm): (usize, &mut [f32])| {
                     let (uu, vv) = (&self.u[xi * o * c..][..o * c], &v[xi * c * nb..][..c * nb]);
@@ -129,114 +131,145 @@ impl Winograd {
                     }
                     _ => m.chunks_exact_mut(o * nb).enumerate().for_each(one),
                 }
-                self.transform_output(m, (h, w), (r0, r1), out);
+                transform_output(m, o, (h, w), (r0, r1), out);
             }
         });
     }
 
-    /// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch), into
-    /// `v[(ξ·C + c)·nb + col]` with col = (row − r0)·tw + tx.
-    ///
-    /// Tile tx reads padded columns 2·tx .. 2·tx + 3 of its four input rows (padded column x
-    /// is input column x − 1). Each padded row is split into its even and odd columns, so
-    /// those four are `e[tx], od[tx], e[tx + 1], od[tx + 1]` and every step below is an
-    /// element-wise operation on contiguous slices.
-    fn transform_input(
-        &self,
-        src: &[f32],
-        (h, w): (usize, usize),
-        (r0, r1): (usize, usize),
-        v: &mut [f32],
-    ) {
-        let c = self.c;
-        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
-        let nb = (r1 - r0) * tw;
-        let n1 = tw + 1;
-        // Rows 0..4 of the patch, even columns then odd columns: pad[(2·i + parity)·n1 ..].
-        let mut pad = vec![0f32; 8 * n1];
-        // Bᵀ applied along the rows, same layout.
-        let mut d = vec![0f32; 8 * n1];
-        for row in r0..r1 {
-            let (img, ty) = (row / th, row % th);
-            let col0 = (row - r0) * tw;
-            for ci in 0..c {
-                let plane = &src[(img * c + ci) * h * w..][..h * w];
-                for (i, eo) in pad.chunks_exact_mut(2 * n1).enumerate() {
-                    eo.fill(0.0);
-                    let y = (2 * ty + i).wrapping_sub(1);
-                    if y < h {
-                        let (even, odd) = eo.split_at_mut(n1);
-                        split_padded_row(&plane[y * w..][..w], even, odd);
-                    }
+    /// The 16 transformed matrices, `u[(ξ·C + c)·O + o]` (each `U_ξ` (O, C) column-major).
+    pub(super) fn matrices(&self) -> &[f32] {
+        &self.u
+    }
+}
+
+/// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch) of `src` (N, C, H, W),
+/// into `v[(ξ·C + c)·nb + col]` with col = (row − r0)·tw + tx.
+///
+/// Tile tx reads padded columns 2·tx .. 2·tx + 3 of its four input rows (padded column x
+/// is input column x − 1). Each padded row is split into its even and odd columns, so
+/// those four are `e[tx], od[tx], e[tx + 1], od[tx + 1]` and every step below is an
+/// element-wise operation on contiguous slices.
+pub(super) fn transform_input(
+    src: &[f32],
+    c: usize,
+    (h, w): (usize, usize),
+    (r0, r1): (usize, usize),
+    v: &mut [f32],
+) {
+    let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+    let nb = (r1 - r0) * tw;
+    let n1 = tw + 1;
+    // Rows 0..4 of the patch, even columns then odd columns: pad[(2·i + parity)·n1 ..].
+    let mut pad = vec![0f32; 8 * n1];
+    // Bᵀ applied along the rows, same layout.
+    let mut d = vec![0f32; 8 * n1];
+    for row in r0..r1 {
+        let (img, ty) = (row / th, row % th);
+        let col0 = (row - r0) * tw;
+        for ci in 0..c {
+            let plane = &src[(img * c + ci) * h * w..][..h * w];
+            for (i, eo) in pad.chunks_exact_mut(2 * n1).enumerate() {
+                eo.fill(0.0);
+                let y = (2 * ty + i).wrapping_sub(1);
+                if y < h {
+                    let (even, odd) = eo.split_at_mut(n1);
+                    split_padded_row(&plane[y * w..][..w], even, odd);
                 }
-                // Bᵀ along the rows: d0 = p0 − p2, d1 = p1 + p2, d2 = p2 − p1, d3 = p1 − p3.
-                let p = |i: usize| &pad[2 * i * n1..][..2 * n1];
-                let (d0, rest) = d.split_at_mut(2 * n1);
-                let (d1, rest) = rest.split_at_mut(2 * n1);
-                let (d2, d3) = rest.split_at_mut(2 * n1);
-                zip_map(d0, p(0), p(2), |a, b| a - b);
-                zip_map(d1, p(1), p(2), |a, b| a + b);
-                zip_map(d2, p(2), p(1), |a, b| a - b);
-                zip_map(d3, p(1), p(3), |a, b| a - b);
-                // B along the columns: q0 − q2, q1 + q2, q2 − q1, q1 − q3.
-                for i in 0..4 {
-                    let (e, od) = d[2 * i * n1..][..2 * n1].split_at(n1);
-                    let dst = |j: usize| ((4 * i + j) * c + ci) * nb + col0;
-                    let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &od[..tw], &od[1..]);
-                    zip_map(&mut v[dst(0)..][..tw], e0, e1, |a, b| a - b);
-                    zip_map(&mut v[dst(1)..][..tw], o0, e1, |a, b| a + b);
-                    zip_map(&mut v[dst(2)..][..tw], e1, o0, |a, b| a - b);
-                    zip_map(&mut v[dst(3)..][..tw], o0, o1, |a, b| a - b);
+            }
+            // Bᵀ along the rows: d0 = p0 − p2, d1 = p1 + p2, d2 = p2 − p1, d3 = p1 − p3.
+            let p = |i: usize| &pad[2 * i * n1..][..2 * n1];
+            let (d0, rest) = d.split_at_mut(2 * n1);
+            let (d1, rest) = rest.split_at_mut(2 * n1);
+            let (d2, d3) = rest.split_at_mut(2 * n1);
+            zip_map(d0, p(0), p(2), |a, b| a - b);
+            zip_map(d1, p(1), p(2), |a, b| a + b);
+            zip_map(d2, p(2), p(1), |a, b| a - b);
+            zip_map(d3, p(1), p(3), |a, b| a - b);
+            // B along the columns: q0 − q2, q1 + q2, q2 − q1, q1 − q3.
+            for i in 0..4 {
+                let (e, od) = d[2 * i * n1..][..2 * n1].split_at(n1);
+                let dst = |j: usize| ((4 * i + j) * c + ci) * nb + col0;
+                let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &od[..tw], &od[1..]);
+                zip_map(&mut v[dst(0)..][..tw], e0, e1, |a, b| a - b);
+                zip_map(&mut v[dst(1)..][..tw], o0, e1, |a, b| a + b);
+                zip_map(&mut v[dst(2)..][..tw], e1, o0, |a, b| a - b);
+                zip_map(&mut v[dst(3)..][..tw], o0, o1, |a, b| a - b);
+            }
+        }
+    }
+}
+
+/// `out (N, O, H, W) += Aᵀ M A` of every tile in tile rows `r0..r1`, clipped to the map
+/// (odd sides). `m` is tile-major: `m[(ξ·nb + col)·O + o]`, so each step runs over the O
+/// channels.
+pub(super) fn transform_output(
+    m: &[f32],
+    o: usize,
+    (h, w): (usize, usize),
+    (r0, r1): (usize, usize),
+    out: &mut [f32],
+) {
+    let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+    let nb = (r1 - r0) * tw;
+    // Aᵀ along the rows (s0 = m0 + m1 + m2, s1 = m1 − m2 − m3, per column j), then A
+    // along the columns: y[a][0] = s_a0 + s_a1 + s_a2, y[a][1] = s_a1 − s_a2 − s_a3.
+    let mut s = vec![0f32; 8 * o];
+    let mut y = vec![0f32; 4 * o];
+    for row in r0..r1 {
+        let (img, ty) = (row / th, row % th);
+        for tx in 0..tw {
+            let col = (row - r0) * tw + tx;
+            let mk = |xi: usize| &m[(xi * nb + col) * o..][..o];
+            for j in 0..4 {
+                let (s0, s1) = s[2 * j * o..][..2 * o].split_at_mut(o);
+                zip3_map(s0, mk(j), mk(4 + j), mk(8 + j), |a, b, c| a + b + c);
+                zip3_map(s1, mk(4 + j), mk(8 + j), mk(12 + j), |a, b, c| a - b - c);
+            }
+            // s[(2·j + a)·O ..] holds s_a,j; y[(2·a + b)·O ..] output (2·ty + a, 2·tx + b).
+            let sj = |a: usize, j: usize| &s[(2 * j + a) * o..][..o];
+            for a in 0..2 {
+                let (y0, y1) = y[2 * a * o..][..2 * o].split_at_mut(o);
+                zip3_map(y0, sj(a, 0), sj(a, 1), sj(a, 2), |p, q, r| p + q + r);
+                zip3_map(y1, sj(a, 1), sj(a, 2), sj(a, 3), |p, q, r| p - q - r);
+            }
+            let planes = &mut out[img * o * h * w..][..o * h * w];
+            for (ab, ys) in y.chunks_exact(o).enumerate() {
+                let (yy, xx) = (2 * ty + ab / 2, 2 * tx + ab % 2);
+                if yy < h && xx < w {
+                    let at = yy * w + xx;
+                    for (plane, &v) in planes.chunks_exact_mut(h * w).zip(ys) {
+                        plane[at] += v;
+                    }
                 }
             }
         }
     }
+}
 
-    /// `out += Aᵀ M A` of every tile in tile rows `r0..r1`, clipped to the map (odd sides).
-    /// `m` is tile-major: `m[(ξ·nb + col)·O + o]`, so each step runs over the O channels.
-    fn transform_output(
-        &self,
-        m: &[f32],
-        (h, w): (usize, usize),
-        (r0, r1): (usize, usize),
-        out: &mut [f32],
-    ) {
-        let o = self.o;
-        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
-        let nb = (r1 - r0) * tw;
-        // Aᵀ along the rows (s0 = m0 + m1 + m2, s1 = m1 − m2 − m3, per column j), then A
-        // along the columns: y[a][0] = s_a0 + s_a1 + s_a2, y[a][1] = s_a1 − s_a2 − s_a3.
-        let mut s = vec![0f32; 8 * o];
-        let mut y = vec![0f32; 4 * o];
-        for row in r0..r1 {
-            let (img, ty) = (row / th, row % th);
-            for tx in 0..tw {
-                let col = (row - r0) * tw + tx;
-                let mk = |xi: usize| &m[(xi * nb + col) * o..][..o];
-                for j in 0..4 {
-                    let (s0, s1) = s[2 * j * o..][..2 * o].split_at_mut(o);
-                    zip3_map(s0, mk(j), mk(4 + j), mk(8 + j), |a, b, c| a + b + c);
-                    zip3_map(s1, mk(4 + j), mk(8 + j), mk(12 + j), |a, b, c| a - b - c);
-                }
-                // s[(2·j + a)·O ..] holds s_a,j; y[(2·a + b)·O ..] output (2·ty + a, 2·tx + b).
-                let sj = |a: usize, j: usize| &s[(2 * j + a) * o..][..o];
-                for a in 0..2 {
-                    let (y0, y1) = y[2 * a * o..][..2 * o].split_at_mut(o);
-                    zip3_map(y0, sj(a, 0), sj(a, 1), sj(a, 2), |p, q, r| p + q + r);
-                    zip3_map(y1, sj(a, 1), sj(a, 2), sj(a, 3), |p, q, r| p - q - r);
-                }
-                let planes = &mut out[img * o * h * w..][..o * h * w];
-                for (ab, ys) in y.chunks_exact(o).enumerate() {
-                    let (yy, xx) = (2 * ty + ab / 2, 2 * tx + ab % 2);
-                    if yy < h && xx < w {
-                        let at = yy * w + xx;
-                        for (plane, &v) in planes.chunks_exact_mut(h * w).zip(ys) {
-                            plane[at] += v;
-                        }
-                    }
-                }
+/// Kernels transformed together by [`Winograd::new`].
+const LANES: usize = 64;
+
+/// `u = G g Gᵀ` of LANES 3×3 kernels given tap-major (`taps[3·r + col][lane]`), the 16
+/// values of each in order ξ = 4·i + j: `G g` combines the kernel rows (4 × 3), `(G g) Gᵀ`
+/// then its columns, each as `(t0, ½(t0 + t1 + t2), ½(t0 − t1 + t2), t2)`.
+fn kernel_tiles(taps: &[[f32; LANES]; 9], u: &mut [[f32; LANES]; 16]) {
+    let combine =
+        |t0: &[f32; LANES], t1: &[f32; LANES], t2: &[f32; LANES], out: &mut [[f32; LANES]]| {
+            for l in 0..LANES {
+                let (a, b, c) = (t0[l], t1[l], t2[l]);
+                out[0][l] = a;
+                out[1][l] = 0.5 * (a + b + c);
+                out[2][l] = 0.5 * (a - b + c);
+                out[3][l] = c;
             }
-        }
+        };
+    // gg[col][i]: combined row i of kernel column col.
+    let mut gg = [[[0f32; LANES]; 4]; 3];
+    for (col, g) in gg.iter_mut().enumerate() {
+        combine(&taps[col], &taps[3 + col], &taps[6 + col], g);
+    }
+    for i in 0..4 {
+        combine(&gg[0][i], &gg[1][i], &gg[2][i], &mut u[4 * i..][..4]);
     }
 }
 
@@ -257,7 +290,7 @@ fn split_padded_row(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
 
 /// `dst[i] = f(a[i], b[i])`.
 #[inline]
-fn zip_map(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
+pub(super) fn zip_map(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
     for ((d, &x), &y) in dst.iter_mut().zip(a).zip(b) {
         *d = f(x, y);
     }
@@ -265,7 +298,13 @@ fn zip_map(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
 
 /// `dst[i] = f(a[i], b[i], c[i])`.
 #[inline]
-fn zip3_map(dst: &mut [f32], a: &[f32], b: &[f32], c: &[f32], f: impl Fn(f32, f32, f32) -> f32) {
+pub(super) fn zip3_map(
+    dst: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    c: &[f32],
+    f: impl Fn(f32, f32, f32) -> f32,
+) {
     for (((d, &x), &y), &z) in dst.iter_mut().zip(a).zip(b).zip(c) {
         *d = f(x, y, z);
     }
@@ -285,7 +324,7 @@ fn rows_per_block(channels: usize, tw: usize, rows: usize) -> usize {
 ///
 /// # Safety
 /// `dst` must hold `m·n` elements, `lhs` `m·k`, `rhs` `k·n`.
-unsafe fn product_tile_major(
+pub(super) unsafe fn product_tile_major(
     dst: &mut [f32],
     lhs: &[f32],
     rhs: &[f32],

@@ -1,0 +1,435 @@
+//! Winograd F(2×2, 3×3) for the *trainable* 3×3 / stride 1 / padding 1 convolutions of the
+//! backbones ([`super::fused_conv::conv_affine_act`]): the forward pass, which keeps the
+//! transformed input, and both gradients, computed in the Winograd domain.
+//!
+//! With `V_ξ = (Bᵀ d B)_ξ` (C, T) over the T output tiles of the batch, `U_ξ = (G g Gᵀ)_ξ`
+//! (O, C) and `M_ξ = U_ξ · V_ξ`, the output is `Y = Aᵀ M A` per tile ([`super::winograd`]).
+//! Every step is linear, so the backward pass runs the same steps transposed:
+//!
+//! - `dM_ξ = (A dY Aᵀ)_ξ` per tile (O, T), from the output gradient;
+//! - weight: `dU_ξ = dM_ξ · V_ξᵀ` (O, C), then `dg = Gᵀ dU G` per channel pair;
+//! - input: `dV_ξ = U_ξᵀ · dM_ξ` (C, T), then `B dV Bᵀ` per tile, added back onto the 4×4
+//!   input patch the tile read (neighbouring patches overlap by two rows or columns).
+//!
+//! Each of the three products is 16 matrix products of 16 multiply-adds per channel pair and
+//! tile, where im2col needs 36, and no column matrix (9× the input) is written or scattered
+//! back. The transformed input kept for the weight gradient is 4× the input, not 9×.
+
+use rayon::prelude::*;
+
+use super::conv::parallelism;
+use super::fused_conv::gemm_strided;
+use super::winograd::{
+    product_tile_major, transform_input, transform_output, zip3_map, zip_map, Winograd,
+};
+
+/// Sizes of one call: `n` images of `c` channels, `h × w`, into `o` channels.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Sizes {
+    pub n: usize,
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub o: usize,
+}
+
+impl Sizes {
+    fn tile_rows(&self) -> usize {
+        self.n * self.h.div_ceil(2)
+    }
+
+    fn tiles_per_row(&self) -> usize {
+        self.w.div_ceil(2)
+    }
+
+    /// Output tiles of the batch.
+    fn tiles(&self) -> usize {
+        self.tile_rows() * self.tiles_per_row()
+    }
+}
+
+/// Runs `f(ξ, part)` on each of the 16 equal parts of `dst`: on rayon, one product per thread,
+/// when candle runs several threads (splitting each small product costs more than it gains,
+/// [`super::winograd`]), else in order. Each part is computed alone, so the result is the
+/// same bits either way.
+fn each_of_16(dst: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync) {
+    let len = dst.len() / 16;
+    debug_assert_eq!(len * 16, dst.len());
+    match parallelism() {
+        gemm::Parallelism::Rayon(n) if n > 1 => dst
+            .par_chunks_exact_mut(len)
+            .enumerate()
+            .for_each(|(xi, part)| f(xi, part)),
+        _ => dst
+            .chunks_exact_mut(len)
+            .enumerate()
+            .for_each(|(xi, part)| f(xi, part)),
+    }
+}
+
+/// `out (N, O, H, W) += conv3x3(x)` with the kernel `wg`; returns the transformed input
+/// `v[(ξ·C + c)·T + t]` for [`grad_weight`].
+pub(super) fn forward(x: &[f32], wg: &Winograd, s: Sizes, out: &mut [f32]) -> Vec<f32> {
+    assert_eq!(x.len(), s.n * s.c * s.h * s.w, "Winograd: input size");
+    assert_eq!(out.len(), s.n * s.o * s.h * s.w, "Winograd: output size");
+    let v = transformed_input(x, s);
+    let (t, u) = (s.tiles(), wg.matrices());
+    let mut m = vec![0f32; 16 * t * s.o];
+    each_of_16(&mut m, |xi, mm| {
+        let (uu, vv) = (
+            &u[xi * s.o * s.c..][..s.o * s.c],
+            &v[xi * s.c * t..][..s.c * t],
+        );
+        // SAFETY: mm holds (t, o), uu (o, c) and vv (c, t), each exactly that long.
+        unsafe { product_tile_major(mm, uu, vv, (s.o, t, s.c), gemm::Parallelism::None) };
+    });
+    transform_output(&m, s.o, (s.h, s.w), (0, s.tile_rows()), out);
+    v
+}
+
+/// The transformed input `v[(ξ·C + c)·T + t]` of the whole batch `x` (N, C, H, W).
+pub(super) fn transformed_input(x: &[f32], s: Sizes) -> Vec<f32> {
+    let mut v = vec![0f32; 16 * s.c * s.tiles()];
+    transform_input(x, s.c, (s.h, s.w), (0, s.tile_rows()), &mut v);
+    v
+}
+
+/// `dM = A dY Aᵀ` of every output tile, `dm[(ξ·O + o)·T + t]`, from the output gradient `gy`
+/// (N, O, H, W). The tiles past an odd side read zeros (their outputs do not exist).
+///
+/// With `A = [[1, 0], [1, 1], [1, −1], [0, −1]]` and the tile's rows `g0`, `g1`: along the
+/// columns `r_a = (g_a0, g_a0 + g_a1, g_a0 − g_a1, −g_a1)`, then along the rows `(r_0,
+/// r_0 + r_1, r_0 − r_1, −r_1)`.
+pub(super) fn transform_grad(gy: &[f32], s: Sizes) -> Vec<f32> {
+    assert_eq!(gy.len(), s.n * s.o * s.h * s.w, "Winograd: gradient size");
+    let (th, tw, t) = (s.h.div_ceil(2), s.tiles_per_row(), s.tiles());
+    let mut dm = vec![0f32; 16 * s.o * t];
+    // The tile row's two output rows split into even and odd columns: e[a], od[a].
+    let mut eo = vec![0f32; 4 * tw];
+    // r[a][j] along the columns, a = 0, 1.
+    let mut r = vec![0f32; 8 * tw];
+    for img in 0..s.n {
+        for oc in 0..s.o {
+            let plane = &gy[(img * s.o + oc) * s.h * s.w..][..s.h * s.w];
+            for ty in 0..th {
+                let col0 = (img * th + ty) * tw;
+                for a in 0..2 {
+                    let (e, od) = eo[2 * a * tw..][..2 * tw].split_at_mut(tw);
+                    e.fill(0.0);
+                    od.fill(0.0);
+                    let y = 2 * ty + a;
+                    if y < s.h {
+                        for (x, &g) in plane[y * s.w..][..s.w].iter().enumerate() {
+                            if x % 2 == 0 {
+                                e[x / 2] = g;
+                            } else {
+                                od[x / 2] = g;
+                            }
+                        }
+                    }
+                    let (e, od) = (&eo[2 * a * tw..][..tw], &eo[(2 * a + 1) * tw..][..tw]);
+                    let ra = &mut r[4 * a * tw..][..4 * tw];
+                    let (r0, rest) = ra.split_at_mut(tw);
+                    let (r1, rest) = rest.split_at_mut(tw);
+                    let (r2, r3) = rest.split_at_mut(tw);
+                    r0.copy_from_slice(e);
+                    zip_map(r1, e, od, |p, q| p + q);
+                    zip_map(r2, e, od, |p, q| p - q);
+                    zip_map(r3, od, od, |_, q| -q);
+                }
+                for j in 0..4 {
+                    let (ra0, ra1) = (&r[j * tw..][..tw], &r[(4 + j) * tw..][..tw]);
+                    let dst = |i: usize| ((4 * i + j) * s.o + oc) * t + col0;
+                    dm[dst(0)..][..tw].copy_from_slice(ra0);
+                    zip_map(&mut dm[dst(1)..][..tw], ra0, ra1, |p, q| p + q);
+                    zip_map(&mut dm[dst(2)..][..tw], ra0, ra1, |p, q| p - q);
+                    zip_map(&mut dm[dst(3)..][..tw], ra1, ra1, |_, q| -q);
+                }
+            }
+        }
+    }
+    dm
+}
+
+/// The kernel gradient (O, C, 3, 3) from `dm` ([`transform_grad`]) and the forward pass's
+/// transformed input `v`: `dU_ξ = dM_ξ · V_ξᵀ`, then `Gᵀ dU G` per channel pair.
+pub(super) fn grad_weight(dm: &[f32], v: &[f32], s: Sizes) -> Vec<f32> {
+    let (o, c, t) = (s.o, s.c, s.tiles());
+    assert_eq!(dm.len(), 16 * o * t, "Winograd: dM size");
+    assert_eq!(v.len(), 16 * c * t, "Winograd: V size");
+    let mut du = vec![0f32; 16 * o * c];
+    each_of_16(&mut du, |xi, d| {
+        // d (o, c) = dM_ξ (o, t) · V_ξᵀ, V_ξ (c, t) read as (t, c): unit row stride.
+        gemm_strided(
+            (o, c, t),
+            (d, c),
+            (&dm[xi * o * t..][..o * t], t, 1),
+            (&v[xi * c * t..][..c * t], 1, t),
+            false,
+            gemm::Parallelism::None,
+        );
+    });
+    // Gᵀ X G with G = [[1, 0, 0], [½, ½, ½], [½, −½, ½], [0, 0, 1]]: along each axis,
+    // (x0 + ½(x1 + x2), ½(x1 − x2), ½(x1 + x2) + x3), across LANES channel pairs at a time
+    // (each ξ plane of du is contiguous over the pairs o·C + c).
+    const LANES: usize = 64;
+    let fold = |x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f32], out: &mut [[f32; LANES]; 3]| {
+        for l in 0..x0.len() {
+            let (p, q) = (0.5 * (x1[l] + x2[l]), 0.5 * (x1[l] - x2[l]));
+            out[0][l] = x0[l] + p;
+            out[1][l] = q;
+            out[2][l] = p + x3[l];
+        }
+    };
+    let pairs = o * c;
+    let mut dw = vec![0f32; pairs * 9];
+    // rows[j][r]: kernel row r folded, for column j of the 4 × 4 tile.
+    let mut rows = [[[0f32; LANES]; 3]; 4];
+    let mut k = [[0f32; LANES]; 3];
+    for p0 in (0..pairs).step_by(LANES) {
+        let lanes = LANES.min(pairs - p0);
+        let plane = |xi: usize| &du[xi * pairs + p0..][..lanes];
+        for (j, r) in rows.iter_mut().enumerate() {
+            fold(plane(j), plane(4 + j), plane(8 + j), plane(12 + j), r);
+        }
+        for r in 0..3 {
+            let (c0, c1, c2, c3) = (&rows[0][r], &rows[1][r], &rows[2][r], &rows[3][r]);
+            fold(
+                &c0[..lanes],
+                &c1[..lanes],
+                &c2[..lanes],
+                &c3[..lanes],
+                &mut k,
+            );
+            for (l, kernel) in dw[p0 * 9..][..lanes * 9].chunks_exact_mut(9).enumerate() {
+                for (s, v) in k.iter().enumerate() {
+                    kernel[3 * r + s] = v[l];
+                }
+            }
+        }
+    }
+    dw
+}
+
+/// The input gradient (N, C, H, W) from `dm` ([`transform_grad`]) and the kernel `wg`:
+/// `dV_ξ = U_ξᵀ · dM_ξ`, then each tile's `B dV Bᵀ` added onto the patch it read.
+pub(super) fn grad_input(dm: &[f32], wg: &Winograd, s: Sizes) -> Vec<f32> {
+    let (o, c, t) = (s.o, s.c, s.tiles());
+    assert_eq!(dm.len(), 16 * o * t, "Winograd: dM size");
+    let u = wg.matrices();
+    let mut dv = vec![0f32; 16 * c * t];
+    each_of_16(&mut dv, |xi, d| {
+        // d (c, t) = U_ξᵀ · dM_ξ; U_ξ (o, c) column-major is U_ξᵀ (c, o) row-major.
+        gemm_strided(
+            (c, t, o),
+            (d, t),
+            (&u[xi * o * c..][..o * c], o, 1),
+            (&dm[xi * o * t..][..o * t], t, 1),
+            false,
+            gemm::Parallelism::None,
+        );
+    });
+    let mut dx = vec![0f32; s.n * c * s.h * s.w];
+    transform_input_adjoint(&dv, s, &mut dx);
+    dx
+}
+
+/// `dx += B dV Bᵀ` of every tile, onto the 4×4 patch (padded rows 2·ty .. 2·ty + 3, columns
+/// 2·tx .. 2·tx + 3) that [`transform_input`] read; the padding's share is dropped.
+///
+/// The steps of [`transform_input`] transposed, in reverse order: its column step
+/// `(q0 − q2, q1 + q2, q2 − q1, q1 − q3)` on `(e[tx], od[tx], e[tx + 1], od[tx + 1])`, then its
+/// row step `(p0 − p2, p1 + p2, p2 − p1, p1 − p3)`, then the split into even and odd padded
+/// columns.
+fn transform_input_adjoint(dv: &[f32], s: Sizes, dx: &mut [f32]) {
+    let (c, h, w) = (s.c, s.h, s.w);
+    let (th, tw, t) = (h.div_ceil(2), s.tiles_per_row(), s.tiles());
+    let n1 = tw + 1;
+    // dd[i]: the gradient of the row step's output i, even columns then odd: dd[2·i·n1 ..].
+    let mut dd = vec![0f32; 8 * n1];
+    // dp[i]: the gradient of padded patch row i, same layout.
+    let mut dp = vec![0f32; 8 * n1];
+    for row in 0..s.tile_rows() {
+        let (img, ty) = (row / th, row % th);
+        let col0 = row * tw;
+        for ci in 0..c {
+            for i in 0..4 {
+                let v = |j: usize| &dv[((4 * i + j) * c + ci) * t + col0..][..tw];
+                let (v0, v1, v2, v3) = (v(0), v(1), v(2), v(3));
+                let (e, od) = dd[2 * i * n1..][..2 * n1].split_at_mut(n1);
+                // e[tx] gets v0; e[tx + 1] gets v1 + v2 − v0; od[tx] gets v1 − v2 + v3;
+                // od[tx + 1] gets −v3.
+                e[..tw].copy_from_slice(v0);
+                e[tw] = 0.0;
+                od[0] = 0.0;
+                for (x, dst) in od[1..].iter_mut().enumerate() {
+                    *dst = -v3[x];
+                }
+                for x in 0..tw {
+                    e[x + 1] += v1[x] + v2[x] - v0[x];
+                    od[x] += v1[x] - v2[x] + v3[x];
+                }
+            }
+            // The row step transposed: dp0 = dd0, dp1 = dd1 − dd2 + dd3, dp2 = dd1 + dd2 − dd0,
+            // dp3 = −dd3.
+            let d = |i: usize| &dd[2 * i * n1..][..2 * n1];
+            let (p0, rest) = dp.split_at_mut(2 * n1);
+            let (p1, rest) = rest.split_at_mut(2 * n1);
+            let (p2, p3) = rest.split_at_mut(2 * n1);
+            p0.copy_from_slice(d(0));
+            zip3_map(p1, d(1), d(2), d(3), |a, b, q| a - b + q);
+            zip3_map(p2, d(1), d(2), d(0), |a, b, q| a + b - q);
+            zip_map(p3, d(3), d(3), |_, q| -q);
+            // Padded patch row i is input row 2·ty + i − 1; padded column 2·k is input column
+            // 2·k − 1 (even part), 2·k + 1 is input column 2·k (odd part).
+            let plane = &mut dx[(img * c + ci) * h * w..][..h * w];
+            for i in 0..4 {
+                let y = (2 * ty + i).wrapping_sub(1);
+                if y >= h {
+                    continue;
+                }
+                let (e, od) = dp[2 * i * n1..][..2 * n1].split_at(n1);
+                let dst = &mut plane[y * w..][..w];
+                for (x, v) in dst.iter_mut().enumerate() {
+                    *v += if x % 2 == 0 {
+                        od[x / 2]
+                    } else {
+                        e[x.div_ceil(2)]
+                    };
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn random(len: usize, seed: u64) -> Vec<f32> {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+        (0..len).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+    }
+
+    fn dot(a: &[f32], b: &[f32]) -> f64 {
+        a.iter().zip(b).map(|(&x, &y)| x as f64 * y as f64).sum()
+    }
+
+    const SIZES: [Sizes; 4] = [
+        Sizes {
+            n: 1,
+            c: 1,
+            h: 2,
+            w: 2,
+            o: 1,
+        },
+        Sizes {
+            n: 2,
+            c: 3,
+            h: 7,
+            w: 9,
+            o: 4,
+        },
+        Sizes {
+            n: 1,
+            c: 2,
+            h: 1,
+            w: 5,
+            o: 3,
+        },
+        Sizes {
+            n: 3,
+            c: 5,
+            h: 6,
+            w: 4,
+            o: 2,
+        },
+    ];
+
+    /// ⟨T x, y⟩ = ⟨x, Tᵀ y⟩ for the input transform and its adjoint, on even and odd sides:
+    /// the input gradient's transform is exactly the transposed forward one.
+    #[test]
+    fn the_input_adjoint_is_the_transposed_input_transform() {
+        for (i, s) in SIZES.into_iter().enumerate() {
+            let x = random(s.n * s.c * s.h * s.w, i as u64);
+            let dv = random(16 * s.c * s.tiles(), 100 + i as u64);
+            let mut back = vec![0f32; x.len()];
+            transform_input_adjoint(&dv, s, &mut back);
+            let (lhs, rhs) = (dot(&transformed_input(&x, s), &dv), dot(&x, &back));
+            assert!(
+                (lhs - rhs).abs() < 1e-4 * (1.0 + lhs.abs()),
+                "{s:?}: {lhs} vs {rhs}"
+            );
+        }
+    }
+
+    /// The same for the output transform and the gradient transform.
+    #[test]
+    fn the_gradient_transform_is_the_transposed_output_transform() {
+        for (i, s) in SIZES.into_iter().enumerate() {
+            let t = s.tiles();
+            // transform_output reads m tile-major, m[(ξ·T + t)·O + o]; transform_grad writes
+            // dm[(ξ·O + o)·T + t].
+            let m = random(16 * t * s.o, i as u64);
+            let gy = random(s.n * s.o * s.h * s.w, 200 + i as u64);
+            let mut y = vec![0f32; gy.len()];
+            transform_output(&m, s.o, (s.h, s.w), (0, s.tile_rows()), &mut y);
+            let dm = transform_grad(&gy, s);
+            let mut paired = 0f64;
+            for xi in 0..16 {
+                for tt in 0..t {
+                    for o in 0..s.o {
+                        paired +=
+                            m[(xi * t + tt) * s.o + o] as f64 * dm[(xi * s.o + o) * t + tt] as f64;
+                    }
+                }
+            }
+            let lhs = dot(&y, &gy);
+            assert!(
+                (lhs - paired).abs() < 1e-4 * (1.0 + lhs.abs()),
+                "{s:?}: {lhs} vs {paired}"
+            );
+        }
+    }
+
+    /// The kernel fold `Gᵀ dU G` is the adjoint of `U = G g Gᵀ`: ⟨U(g), dU⟩ = ⟨g, fold(dU)⟩,
+    /// with dU = dM · Vᵀ reduced to one tile whose V is the unit matrix.
+    #[test]
+    fn the_kernel_gradient_fold_is_the_transposed_kernel_transform() {
+        let (o, c) = (3, 2);
+        let g = random(o * c * 9, 7);
+        let u = Winograd::new(&g, o, c);
+        // One tile (T = 1) per channel, V_ξ[c, 0] = 1 for c = 0 only: dU_ξ[o, c] = dM_ξ[o].
+        let s = Sizes {
+            n: 1,
+            c,
+            h: 2,
+            w: 2,
+            o,
+        };
+        let dm = random(16 * o, 8);
+        let mut v = vec![0f32; 16 * c];
+        for xi in 0..16 {
+            v[xi * c] = 1.0;
+        }
+        let dg = grad_weight(&dm, &v, s);
+        // ⟨U, dU⟩ with dU_ξ[o, 0] = dm[ξ·O + o] and 0 for c = 1.
+        let um = u.matrices();
+        let mut lhs = 0f64;
+        for xi in 0..16 {
+            for oc in 0..o {
+                lhs += um[(xi * c) * o + oc] as f64 * dm[xi * o + oc] as f64;
+            }
+        }
+        let rhs: f64 = (0..o)
+            .map(|oc| dot(&g[oc * c * 9..][..9], &dg[oc * c * 9..][..9]))
+            .sum();
+        assert!(
+            (lhs - rhs).abs() < 1e-5 * (1.0 + lhs.abs()),
+            "{lhs} vs {rhs}"
+        );
+        // Channel 1 saw no input: its gradient is zero.
+        assert!((0..o).all(|oc| dg[(oc * c + 1) * 9..][..9].iter().all(|&d| d == 0.0)));
+    }
+}
