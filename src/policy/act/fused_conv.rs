@@ -94,6 +94,8 @@ fn conv_affine_act_via(
         winograd,
         keep_cols: w.track_op(),
         cols: Mutex::new(None),
+        keep_kernel: x.track_op(),
+        kernel: Mutex::new(None),
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &shift.contiguous()?, op)
@@ -129,6 +131,10 @@ struct ConvAffineAct {
     /// columns, or on the Winograd path the transformed input.
     keep_cols: bool,
     cols: Mutex<Option<Vec<f32>>>,
+    /// On the Winograd path, keep the forward pass's transformed kernel for the input
+    /// gradient (only when the input needs one).
+    keep_kernel: bool,
+    kernel: Mutex<Option<Winograd>>,
 }
 
 /// Sizes of one convolution call.
@@ -212,14 +218,38 @@ impl ConvAffineAct {
         self.scale.as_ref().map_or(1.0, |s| s[oc])
     }
 
-    /// The raw convolution (B, O, Ho, Wo) and what the weight gradient needs from it.
-    fn convolve(&self, x: &[f32], w: &[f32], d: Dims) -> (Vec<f32>, Vec<f32>) {
+    /// `z ↦ act(scale · z + shift)` for the raw convolution `z` of output channel `oc`.
+    fn affine(&self, oc: usize, shift: &[f32]) -> impl Fn(f32) -> f32 {
+        let (sc, sh, relu) = (self.scale_of(oc), shift[oc], self.relu);
+        move |z| {
+            let y = sc * z + sh;
+            if relu {
+                y.max(0.0)
+            } else {
+                y
+            }
+        }
+    }
+
+    /// The output (B, O, Ho, Wo) and what the weight gradient needs from the forward pass.
+    fn convolve(&self, x: &[f32], w: &[f32], shift: &[f32], d: Dims) -> (Vec<f32>, Vec<f32>) {
         let g = self.geometry;
         let (kdim, npix, ld) = (d.kdim(g), d.npix(), d.n * d.npix());
         let mut out = vec![0f32; d.n * d.o * npix];
         if self.uses_winograd(d) {
             let kernel = Winograd::new(w, d.o, d.c);
             let v = winograd_train::forward(x, &kernel, d.winograd(), &mut out);
+            for plane in out.chunks_exact_mut(d.o * npix) {
+                for (oc, row) in plane.chunks_exact_mut(npix).enumerate() {
+                    let act = self.affine(oc, shift);
+                    row.iter_mut().for_each(|y| *y = act(*y));
+                }
+            }
+            if self.keep_kernel {
+                if let Ok(mut slot) = self.kernel.lock() {
+                    *slot = Some(kernel);
+                }
+            }
             return (out, v);
         }
         let cols = batch_cols(x, d, g);
@@ -233,13 +263,29 @@ impl ConvAffineAct {
             false,
             parallelism(),
         );
-        // (O, B·P) → (B, O, P).
+        // (O, B·P) → (B, O, P) with the affine map and ReLU.
         for (b, dst) in out.chunks_exact_mut(d.o * npix).enumerate() {
             for (oc, drow) in dst.chunks_exact_mut(npix).enumerate() {
-                drow.copy_from_slice(&prod[oc * ld + b * npix..][..npix]);
+                let (src, act) = (&prod[oc * ld + b * npix..][..npix], self.affine(oc, shift));
+                for (y, &z) in drow.iter_mut().zip(src) {
+                    *y = act(z);
+                }
             }
         }
         (out, cols)
+    }
+
+    /// What the forward pass kept (`kept`), or else `rebuild` of the contiguous `t`.
+    fn kept_or_rebuilt<T>(
+        &self,
+        kept: Option<T>,
+        t: &Tensor,
+        rebuild: impl FnOnce(&[f32]) -> T,
+    ) -> Result<T> {
+        match kept {
+            Some(k) => Ok(k),
+            None => with_tensor(&t.contiguous()?, self.name(), |ts| Ok(rebuild(ts))),
+        }
     }
 }
 
@@ -262,17 +308,7 @@ impl CustomOp3 for ConvAffineAct {
         let x = storage_slice(s1, l1, self.name())?;
         let w = storage_slice(s2, l2, self.name())?;
         let shift = storage_slice(s3, l3, self.name())?;
-        let (mut out, kept) = self.convolve(x, w, d);
-        // The affine map and ReLU, in place.
-        for plane in out.chunks_exact_mut(d.o * d.npix()) {
-            for (oc, row) in plane.chunks_exact_mut(d.npix()).enumerate() {
-                let (sc, sh) = (self.scale_of(oc), shift[oc]);
-                for y in row {
-                    let z = sc * *y + sh;
-                    *y = if self.relu { z.max(0.0) } else { z };
-                }
-            }
-        }
+        let (out, kept) = self.convolve(x, w, shift, d);
         if self.keep_cols {
             if let Ok(mut slot) = self.cols.lock() {
                 *slot = Some(kept);
@@ -372,22 +408,14 @@ impl ConvAffineAct {
         let s = d.winograd();
         let dm = winograd_train::transform_grad(gz, s);
         let dw = if need_w {
-            let v = match kept {
-                Some(v) => v,
-                None => {
-                    let x = x.contiguous()?;
-                    with_tensor(&x, self.name(), |xs| {
-                        Ok(winograd_train::transformed_input(xs, s))
-                    })?
-                }
-            };
+            let v = self.kept_or_rebuilt(kept, x, |xs| winograd_train::transformed_input(xs, s))?;
             Some(winograd_train::grad_weight(&dm, &v, s))
         } else {
             None
         };
         let dx = if need_x {
-            let w = w.contiguous()?;
-            let kernel = with_tensor(&w, self.name(), |ws| Ok(Winograd::new(ws, d.o, d.c)))?;
+            let kept = self.kernel.lock().ok().and_then(|mut k| k.take());
+            let kernel = self.kept_or_rebuilt(kept, w, |ws| Winograd::new(ws, d.o, d.c))?;
             Some(winograd_train::grad_input(&dm, &kernel, s))
         } else {
             None
@@ -408,13 +436,7 @@ impl ConvAffineAct {
         let g = self.geometry;
         let (kdim, npix, ld) = (d.kdim(g), d.npix(), d.n * d.npix());
         let dw = if need_w {
-            let cols = match kept {
-                Some(c) => c,
-                None => {
-                    let x = x.contiguous()?;
-                    with_tensor(&x, self.name(), |xs| Ok(batch_cols(xs, d, g)))?
-                }
-            };
+            let cols = self.kept_or_rebuilt(kept, x, |xs| batch_cols(xs, d, g))?;
             let mut dw = vec![0f32; d.o * kdim];
             // dw (o, kdim) = gz (o, ld) · colsᵀ, colsᵀ (ld, kdim) being cols (kdim, ld) read
             // with unit row stride and column stride ld.
@@ -737,10 +759,13 @@ mod tests {
                 );
                 assert_close(a, e, 1e-5, &format!("d{name} {label}"));
             }
-            // The transformed input went to the first backward pass; the second rebuilds it.
+            // The transformed input and kernel went to the first backward pass; the second
+            // rebuilds them.
             let again = loss.backward().unwrap();
-            let dw = ga.get(wt.as_tensor()).unwrap();
-            assert_eq!(max_abs_diff(again.get(wt.as_tensor()).unwrap(), dw), 0.0);
+            for v in [&wt, &x] {
+                let first = ga.get(v.as_tensor()).unwrap();
+                assert_eq!(max_abs_diff(again.get(v.as_tensor()).unwrap(), first), 0.0);
+            }
         }
     }
 

@@ -115,24 +115,23 @@ impl Winograd {
                 let nb = (r1 - r0) * tw;
                 let (v, m) = scratch[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
                 transform_input(src, c, (h, w), (r0, r1), v);
-                let v: &[f32] = v;
-                let one = |(xi, mm): (usize, &mut [f32])| {
-                    let (uu, vv) = (&self.u[xi * o * c..][..o * c], &v[xi * c * nb..][..c * nb]);
-                    // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb)
-                    // row-major, each exactly that long.
-                    unsafe { product_tile_major(mm, uu, vv, (o, nb, c), gemm::Parallelism::None) };
-                };
-                // With several threads the 16 independent products are shared out, each on
-                // one thread: splitting each small product across threads costs more than it
-                // gains (2.2× slower at 2×64×24×32 with two threads).
-                match par {
-                    gemm::Parallelism::Rayon(n) if n > 1 => {
-                        m.par_chunks_exact_mut(o * nb).enumerate().for_each(one)
-                    }
-                    _ => m.chunks_exact_mut(o * nb).enumerate().for_each(one),
-                }
+                self.products(v, nb, m, par);
                 transform_output(m, o, (h, w), (r0, r1), out);
             }
+        });
+    }
+
+    /// The 16 products `M_ξ = U_ξ · V_ξ` of a block of `nb` tiles, from
+    /// `v[(ξ·C + c)·nb + col]` into `m[(ξ·nb + col)·O + o]` (tile-major).
+    pub(super) fn products(&self, v: &[f32], nb: usize, m: &mut [f32], par: gemm::Parallelism) {
+        let (o, c) = (self.o, self.c);
+        assert_eq!(v.len(), 16 * c * nb, "Winograd: transformed input size");
+        assert_eq!(m.len(), 16 * o * nb, "Winograd: products size");
+        each_of_16(m, par, |xi, mm| {
+            let (uu, vv) = (&self.u[xi * o * c..][..o * c], &v[xi * c * nb..][..c * nb]);
+            // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb)
+            // row-major, each exactly that long (the asserts above).
+            unsafe { product_tile_major(mm, uu, vv, (o, nb, c), gemm::Parallelism::None) };
         });
     }
 
@@ -246,6 +245,29 @@ pub(super) fn transform_output(
     }
 }
 
+/// Runs `f(ξ, part)` on each of the 16 equal parts of `dst`, one per Winograd product. With
+/// several threads the 16 independent products are shared out, each on one thread: splitting
+/// each small product across threads costs more than it gains (2.2× slower at 2×64×24×32
+/// with two threads). Each part is computed alone, so the bits are the same either way.
+pub(super) fn each_of_16(
+    dst: &mut [f32],
+    par: gemm::Parallelism,
+    f: impl Fn(usize, &mut [f32]) + Sync,
+) {
+    let len = dst.len() / 16;
+    debug_assert_eq!(len * 16, dst.len());
+    match par {
+        gemm::Parallelism::Rayon(n) if n > 1 => dst
+            .par_chunks_exact_mut(len)
+            .enumerate()
+            .for_each(|(xi, part)| f(xi, part)),
+        _ => dst
+            .chunks_exact_mut(len)
+            .enumerate()
+            .for_each(|(xi, part)| f(xi, part)),
+    }
+}
+
 /// Kernels transformed together by [`Winograd::new`].
 const LANES: usize = 64;
 
@@ -324,7 +346,7 @@ fn rows_per_block(channels: usize, tw: usize, rows: usize) -> usize {
 ///
 /// # Safety
 /// `dst` must hold `m·n` elements, `lhs` `m·k`, `rhs` `k·n`.
-pub(super) unsafe fn product_tile_major(
+unsafe fn product_tile_major(
     dst: &mut [f32],
     lhs: &[f32],
     rhs: &[f32],

@@ -15,13 +15,9 @@
 //! tile, where im2col needs 36, and no column matrix (9× the input) is written or scattered
 //! back. The transformed input kept for the weight gradient is 4× the input, not 9×.
 
-use rayon::prelude::*;
-
 use super::conv::parallelism;
 use super::fused_conv::gemm_strided;
-use super::winograd::{
-    product_tile_major, transform_input, transform_output, zip3_map, zip_map, Winograd,
-};
+use super::winograd::{each_of_16, transform_input, transform_output, zip3_map, zip_map, Winograd};
 
 /// Sizes of one call: `n` images of `c` channels, `h × w`, into `o` channels.
 #[derive(Debug, Clone, Copy)]
@@ -48,41 +44,14 @@ impl Sizes {
     }
 }
 
-/// Runs `f(ξ, part)` on each of the 16 equal parts of `dst`: on rayon, one product per thread,
-/// when candle runs several threads (splitting each small product costs more than it gains,
-/// [`super::winograd`]), else in order. Each part is computed alone, so the result is the
-/// same bits either way.
-fn each_of_16(dst: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync) {
-    let len = dst.len() / 16;
-    debug_assert_eq!(len * 16, dst.len());
-    match parallelism() {
-        gemm::Parallelism::Rayon(n) if n > 1 => dst
-            .par_chunks_exact_mut(len)
-            .enumerate()
-            .for_each(|(xi, part)| f(xi, part)),
-        _ => dst
-            .chunks_exact_mut(len)
-            .enumerate()
-            .for_each(|(xi, part)| f(xi, part)),
-    }
-}
-
 /// `out (N, O, H, W) += conv3x3(x)` with the kernel `wg`; returns the transformed input
 /// `v[(ξ·C + c)·T + t]` for [`grad_weight`].
 pub(super) fn forward(x: &[f32], wg: &Winograd, s: Sizes, out: &mut [f32]) -> Vec<f32> {
     assert_eq!(x.len(), s.n * s.c * s.h * s.w, "Winograd: input size");
     assert_eq!(out.len(), s.n * s.o * s.h * s.w, "Winograd: output size");
     let v = transformed_input(x, s);
-    let (t, u) = (s.tiles(), wg.matrices());
-    let mut m = vec![0f32; 16 * t * s.o];
-    each_of_16(&mut m, |xi, mm| {
-        let (uu, vv) = (
-            &u[xi * s.o * s.c..][..s.o * s.c],
-            &v[xi * s.c * t..][..s.c * t],
-        );
-        // SAFETY: mm holds (t, o), uu (o, c) and vv (c, t), each exactly that long.
-        unsafe { product_tile_major(mm, uu, vv, (s.o, t, s.c), gemm::Parallelism::None) };
-    });
+    let mut m = vec![0f32; 16 * s.tiles() * s.o];
+    wg.products(&v, s.tiles(), &mut m, parallelism());
     transform_output(&m, s.o, (s.h, s.w), (0, s.tile_rows()), out);
     v
 }
@@ -158,7 +127,7 @@ pub(super) fn grad_weight(dm: &[f32], v: &[f32], s: Sizes) -> Vec<f32> {
     assert_eq!(dm.len(), 16 * o * t, "Winograd: dM size");
     assert_eq!(v.len(), 16 * c * t, "Winograd: V size");
     let mut du = vec![0f32; 16 * o * c];
-    each_of_16(&mut du, |xi, d| {
+    each_of_16(&mut du, parallelism(), |xi, d| {
         // d (o, c) = dM_ξ (o, t) · V_ξᵀ, V_ξ (c, t) read as (t, c): unit row stride.
         gemm_strided(
             (o, c, t),
@@ -218,7 +187,7 @@ pub(super) fn grad_input(dm: &[f32], wg: &Winograd, s: Sizes) -> Vec<f32> {
     assert_eq!(dm.len(), 16 * o * t, "Winograd: dM size");
     let u = wg.matrices();
     let mut dv = vec![0f32; 16 * c * t];
-    each_of_16(&mut dv, |xi, d| {
+    each_of_16(&mut dv, parallelism(), |xi, d| {
         // d (c, t) = U_ξᵀ · dM_ξ; U_ξ (o, c) column-major is U_ξᵀ (c, o) row-major.
         gemm_strided(
             (c, t, o),
