@@ -3,7 +3,8 @@
 //! LeRobot's default (2 cameras 480×640, ResNet18, dim 512, ffn 3200), plus training
 //! samples/s for the sim configuration (small backbone, and LeRobot's ResNet18 model of
 //! tools/peer_bench/bench_lerobot_act.py), and the frozen 3×3 convolutions of ResNet18 at
-//! inference (Winograd above a few tiles). Results: docs/performance-policy.md.
+//! inference (Winograd above a few tiles) and the frozen linear layers (the packed few-row
+//! kernel against candle's matmul). Results: docs/performance-policy.md.
 //!
 //! `cargo bench --bench policy` (filter with e.g. `-- select_action/sim`).
 
@@ -190,8 +191,45 @@ fn frozen_conv3x3(c: &mut Criterion) {
     g.finish();
 }
 
+/// The frozen linear layers of inference at their shapes for dim 512 (26 encoder tokens, 100
+/// decoder queries): the packed few-row kernel (`Linear` with a loaded weight) against
+/// candle's matmul on the same transposed weight plus the bias. Throughput: multiply-adds.
+fn thin_linear(c: &mut Criterion) {
+    use candle_core::{Device, Tensor};
+    use pact::policy::act::layers::Linear;
+    let mut g = c.benchmark_group("thin_linear");
+    g.sample_size(30).measurement_time(Duration::from_secs(3));
+    for (m, k, n) in [
+        (26, 512, 3200),
+        (26, 3200, 512),
+        (26, 512, 512),
+        (100, 512, 3200),
+        (100, 3200, 512),
+    ] {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (m, k), &dev).expect("input");
+        let w = Tensor::randn(0f32, 0.05, (n, k), &dev).expect("weight");
+        let b = Tensor::randn(0f32, 0.05, n, &dev).expect("bias");
+        let wt = w.t().expect("t").contiguous().expect("contiguous");
+        let linear = Linear::from_parts(w, b.clone()).expect("linear");
+        g.throughput(Throughput::Elements((m * k * n) as u64));
+        g.bench_function(format!("{m}x{k}x{n}/packed"), |bn| {
+            bn.iter(|| linear.forward(&x).expect("forward"))
+        });
+        g.bench_function(format!("{m}x{k}x{n}/candle_matmul"), |bn| {
+            bn.iter(|| {
+                x.matmul(&wt)
+                    .and_then(|y| y.broadcast_add(&b))
+                    .expect("matmul")
+            })
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    thin_linear,
     frozen_conv3x3,
     select_action_sim,
     select_action_lerobot_default,

@@ -80,7 +80,7 @@ fn crash_writer_child() {
     let mut out = std::io::stdout();
     loop {
         let k = w.totals().0;
-        w.begin_episode(if k % 3 == 0 { "feed" } else { "wipe" })
+        w.begin_episode(if k.is_multiple_of(3) { "feed" } else { "wipe" })
             .expect("begin");
         for i in 0..episode_len(k) {
             w.push_frame(frame(&s, k, i)).expect("push");

@@ -47,7 +47,7 @@ fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
 impl FeatureStats {
     /// Stats over rows of `width` values (row-major `values`). `None` when there are no rows.
     pub fn from_rows(values: &[f64], width: usize) -> Option<FeatureStats> {
-        if width == 0 || values.is_empty() || values.len() % width != 0 {
+        if width == 0 || values.is_empty() || !values.len().is_multiple_of(width) {
             return None;
         }
         let n = values.len() / width;

@@ -5,17 +5,21 @@
 #   tools/peer_bench/pairs.sh PACT_BINARY CHECKPOINTS_DIR OUT.jsonl [REPS]
 # CHECKPOINTS_DIR comes from `python tools/peer_bench/bench_lerobot_act.py --save-checkpoints DIR`.
 # PYTHON (default: python3) must have lerobot==0.4.4. CORE (default 1) is the core used.
+# BASE_PACT, if set, is an older pact binary measured first in each slot (side "pact-base"),
+# so a change is seen against both its predecessor and LeRobot in the same minutes.
 set -euo pipefail
 pact=$1 ck=$2 out=$3 reps=${4:-1}
-py=${PYTHON:-python3} core=${CORE:-1}
+py=${PYTHON:-python3} core=${CORE:-1} base=${BASE_PACT:-}
 here=$(cd "$(dirname "$0")" && pwd)
 export RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1
 line() { echo "{\"side\":\"$1\",\"rep\":$rep,\"load\":\"$(cut -d' ' -f1 /proc/loadavg)\",\"r\":$2}" >>"$out"; }
 for rep in $(seq 1 "$reps"); do
   for d in 32 64 128 256 512; do
+    [ -n "$base" ] && line pact-base "$(taskset -c "$core" "$base" policy bench --checkpoint "$ck/sim_d$d" --steps 50 --threads 1 --json | tail -1)"
     line pact "$(taskset -c "$core" "$pact" policy bench --checkpoint "$ck/sim_d$d" --steps 50 --threads 1 --json | tail -1)"
     line lerobot "$(taskset -c "$core" "$py" "$here/bench_lerobot_act.py" --threads 1 --dims "$d" --steps 50 --skip default train 2>/dev/null | grep select_action | tail -1)"
   done
+  [ -n "$base" ] && line pact-base "$(taskset -c "$core" "$base" policy bench --checkpoint "$ck/default_d512" --steps 7 --threads 1 --json | tail -1)"
   line pact "$(taskset -c "$core" "$pact" policy bench --checkpoint "$ck/default_d512" --steps 7 --threads 1 --json | tail -1)"
   line lerobot "$(taskset -c "$core" "$py" "$here/bench_lerobot_act.py" --threads 1 --default-steps 7 --skip sim train 2>/dev/null | grep select_action | tail -1)"
 done

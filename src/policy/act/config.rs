@@ -470,13 +470,14 @@ impl ActConfig {
 
     /// Structural checks shared by parsing and by configs built in code.
     pub fn validate(&self) -> Result<(), String> {
-        if self.dim_model == 0 || self.n_heads == 0 || self.dim_model % self.n_heads != 0 {
+        if self.dim_model == 0 || self.n_heads == 0 || !self.dim_model.is_multiple_of(self.n_heads)
+        {
             return Err(format!(
                 "n_heads ({}) must divide dim_model ({})",
                 self.n_heads, self.dim_model
             ));
         }
-        if self.dim_model % 2 != 0 {
+        if !self.dim_model.is_multiple_of(2) {
             return Err(format!("dim_model must be even, got {}", self.dim_model));
         }
         if self.chunk_size == 0 || self.n_action_steps == 0 || self.n_action_steps > self.chunk_size

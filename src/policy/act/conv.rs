@@ -562,6 +562,7 @@ unsafe fn gemm_acc(
     );
 }
 
+crate::multiversioned! {
 /// Writes the im2col columns of output rows `i0..i1` of one image (C, H, W) into `cols`,
 /// (C·k·k, (i1 - i0)·Wo) with row stride `ld`, row `c·k² + ky·k + kx`; taps in the padding
 /// are zero.
@@ -619,6 +620,7 @@ pub(super) fn im2col_rows(
             }
         }
     }
+}
 }
 
 #[cfg(test)]

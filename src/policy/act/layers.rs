@@ -3,12 +3,15 @@
 //! and the forward context. With `Ctx::train` layer norm and softmax run through our fused ops
 //! with a backward ([`super::fused`]; candle's fused ones have none); otherwise candle's.
 
-use candle_core::{Result, Tensor};
+use std::sync::Arc;
+
+use candle_core::{DType, Result, Tensor};
 use candle_nn::VarBuilder;
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 
 use super::config::Activation;
+use super::thin_gemm::{self, PackedLinear, ThinLinear};
 
 /// Forward-pass context: training flag, dropout probability and the seeded RNG that draws
 /// dropout masks and VAE noise (candle's CPU RNG cannot be seeded).
@@ -85,49 +88,84 @@ pub struct Linear {
     /// checkpoint): the matmul then reads it row by row, about twice as fast on CPU for the
     /// few-token shapes of inference. None for trainable weights.
     weight_t: Option<Tensor>,
-}
-
-/// `w` transposed and contiguous when it is a frozen tensor (not a training variable).
-fn frozen_transpose(w: &Tensor) -> Result<Option<Tensor>> {
-    if w.is_variable() {
-        return Ok(None);
-    }
-    Ok(Some(w.t()?.contiguous()?))
+    /// Frozen weights on an AVX-512 CPU: the weight and bias packed for the few-row kernel
+    /// ([`super::thin_gemm`]), used up to [`thin_gemm::MAX_ROWS`] rows.
+    packed: Option<Arc<PackedLinear>>,
 }
 
 impl Linear {
     pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize) -> Result<Linear> {
         let weight = vb.get((out_dim, in_dim), "weight")?;
+        Linear::from_parts(weight, vb.get(out_dim, "bias")?)
+    }
+
+    /// A linear layer of `weight` `(out, in)` and `bias` `(out)`. Tensors that carry a
+    /// gradient (training variables or ops on them) are used as they are; constant ones are
+    /// transposed and packed once here.
+    pub fn from_parts(weight: Tensor, bias: Tensor) -> Result<Linear> {
+        if weight.track_op() || bias.track_op() {
+            return Ok(Linear {
+                weight,
+                bias,
+                weight_t: None,
+                packed: None,
+            });
+        }
+        let weight_t = weight.t()?.contiguous()?;
+        let packed = if weight.device().is_cpu() && weight.dtype() == DType::F32 {
+            let (k, n) = weight_t.dims2()?;
+            let w: Vec<f32> = weight_t.flatten_all()?.to_vec1()?;
+            PackedLinear::new(&w, k, n, &bias.to_vec1()?).map(Arc::new)
+        } else {
+            None
+        };
         Ok(Linear {
-            weight_t: frozen_transpose(&weight)?,
             weight,
-            bias: vb.get(out_dim, "bias")?,
+            bias,
+            weight_t: Some(weight_t),
+            packed,
         })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        match &self.weight_t {
-            Some(wt) => linear_t(x, wt, &self.bias),
-            None => linear(x, &self.weight, &self.bias),
-        }
+        self.forward_act(x, false)
+    }
+
+    /// `relu?(x Wᵀ + b)`; the few-row kernel applies the ReLU in its store.
+    pub fn forward_act(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let last = dims[dims.len() - 1];
+        let rows = x.elem_count() / last.max(1);
+        let mut out = dims;
+        let n = out.len();
+        out[n - 1] = self.bias.dim(0)?;
+        let flat = x.reshape((rows, last))?;
+        let y = match (&self.packed, &self.weight_t) {
+            (Some(p), _) if rows <= thin_gemm::MAX_ROWS && x.device().is_cpu() => {
+                let op = ThinLinear {
+                    packed: p.clone(),
+                    weight: self.weight.clone(),
+                    relu,
+                };
+                return flat.contiguous()?.apply_op1(op)?.reshape(out);
+            }
+            (_, Some(wt)) => super::fused::broadcast_add(&flat.matmul(wt)?, &self.bias)?,
+            (_, None) => super::fused::broadcast_add(&flat.matmul(&self.weight.t()?)?, &self.bias)?,
+        };
+        let y = if relu { y.relu()? } else { y };
+        y.reshape(out)
     }
 }
 
-/// `x Wᵀ + b` with W `(out, in)`.
+/// `x Wᵀ + b` with W `(out, in)` (no packing: for weights that change, such as training's).
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
-    linear_t(x, &w.t()?, b)
-}
-
-/// `x · wt + b` with wt `(in, out)`, for inputs of any rank.
-fn linear_t(x: &Tensor, wt: &Tensor, b: &Tensor) -> Result<Tensor> {
-    let dims = x.dims().to_vec();
-    let last = dims[dims.len() - 1];
-    let rows = x.elem_count() / last.max(1);
-    let y = super::fused::broadcast_add(&x.reshape((rows, last))?.matmul(wt)?, b)?;
-    let mut out = dims;
-    let n = out.len();
-    out[n - 1] = wt.dim(1)?;
-    y.reshape(out)
+    Linear {
+        weight: w.clone(),
+        bias: b.clone(),
+        weight_t: None,
+        packed: None,
+    }
+    .forward(x)
 }
 
 /// LayerNorm over the last dimension, eps 1e-5.
@@ -179,9 +217,9 @@ pub struct Mha {
     pub out_proj: Linear,
     pub dim: usize,
     pub heads: usize,
-    /// Frozen weights: the q, k, v blocks of `in_proj_weight`, transposed and contiguous,
-    /// with their biases.
-    proj_t: Option<[(Tensor, Tensor); 3]>,
+    /// Frozen weights: the q, k, v blocks of `in_proj_weight` as three linear layers
+    /// (transposed and packed once).
+    proj_t: Option<[Linear; 3]>,
 }
 
 impl Mha {
@@ -191,11 +229,11 @@ impl Mha {
         let proj_t = if in_proj_weight.is_variable() {
             None
         } else {
-            let block = |i: usize| -> Result<(Tensor, Tensor)> {
-                Ok((
-                    in_proj_weight.narrow(0, i * dim, dim)?.t()?.contiguous()?,
+            let block = |i: usize| -> Result<Linear> {
+                Linear::from_parts(
+                    in_proj_weight.narrow(0, i * dim, dim)?.contiguous()?,
                     in_proj_bias.narrow(0, i * dim, dim)?.contiguous()?,
-                ))
+                )
             };
             Some([block(0)?, block(1)?, block(2)?])
         };
@@ -211,8 +249,7 @@ impl Mha {
 
     fn proj(&self, x: &Tensor, block: usize) -> Result<Tensor> {
         if let Some(blocks) = &self.proj_t {
-            let (wt, b) = &blocks[block];
-            return linear_t(x, wt, b);
+            return blocks[block].forward(x);
         }
         let d = self.dim;
         let w = self.in_proj_weight.narrow(0, block * d, d)?;
@@ -306,7 +343,11 @@ impl FeedForward {
     }
 
     pub fn forward(&self, x: &Tensor, ctx: &mut Ctx) -> Result<Tensor> {
-        let h = ctx.dropout(&activate(&self.linear1.forward(x)?, self.act)?)?;
+        let h = match self.act {
+            Activation::Relu => self.linear1.forward_act(x, true)?,
+            act => activate(&self.linear1.forward(x)?, act)?,
+        };
+        let h = ctx.dropout(&h)?;
         self.linear2.forward(&h)
     }
 }

@@ -15,9 +15,11 @@ pub mod model;
 pub mod normalize;
 pub mod pool;
 pub mod position;
+pub mod simd;
 pub mod small_backbone;
 #[cfg(test)]
 pub(crate) mod test_util;
+pub mod thin_gemm;
 pub mod vae;
 mod winograd;
 mod winograd_train;

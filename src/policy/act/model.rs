@@ -66,8 +66,7 @@ pub struct ActModel {
     pub cfg: ActConfig,
     /// Backbone and 1×1 projection; absent when the config has no cameras (as in LeRobot).
     backbone: Option<Backbone>,
-    img_proj_w: Option<Tensor>,
-    img_proj_b: Option<Tensor>,
+    img_proj: Option<Linear>,
     state_proj: Option<Linear>,
     env_proj: Option<Linear>,
     latent_proj: Linear,
@@ -104,13 +103,14 @@ impl ActModel {
         };
         let cf = cfg.backbone.out_channels();
         let ip = vb.pp("encoder_img_feat_input_proj");
-        let (img_proj_w, img_proj_b) = if has_images {
-            (
-                Some(ip.get((d, cf, 1, 1), "weight")?),
-                Some(ip.get(d, "bias")?),
-            )
+        // A 1×1 convolution in the checkpoint: a linear layer over the feature channels.
+        let img_proj = if has_images {
+            Some(Linear::from_parts(
+                ip.get((d, cf, 1, 1), "weight")?.reshape((d, cf))?,
+                ip.get(d, "bias")?,
+            )?)
         } else {
-            (None, None)
+            None
         };
         let state_proj = match cfg.state_feature() {
             Some(f) => Some(Linear::new(
@@ -167,8 +167,7 @@ impl ActModel {
         Ok(ActModel {
             cfg: cfg.clone(),
             backbone,
-            img_proj_w,
-            img_proj_b,
+            img_proj,
             state_proj,
             env_proj,
             latent_proj,
@@ -190,20 +189,15 @@ impl ActModel {
 
     /// Per-camera image tokens (B, h·w, D), row-major.
     fn image_tokens(&self, img: &Tensor) -> Result<Tensor> {
-        let (Some(backbone), Some(pw), Some(pb)) =
-            (&self.backbone, &self.img_proj_w, &self.img_proj_b)
-        else {
+        let (Some(backbone), Some(proj)) = (&self.backbone, &self.img_proj) else {
             return Err(candle_core::Error::Msg(
                 "this model has no image inputs".into(),
             ));
         };
         let fm = backbone.forward(img)?;
         let (b, c, h, w) = fm.dims4()?;
-        let d = self.cfg.dim_model;
         let flat = fm.reshape((b, c, h * w))?.transpose(1, 2)?; // (B, hw, C)
-        let wmat = pw.reshape((d, c))?;
-        let y = flat.broadcast_matmul(&wmat.t()?)?;
-        super::fused::broadcast_add(&y, pb)
+        proj.forward(&flat)
     }
 
     /// Forward pass. With `vae` targets (training) the latent is sampled from the VAE

@@ -141,6 +141,7 @@ impl Winograd {
     }
 }
 
+crate::multiversioned! {
 /// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch) of `src` (N, C, H, W),
 /// into `v[(ξ·C + c)·nb + col]` with col = (row − r0)·tw + tx.
 ///
@@ -151,10 +152,12 @@ impl Winograd {
 pub(super) fn transform_input(
     src: &[f32],
     c: usize,
-    (h, w): (usize, usize),
-    (r0, r1): (usize, usize),
+    h_w: (usize, usize),
+    r0_r1: (usize, usize),
     v: &mut [f32],
 ) {
+    let (h, w) = h_w;
+    let (r0, r1) = r0_r1;
     let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
     let nb = (r1 - r0) * tw;
     let n1 = tw + 1;
@@ -197,17 +200,21 @@ pub(super) fn transform_input(
         }
     }
 }
+}
 
+crate::multiversioned! {
 /// `out (N, O, H, W) += Aᵀ M A` of every tile in tile rows `r0..r1`, clipped to the map
 /// (odd sides). `m` is tile-major: `m[(ξ·nb + col)·O + o]`, so each step runs over the O
 /// channels.
 pub(super) fn transform_output(
     m: &[f32],
     o: usize,
-    (h, w): (usize, usize),
-    (r0, r1): (usize, usize),
+    h_w: (usize, usize),
+    r0_r1: (usize, usize),
     out: &mut [f32],
 ) {
+    let (h, w) = h_w;
+    let (r0, r1) = r0_r1;
     let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
     let nb = (r1 - r0) * tw;
     // Aᵀ along the rows (s0 = m0 + m1 + m2, s1 = m1 − m2 − m3, per column j), then A
@@ -243,6 +250,7 @@ pub(super) fn transform_output(
             }
         }
     }
+}
 }
 
 /// Runs `f(ξ, part)` on each of the 16 equal parts of `dst`, one per Winograd product. With
@@ -456,6 +464,27 @@ mod tests {
         let one = bits(gemm::Parallelism::None);
         assert_eq!(one, bits(gemm::Parallelism::Rayon(2)));
         assert!(one.iter().any(|&v| v != 0.0));
+    }
+
+    #[test]
+    fn every_instruction_set_gives_the_same_bits() {
+        use crate::policy::act::simd::{capped, current, Level};
+        let (n, c, o, h, w) = (2, 5, 7, 11, 34);
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
+        let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
+        let zero = Tensor::zeros((n, o, h, w), candle_core::DType::F32, &dev).unwrap();
+        let bits = |level| {
+            capped(level, || {
+                assert!(current() <= level);
+                let t = winograd_conv(&x, &k, &zero, gemm::Parallelism::None);
+                t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+            })
+        };
+        let base = bits(Level::Baseline);
+        assert!(base.iter().any(|&v| v != 0.0));
+        assert_eq!(base, bits(Level::Avx2));
+        assert_eq!(base, bits(Level::Avx512));
     }
 
     #[test]

@@ -90,7 +90,7 @@ impl Default for TrainOptions {
 pub fn heads_for(dim: usize) -> usize {
     [8usize, 4, 2, 1]
         .into_iter()
-        .find(|h| dim % h == 0 && dim / h >= 4)
+        .find(|h| dim.is_multiple_of(*h) && dim / h >= 4)
         .unwrap_or(1)
 }
 

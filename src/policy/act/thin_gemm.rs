@@ -1,0 +1,374 @@
+//! Products of a few rows with a constant matrix, `y = relu?(x · W + b)`, for the frozen
+//! linear layers of inference (the encoder's 20–30 tokens, the decoder's 100 queries, the
+//! image projection).
+//!
+//! At these shapes (m ≈ 26 rows against a 512 × 3200 weight) the general gemm reaches about
+//! half of what the machine does, because every weight is used only m times (`cargo bench
+//! --bench policy -- thin_linear` compares the two). Here the weight is packed once, at load,
+//! into panels of 32 columns (`k × 32`, row after row), and one AVX-512 kernel keeps up to
+//! 12 rows × 32 columns of the result in 24 registers while it streams a panel: each weight
+//! vector loaded feeds 12 rows. The bias starts the accumulators and the ReLU is applied
+//! before the store, so there is no second pass over the output. Without AVX-512
+//! [`PackedLinear::new`] returns `None` and the caller keeps candle's matmul.
+
+use std::sync::Arc;
+
+use candle_core::{CpuStorage, CustomOp1, Error, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+use super::cpu_f32::storage_slice;
+
+/// Columns per panel: two AVX-512 vectors.
+const NR: usize = 32;
+
+/// Depth of one pass over a panel: 256 rows of it (32 KiB) stay in L1 while every row block
+/// of the input goes through them.
+const KC: usize = 256;
+
+/// Inputs with more rows than this go through the general gemm. The decoder's 100 queries
+/// are under it: at dim 512 that step was 4–5 % faster than with gemm for them.
+pub const MAX_ROWS: usize = 128;
+
+/// Work (m·k·n multiply-adds) below which one thread does the whole product.
+const PARALLEL_FROM: usize = 1 << 20;
+
+/// A constant `(k, n)` matrix and its bias, packed for [`PackedLinear::forward`].
+#[derive(Debug)]
+pub struct PackedLinear {
+    k: usize,
+    n: usize,
+    /// Panel `j` holds columns `32·j ..` of every row, `k × 32` row-major, zero past `n`.
+    panels: Vec<f32>,
+    /// The bias, zero-padded to whole panels.
+    bias: Vec<f32>,
+}
+
+impl PackedLinear {
+    /// Packs `w_t`, `(k, n)` row-major (the transposed torch weight), and `bias` (`n`).
+    /// `None` when this CPU has no AVX-512.
+    pub fn new(w_t: &[f32], k: usize, n: usize, bias: &[f32]) -> Option<PackedLinear> {
+        if !has_avx512() {
+            return None;
+        }
+        Some(Self::pack(w_t, k, n, bias))
+    }
+
+    fn pack(w_t: &[f32], k: usize, n: usize, bias: &[f32]) -> PackedLinear {
+        assert_eq!(w_t.len(), k * n, "packed linear: weight is not (k, n)");
+        assert_eq!(bias.len(), n, "packed linear: bias is not (n)");
+        let np = n.div_ceil(NR);
+        let mut panels = vec![0f32; np * k * NR];
+        for (j, panel) in panels.chunks_exact_mut(k * NR).enumerate() {
+            let c0 = j * NR;
+            let cols = (n - c0).min(NR);
+            for (row, dst) in w_t.chunks_exact(n).zip(panel.chunks_exact_mut(NR)) {
+                dst[..cols].copy_from_slice(&row[c0..c0 + cols]);
+            }
+        }
+        let mut padded = bias.to_vec();
+        padded.resize(np * NR, 0.0);
+        PackedLinear {
+            k,
+            n,
+            panels,
+            bias: padded,
+        }
+    }
+
+    pub fn in_dim(&self) -> usize {
+        self.k
+    }
+
+    pub fn out_dim(&self) -> usize {
+        self.n
+    }
+
+    /// `relu?(x · W + b)` for `x` `(m, k)` row-major → `(m, n)` row-major.
+    pub fn forward(&self, x: &[f32], m: usize, relu: bool) -> Vec<f32> {
+        assert_eq!(x.len(), m * self.k, "packed linear: input is not (m, k)");
+        let mut out = vec![0f32; m * self.n];
+        let np = self.n.div_ceil(NR);
+        let dst = OutPtr(out.as_mut_ptr());
+        let panel = |j: usize| {
+            // SAFETY: AVX-512 was detected when `self` was built; x holds m·k elements and
+            // out m·n; panel j writes only columns 32·j .. 32·j + 32 (masked at n) of each
+            // row, so panels never write the same element.
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                self.panel(j, x, m, relu, dst)
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            unreachable!(
+                "packed linear layers exist only on x86-64 ({j}, {relu}, {:p})",
+                dst.0
+            )
+        };
+        if candle_core::utils::get_num_threads() > 1 && m * self.k * self.n >= PARALLEL_FROM {
+            (0..np).into_par_iter().for_each(panel);
+        } else {
+            (0..np).for_each(panel);
+        }
+        out
+    }
+
+    /// # Safety
+    /// AVX-512F must be available; `x` is `(m, k)`, `out` points at `(m, n)`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn panel(&self, j: usize, x: &[f32], m: usize, relu: bool, out: OutPtr) {
+        let (k, n) = (self.k, self.n);
+        let cols = (n - j * NR).min(NR);
+        let mask = if cols == NR {
+            u32::MAX
+        } else {
+            (1u32 << cols) - 1
+        };
+        for k0 in (0..k).step_by(KC) {
+            let block = Block {
+                x: x.as_ptr().add(k0),
+                rs: k,
+                w: self.panels.as_ptr().add((j * k + k0) * NR),
+                depth: (k - k0).min(KC),
+                bias: self.bias.as_ptr().add(j * NR),
+                first: k0 == 0,
+                relu: relu && k0 + KC >= k,
+                out: out.0.add(j * NR),
+                ldo: n,
+                mask,
+            };
+            let mut r = 0;
+            while r < m {
+                let b = block.at_row(r);
+                r += match m - r {
+                    12.. => rows::<12>(&b),
+                    8.. => rows::<8>(&b),
+                    4.. => rows::<4>(&b),
+                    2.. => rows::<2>(&b),
+                    _ => rows::<1>(&b),
+                };
+            }
+        }
+    }
+}
+
+/// The output pointer, shared by the panels of one product (they write disjoint columns).
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: see `PackedLinear::forward`: every panel writes its own columns.
+unsafe impl Send for OutPtr {}
+unsafe impl Sync for OutPtr {}
+
+/// One `depth`-deep slice of one panel against rows of the input.
+#[derive(Clone, Copy)]
+struct Block {
+    x: *const f32,
+    /// Stride of the input's rows.
+    rs: usize,
+    w: *const f32,
+    depth: usize,
+    bias: *const f32,
+    /// The first slice starts from the bias, later ones from the partial sums in `out`.
+    first: bool,
+    /// Apply the ReLU at the store (the last slice only).
+    relu: bool,
+    out: *mut f32,
+    ldo: usize,
+    mask: u32,
+}
+
+impl Block {
+    /// # Safety
+    /// `r` must be a row of the input.
+    unsafe fn at_row(&self, r: usize) -> Block {
+        Block {
+            x: self.x.add(r * self.rs),
+            out: self.out.add(r * self.ldo),
+            ..*self
+        }
+    }
+}
+
+/// `MR` rows × 32 columns of the product; returns `MR`.
+///
+/// # Safety
+/// AVX-512F; `b` describes `MR` valid rows of input and output.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn rows<const MR: usize>(b: &Block) -> usize {
+    use std::arch::x86_64::*;
+    let (lo, hi) = (b.mask as u16, (b.mask >> 16) as u16);
+    let mut acc0 = [_mm512_setzero_ps(); MR];
+    let mut acc1 = [_mm512_setzero_ps(); MR];
+    for r in 0..MR {
+        let (s0, s1) = if b.first {
+            (b.bias, b.bias.add(16))
+        } else {
+            (
+                b.out.add(r * b.ldo) as *const f32,
+                b.out.add(r * b.ldo + 16) as *const f32,
+            )
+        };
+        acc0[r] = _mm512_maskz_loadu_ps(lo, s0);
+        acc1[r] = _mm512_maskz_loadu_ps(hi, s1);
+    }
+    for kk in 0..b.depth {
+        let w0 = _mm512_loadu_ps(b.w.add(kk * NR));
+        let w1 = _mm512_loadu_ps(b.w.add(kk * NR + 16));
+        for r in 0..MR {
+            let x = _mm512_set1_ps(*b.x.add(r * b.rs + kk));
+            acc0[r] = _mm512_fmadd_ps(x, w0, acc0[r]);
+            acc1[r] = _mm512_fmadd_ps(x, w1, acc1[r]);
+        }
+    }
+    let zero = _mm512_setzero_ps();
+    for r in 0..MR {
+        let (mut v0, mut v1) = (acc0[r], acc1[r]);
+        if b.relu {
+            v0 = _mm512_max_ps(v0, zero);
+            v1 = _mm512_max_ps(v1, zero);
+        }
+        _mm512_mask_storeu_ps(b.out.add(r * b.ldo), lo, v0);
+        _mm512_mask_storeu_ps(b.out.add(r * b.ldo + 16), hi, v1);
+    }
+    MR
+}
+
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `relu?(x · W + b)` as a graph node: the forward is the packed kernel; the backward (a
+/// saliency map through a frozen model) is `dy · Wᵀ`, masked by the ReLU.
+pub struct ThinLinear {
+    pub packed: Arc<PackedLinear>,
+    /// The torch weight `(n, k)`, for the backward.
+    pub weight: Tensor,
+    pub relu: bool,
+}
+
+impl CustomOp1 for ThinLinear {
+    fn name(&self) -> &'static str {
+        "thin-linear"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = storage_slice(storage, layout, "thin-linear")?;
+        let (m, k) = layout.shape().dims2()?;
+        if k != self.packed.k {
+            return Err(Error::Msg(format!(
+                "thin-linear: input has {k} features, the weight takes {}",
+                self.packed.k
+            )));
+        }
+        let y = self.packed.forward(x, m, self.relu);
+        Ok((CpuStorage::F32(y), Shape::from((m, self.packed.n))))
+    }
+
+    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let g = if self.relu {
+            (grad_res * res.gt(0f32)?.to_dtype(grad_res.dtype())?)?
+        } else {
+            grad_res.clone()
+        };
+        Ok(Some(g.matmul(&self.weight)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64Mcg;
+
+    fn random(n: usize, rng: &mut Pcg64Mcg) -> Vec<f32> {
+        (0..n).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect()
+    }
+
+    /// The product in f64, row by row.
+    fn reference(x: &[f32], w_t: &[f32], b: &[f32], m: usize, k: usize, relu: bool) -> Vec<f32> {
+        let n = b.len();
+        let mut y = vec![0f32; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                let mut s = b[j] as f64;
+                for t in 0..k {
+                    s += x[i * k + t] as f64 * w_t[t * n + j] as f64;
+                }
+                y[i * n + j] = if relu { s.max(0.0) as f32 } else { s as f32 };
+            }
+        }
+        y
+    }
+
+    #[test]
+    fn every_row_tail_column_tail_and_depth_slice_matches_the_reference() {
+        let Some(_) = PackedLinear::new(&[0.0], 1, 1, &[0.0]) else {
+            panic!("this test needs AVX-512 (the kernel is the product's path on such CPUs)");
+        };
+        let mut rng = Pcg64Mcg::seed_from_u64(7);
+        // rows 1..=27 take every block size (12, 8, 4, 2, 1); n = 45 leaves a 13-column panel;
+        // k = 600 is three depth slices, the last one partial.
+        for &(k, n) in &[(600usize, 45usize), (32, 96), (7, 32), (256, 1)] {
+            let w = random(k * n, &mut rng);
+            let b = random(n, &mut rng);
+            let p = PackedLinear::new(&w, k, n, &b).unwrap();
+            for m in 1..=27 {
+                let x = random(m * k, &mut rng);
+                for relu in [false, true] {
+                    let got = p.forward(&x, m, relu);
+                    let want = reference(&x, &w, &b, m, k, relu);
+                    let err = got
+                        .iter()
+                        .zip(&want)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0f32, f32::max);
+                    assert!(err < 1e-4, "k {k} n {n} m {m} relu {relu}: max |Δ| {err}");
+                    if relu {
+                        assert!(got.iter().all(|v| *v >= 0.0));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_graph_node_has_the_linear_gradient_masked_by_the_relu() -> Result<()> {
+        let dev = Device::Cpu;
+        let mut rng = Pcg64Mcg::seed_from_u64(3);
+        let (m, k, n) = (5, 40, 37);
+        let w = Tensor::from_vec(random(n * k, &mut rng), (n, k), &dev)?;
+        let b = Tensor::from_vec(random(n, &mut rng), n, &dev)?;
+        let w_t: Vec<f32> = w.t()?.contiguous()?.flatten_all()?.to_vec1()?;
+        let packed = Arc::new(PackedLinear::new(&w_t, k, n, &b.to_vec1()?).unwrap());
+        let x = Var::from_tensor(&Tensor::from_vec(random(m * k, &mut rng), (m, k), &dev)?)?;
+        let weights = Tensor::from_vec(random(m * n, &mut rng), (m, n), &dev)?;
+        for relu in [false, true] {
+            let op = ThinLinear {
+                packed: packed.clone(),
+                weight: w.clone(),
+                relu,
+            };
+            let y = x.as_tensor().apply_op1_no_bwd(&op)?;
+            let composed = x.as_tensor().matmul(&w.t()?)?.broadcast_add(&b)?;
+            let composed = if relu { composed.relu()? } else { composed };
+            let dy = (&y - &composed)?.abs()?.max_all()?.to_scalar::<f32>()?;
+            assert!(dy < 1e-5, "relu {relu}: forward |Δ| {dy}");
+            let ours = (x.as_tensor().apply_op1(op)? * &weights)?
+                .sum_all()?
+                .backward()?;
+            let theirs = (composed * &weights)?.sum_all()?.backward()?;
+            let (g1, g2) = (ours.get(&x).unwrap(), theirs.get(&x).unwrap());
+            let dg = (g1 - g2)?.abs()?.max_all()?.to_scalar::<f32>()?;
+            assert!(dg < 1e-5, "relu {relu}: gradient |Δ| {dg}");
+        }
+        Ok(())
+    }
+}
