@@ -584,6 +584,10 @@ pub(super) fn im2col_rows(
     ld: usize,
 ) {
     let (k, s, p) = (g.kernel, g.stride, g.padding);
+    if wo < SHORT_ROWS {
+        im2col_gather(img, c, h, w, g, wo, i0, i1, cols, ld);
+        return;
+    }
     let gw = wo + (k - 1) / s;
     let mut phases = vec![0f32; s * gw];
     for (ci, plane) in img.chunks_exact(h * w).take(c).enumerate() {
@@ -617,6 +621,58 @@ pub(super) fn im2col_rows(
                     let ph = &phases[(kx % s) * gw + kx / s..][..wo];
                     cols[base + kx * ld + ii * wo..][..wo].copy_from_slice(ph);
                 }
+            }
+        }
+    }
+}
+}
+
+/// Output rows shorter than this (ResNet18's last stages: 4–16 columns) are gathered element
+/// by element: a copy per tap and row would be a `memcpy` call for every 4–16 elements.
+const SHORT_ROWS: usize = 16;
+
+crate::multiversioned! {
+/// [`im2col_rows`] for short output rows: the source index of every (tap, output pixel) is
+/// computed once for the block (`usize::MAX` in the padding), then each channel's columns are
+/// one gather per tap.
+#[allow(clippy::too_many_arguments)]
+fn im2col_gather(
+    img: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    g: ConvGeometry,
+    wo: usize,
+    i0: usize,
+    i1: usize,
+    cols: &mut [f32],
+    ld: usize,
+) {
+    let (k, s, p) = (g.kernel, g.stride, g.padding);
+    let nb = (i1 - i0) * wo;
+    let mut offsets = vec![usize::MAX; k * k * nb];
+    for ky in 0..k {
+        for kx in 0..k {
+            let tap = &mut offsets[(ky * k + kx) * nb..][..nb];
+            for (ii, i) in (i0..i1).enumerate() {
+                let iy = (i * s + ky).wrapping_sub(p);
+                if iy >= h {
+                    continue;
+                }
+                for j in 0..wo {
+                    let ix = (j * s + kx).wrapping_sub(p);
+                    if ix < w {
+                        tap[ii * wo + j] = iy * w + ix;
+                    }
+                }
+            }
+        }
+    }
+    for (ci, plane) in img.chunks_exact(h * w).take(c).enumerate() {
+        for (t, tap) in offsets.chunks_exact(nb).enumerate() {
+            let dst = &mut cols[(ci * k * k + t) * ld..][..nb];
+            for (d, &o) in dst.iter_mut().zip(tap) {
+                *d = plane.get(o).copied().unwrap_or(0.0);
             }
         }
     }
