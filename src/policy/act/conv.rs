@@ -631,10 +631,10 @@ pub(super) fn im2col_rows(
 /// by element: a copy per tap and row would be a `memcpy` call for every 4–16 elements.
 const SHORT_ROWS: usize = 16;
 
-crate::multiversioned! {
 /// [`im2col_rows`] for short output rows: the source index of every (tap, output pixel) is
 /// computed once for the block (`usize::MAX` in the padding), then each channel's columns are
-/// one gather per tap.
+/// one gather per tap. Inlined into each instruction-set version of [`im2col_rows`].
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn im2col_gather(
     img: &[f32],
@@ -676,7 +676,6 @@ fn im2col_gather(
             }
         }
     }
-}
 }
 
 #[cfg(test)]

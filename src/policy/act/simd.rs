@@ -24,10 +24,15 @@ thread_local! {
     static CAP: Cell<Level> = const { Cell::new(Level::Avx512) };
 }
 
+/// This CPU's best level, detected once (no cap).
+pub fn detected() -> Level {
+    static DETECTED: OnceLock<Level> = OnceLock::new();
+    *DETECTED.get_or_init(detect)
+}
+
 /// The level multiversioned functions use on this thread: this CPU's best, under the cap.
 pub fn current() -> Level {
-    static DETECTED: OnceLock<Level> = OnceLock::new();
-    (*DETECTED.get_or_init(detect)).min(CAP.get())
+    detected().min(CAP.get())
 }
 
 /// Runs `f` with multiversioned functions capped at `level` on this thread.

@@ -17,6 +17,7 @@ use candle_core::{CpuStorage, CustomOp1, Error, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use super::cpu_f32::storage_slice;
+use super::simd::{self, Level};
 
 /// Columns per panel: two AVX-512 vectors.
 const NR: usize = 32;
@@ -47,7 +48,7 @@ impl PackedLinear {
     /// Packs `w_t`, `(k, n)` row-major (the transposed torch weight), and `bias` (`n`).
     /// `None` when this CPU has no AVX-512.
     pub fn new(w_t: &[f32], k: usize, n: usize, bias: &[f32]) -> Option<PackedLinear> {
-        if !has_avx512() {
+        if simd::detected() < Level::Avx512 {
             return None;
         }
         Some(Self::pack(w_t, k, n, bias))
@@ -73,14 +74,6 @@ impl PackedLinear {
             panels,
             bias: padded,
         }
-    }
-
-    pub fn in_dim(&self) -> usize {
-        self.k
-    }
-
-    pub fn out_dim(&self) -> usize {
-        self.n
     }
 
     /// `relu?(x · W + b)` for `x` `(m, k)` row-major → `(m, n)` row-major.
@@ -231,17 +224,6 @@ unsafe fn rows<const MR: usize>(b: &Block) -> usize {
         _mm512_mask_storeu_ps(b.out.add(r * b.ldo + 16), hi, v1);
     }
     MR
-}
-
-fn has_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
 }
 
 /// `relu?(x · W + b)` as a graph node: the forward is the packed kernel; the backward (a
