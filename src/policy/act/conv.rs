@@ -525,7 +525,7 @@ pub(super) fn parallelism() -> gemm::Parallelism {
 /// The slices must hold the matrices they describe: `dst` at least `(m - 1)·dst_rs + n`
 /// elements, `lhs` `m·k`, `rhs` `(k - 1)·rhs_rs + n`.
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_acc(
+pub(super) unsafe fn gemm_acc(
     dst: &mut [f32],
     dst_rs: usize,
     lhs: &[f32],

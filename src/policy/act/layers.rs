@@ -11,7 +11,7 @@ use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 
 use super::config::Activation;
-use super::thin_gemm::{self, PackedLinear, ThinLinear};
+use super::thin_gemm::{FrozenLinear, PackedLinear};
 
 /// Forward-pass context: training flag, dropout probability and the seeded RNG that draws
 /// dropout masks and VAE noise (candle's CPU RNG cannot be seeded).
@@ -89,7 +89,7 @@ pub struct Linear {
     /// few-token shapes of inference. None for trainable weights.
     weight_t: Option<Tensor>,
     /// Frozen weights on an AVX-512 CPU: the weight and bias packed for the few-row kernel
-    /// ([`super::thin_gemm`]), used up to [`thin_gemm::MAX_ROWS`] rows.
+    /// ([`super::thin_gemm`]), used up to [`super::thin_gemm::MAX_ROWS`] rows.
     packed: Option<Arc<PackedLinear>>,
 }
 
@@ -140,17 +140,19 @@ impl Linear {
         let n = out.len();
         out[n - 1] = self.bias.dim(0)?;
         let flat = x.reshape((rows, last))?;
-        let y = match (&self.packed, &self.weight_t) {
-            (Some(p), _) if rows <= thin_gemm::MAX_ROWS && x.device().is_cpu() => {
-                let op = ThinLinear {
-                    packed: p.clone(),
+        let y = match &self.weight_t {
+            Some(wt) if x.device().is_cpu() && x.dtype() == DType::F32 => {
+                let op = FrozenLinear {
+                    packed: self.packed.clone(),
+                    weight_t: wt.clone(),
+                    bias: self.bias.clone(),
                     weight: self.weight.clone(),
                     relu,
                 };
                 return flat.contiguous()?.apply_op1(op)?.reshape(out);
             }
-            (_, Some(wt)) => super::fused::broadcast_add(&flat.matmul(wt)?, &self.bias)?,
-            (_, None) => super::fused::broadcast_add(&flat.matmul(&self.weight.t()?)?, &self.bias)?,
+            Some(wt) => super::fused::broadcast_add(&flat.matmul(wt)?, &self.bias)?,
+            None => super::fused::broadcast_add(&flat.matmul(&self.weight.t()?)?, &self.bias)?,
         };
         let y = if relu { y.relu()? } else { y };
         y.reshape(out)

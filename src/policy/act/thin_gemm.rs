@@ -9,14 +9,16 @@
 //! 12 rows × 32 columns of the result in 24 registers while it streams a panel: each weight
 //! vector loaded feeds 12 rows. The bias starts the accumulators and the ReLU is applied
 //! before the store, so there is no second pass over the output. Without AVX-512
-//! [`PackedLinear::new`] returns `None` and the caller keeps candle's matmul.
+//! [`PackedLinear::new`] returns `None`. [`FrozenLinear`], the graph node of a frozen layer,
+//! takes larger inputs (and every input without AVX-512) through gemm onto the bias.
 
 use std::sync::Arc;
 
 use candle_core::{CpuStorage, CustomOp1, Error, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use super::cpu_f32::storage_slice;
+use super::conv::{gemm_acc, parallelism};
+use super::cpu_f32::{storage_slice, with_tensor};
 use super::simd::{self, Level};
 
 /// Columns per panel: two AVX-512 vectors.
@@ -226,31 +228,51 @@ unsafe fn rows<const MR: usize>(b: &Block) -> usize {
     MR
 }
 
-/// `relu?(x · W + b)` as a graph node: the forward is the packed kernel; the backward (a
+/// `relu?(x · W + b)` of a frozen linear layer as one graph node. Forward: up to
+/// [`MAX_ROWS`] rows the packed kernel (on AVX-512 CPUs); otherwise gemm accumulates onto the
+/// bias written into the output, and the ReLU runs in place, so the bias and the activation
+/// take no extra tensor passes (602 encoder tokens at LeRobot's default). The backward (a
 /// saliency map through a frozen model) is `dy · Wᵀ`, masked by the ReLU.
-pub struct ThinLinear {
-    pub packed: Arc<PackedLinear>,
+pub struct FrozenLinear {
+    /// The packed weight and bias, where the CPU has AVX-512.
+    pub packed: Option<Arc<PackedLinear>>,
+    /// The weight `(k, n)`, contiguous: gemm's right-hand side.
+    pub weight_t: Tensor,
+    /// `(n)`.
+    pub bias: Tensor,
     /// The torch weight `(n, k)`, for the backward.
     pub weight: Tensor,
     pub relu: bool,
 }
 
-impl CustomOp1 for ThinLinear {
+impl CustomOp1 for FrozenLinear {
     fn name(&self) -> &'static str {
-        "thin-linear"
+        "frozen-linear"
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = storage_slice(storage, layout, "thin-linear")?;
+        let x = storage_slice(storage, layout, self.name())?;
         let (m, k) = layout.shape().dims2()?;
-        if k != self.packed.k {
+        let (wk, n) = self.weight_t.dims2()?;
+        if k != wk {
             return Err(Error::Msg(format!(
-                "thin-linear: input has {k} features, the weight takes {}",
-                self.packed.k
+                "frozen-linear: input has {k} features, the weight takes {wk}"
             )));
         }
-        let y = self.packed.forward(x, m, self.relu);
-        Ok((CpuStorage::F32(y), Shape::from((m, self.packed.n))))
+        if let Some(p) = self.packed.as_ref().filter(|_| m <= MAX_ROWS) {
+            let y = p.forward(x, m, self.relu);
+            return Ok((CpuStorage::F32(y), Shape::from((m, n))));
+        }
+        let mut y = with_tensor(&self.bias, self.name(), |b| Ok(b.repeat(m)))?;
+        with_tensor(&self.weight_t, self.name(), |wt| {
+            // SAFETY: y is (m, n) row-major, x (m, k) row-major, wt (k, n) row-major.
+            unsafe { gemm_acc(&mut y, n, x, wt, m, n, k, n, parallelism()) };
+            Ok(())
+        })?;
+        if self.relu {
+            y.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        Ok((CpuStorage::F32(y), Shape::from((m, n))))
     }
 
     fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -321,35 +343,43 @@ mod tests {
         }
     }
 
+    /// The graph node against the composed ops, forward and input gradient, with and without
+    /// the ReLU, on both of its paths: the packed kernel (few rows) and gemm onto the bias
+    /// (more than [`MAX_ROWS`] rows, and every row count without a packed weight).
     #[test]
     fn the_graph_node_has_the_linear_gradient_masked_by_the_relu() -> Result<()> {
         let dev = Device::Cpu;
         let mut rng = Pcg64Mcg::seed_from_u64(3);
-        let (m, k, n) = (5, 40, 37);
+        let (k, n) = (40, 37);
         let w = Tensor::from_vec(random(n * k, &mut rng), (n, k), &dev)?;
         let b = Tensor::from_vec(random(n, &mut rng), n, &dev)?;
-        let w_t: Vec<f32> = w.t()?.contiguous()?.flatten_all()?.to_vec1()?;
-        let packed = Arc::new(PackedLinear::new(&w_t, k, n, &b.to_vec1()?).unwrap());
-        let x = Var::from_tensor(&Tensor::from_vec(random(m * k, &mut rng), (m, k), &dev)?)?;
-        let weights = Tensor::from_vec(random(m * n, &mut rng), (m, n), &dev)?;
-        for relu in [false, true] {
-            let op = ThinLinear {
-                packed: packed.clone(),
-                weight: w.clone(),
-                relu,
-            };
-            let y = x.as_tensor().apply_op1_no_bwd(&op)?;
-            let composed = x.as_tensor().matmul(&w.t()?)?.broadcast_add(&b)?;
-            let composed = if relu { composed.relu()? } else { composed };
-            let dy = (&y - &composed)?.abs()?.max_all()?.to_scalar::<f32>()?;
-            assert!(dy < 1e-5, "relu {relu}: forward |Δ| {dy}");
-            let ours = (x.as_tensor().apply_op1(op)? * &weights)?
-                .sum_all()?
-                .backward()?;
-            let theirs = (composed * &weights)?.sum_all()?.backward()?;
-            let (g1, g2) = (ours.get(&x).unwrap(), theirs.get(&x).unwrap());
-            let dg = (g1 - g2)?.abs()?.max_all()?.to_scalar::<f32>()?;
-            assert!(dg < 1e-5, "relu {relu}: gradient |Δ| {dg}");
+        let w_t = w.t()?.contiguous()?;
+        let packed =
+            PackedLinear::new(&w_t.flatten_all()?.to_vec1()?, k, n, &b.to_vec1()?).map(Arc::new);
+        for (m, packed) in [(5, packed.clone()), (MAX_ROWS + 3, packed), (5, None)] {
+            let x = Var::from_tensor(&Tensor::from_vec(random(m * k, &mut rng), (m, k), &dev)?)?;
+            let weights = Tensor::from_vec(random(m * n, &mut rng), (m, n), &dev)?;
+            for relu in [false, true] {
+                let op = || FrozenLinear {
+                    packed: packed.clone(),
+                    weight_t: w_t.clone(),
+                    bias: b.clone(),
+                    weight: w.clone(),
+                    relu,
+                };
+                let y = x.as_tensor().apply_op1_no_bwd(&op())?;
+                let composed = x.as_tensor().matmul(&w.t()?)?.broadcast_add(&b)?;
+                let composed = if relu { composed.relu()? } else { composed };
+                let dy = (&y - &composed)?.abs()?.max_all()?.to_scalar::<f32>()?;
+                assert!(dy < 1e-5, "{m} rows, relu {relu}: forward |Δ| {dy}");
+                let ours = (x.as_tensor().apply_op1(op())? * &weights)?
+                    .sum_all()?
+                    .backward()?;
+                let theirs = (composed * &weights)?.sum_all()?.backward()?;
+                let (g1, g2) = (ours.get(&x).unwrap(), theirs.get(&x).unwrap());
+                let dg = (g1 - g2)?.abs()?.max_all()?.to_scalar::<f32>()?;
+                assert!(dg < 1e-5, "{m} rows, relu {relu}: gradient |Δ| {dg}");
+            }
         }
         Ok(())
     }

@@ -10,6 +10,10 @@
 //! constants are 0, ±1 and ½, so only the order of the additions (the rounding) differs from
 //! the direct convolution.
 //!
+//! At inference the input is first laid out channels last, so that the input transform runs
+//! along the channels of each tile ([`transform_input_channels_last`]); training keeps the
+//! row-wise [`transform_input`] and its layout, which its weight gradient reads.
+//!
 //! The transformed kernel is 16/9 the size of the direct one, so on small maps (few tiles per
 //! product, ResNet18's last stage) the products are bound by reading the weights, and the
 //! direct path stays ([`Winograd::pays`]).
@@ -106,16 +110,19 @@ impl Winograd {
         let rows = n * th;
         let rows_per_block = rows_per_block(c + o, tw, rows);
         SCRATCH.with_borrow_mut(|scratch| {
-            let cap = 16 * (c + o) * rows_per_block * tw;
+            // The input channels last, then the block's transformed input and products.
+            let cap = n * c * h * w + 16 * (c + o) * rows_per_block * tw;
             if scratch.len() < cap {
                 scratch.resize(cap, 0.0);
             }
+            let (xt, rest) = scratch.split_at_mut(n * c * h * w);
+            channels_last(src, c, h * w, xt);
             for r0 in (0..rows).step_by(rows_per_block) {
                 let r1 = (r0 + rows_per_block).min(rows);
                 let nb = (r1 - r0) * tw;
-                let (v, m) = scratch[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
-                transform_input(src, c, (h, w), (r0, r1), v);
-                self.products(v, nb, m, par);
+                let (v, m) = rest[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
+                transform_input_channels_last(xt, c, (h, w), (r0, r1), v);
+                self.products_of(v, nb, m, (c, 1), par);
                 transform_output(m, o, (h, w), (r0, r1), out);
             }
         });
@@ -124,14 +131,34 @@ impl Winograd {
     /// The 16 products `M_ξ = U_ξ · V_ξ` of a block of `nb` tiles, from
     /// `v[(ξ·C + c)·nb + col]` into `m[(ξ·nb + col)·O + o]` (tile-major).
     pub(super) fn products(&self, v: &[f32], nb: usize, m: &mut [f32], par: gemm::Parallelism) {
+        self.products_of(v, nb, m, (1, nb), par)
+    }
+
+    /// [`Winograd::products`] with each `V_ξ` (C, nb) read with column and row strides
+    /// `v_strides`: (1, nb) for `v[(ξ·C + c)·nb + col]`, (C, 1) for the tile-major
+    /// `v[(ξ·nb + col)·C + c]` of [`transform_input_channels_last`].
+    fn products_of(
+        &self,
+        v: &[f32],
+        nb: usize,
+        m: &mut [f32],
+        v_strides: (usize, usize),
+        par: gemm::Parallelism,
+    ) {
         let (o, c) = (self.o, self.c);
         assert_eq!(v.len(), 16 * c * nb, "Winograd: transformed input size");
         assert_eq!(m.len(), 16 * o * nb, "Winograd: products size");
+        assert!(
+            v_strides == (1, nb) || v_strides == (c, 1),
+            "Winograd: V strides"
+        );
         each_of_16(m, par, |xi, mm| {
             let (uu, vv) = (&self.u[xi * o * c..][..o * c], &v[xi * c * nb..][..c * nb]);
-            // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb)
-            // row-major, each exactly that long (the asserts above).
-            unsafe { product_tile_major(mm, uu, vv, (o, nb, c), gemm::Parallelism::None) };
+            // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb) in
+            // either layout of exactly that length (the asserts above).
+            unsafe {
+                product_tile_major(mm, uu, vv, (o, nb, c), v_strides, gemm::Parallelism::None)
+            };
         });
     }
 
@@ -253,6 +280,81 @@ pub(super) fn transform_output(
 }
 }
 
+/// `xt (N, H·W, C) = src (N, C, H·W)`, in 16 × 16 blocks (each read and written line by line).
+fn channels_last(src: &[f32], c: usize, hw: usize, xt: &mut [f32]) {
+    const B: usize = 16;
+    for (img, dst) in src.chunks_exact(c * hw).zip(xt.chunks_exact_mut(c * hw)) {
+        for p0 in (0..hw).step_by(B) {
+            let p1 = (p0 + B).min(hw);
+            for c0 in (0..c).step_by(B) {
+                let c1 = (c0 + B).min(c);
+                for ci in c0..c1 {
+                    let row = &img[ci * hw..][p0..p1];
+                    for (p, &x) in (p0..p1).zip(row) {
+                        dst[p * c + ci] = x;
+                    }
+                }
+            }
+        }
+    }
+}
+
+crate::multiversioned! {
+/// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch) of `xt` (N, H, W, C),
+/// into the tile-major `v[(ξ·nb + col)·C + c]` (col = (row − r0)·tw + tx). Every step runs
+/// along the C channels of one tile, contiguous in both, so the vectors are full whatever
+/// the map's width (4 to 16 tiles per row at 96×128, where the row-wise form of
+/// [`transform_input`] ran mostly in remainders). The same additions in the same order as
+/// [`transform_input`], so the same bits.
+pub(super) fn transform_input_channels_last(
+    xt: &[f32],
+    c: usize,
+    h_w: (usize, usize),
+    r0_r1: (usize, usize),
+    v: &mut [f32],
+) {
+    let (h, w) = h_w;
+    let (r0, r1) = r0_r1;
+    let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+    let nb = (r1 - r0) * tw;
+    let zero = vec![0f32; c];
+    // Bᵀ along the patch's rows: d[(4·i + j)·C + c] for patch column j.
+    let mut d = vec![0f32; 16 * c];
+    for row in r0..r1 {
+        let (img, ty) = (row / th, row % th);
+        for tx in 0..tw {
+            let col = (row - r0) * tw + tx;
+            let px = |i: usize, j: usize| -> &[f32] {
+                let (y, x) = ((2 * ty + i).wrapping_sub(1), (2 * tx + j).wrapping_sub(1));
+                if y < h && x < w {
+                    &xt[((img * h + y) * w + x) * c..][..c]
+                } else {
+                    &zero
+                }
+            };
+            for j in 0..4 {
+                let (p0, p1, p2, p3) = (px(0, j), px(1, j), px(2, j), px(3, j));
+                let (d0, rest) = d[j * c..].split_at_mut(4 * c);
+                let (d1, rest) = rest.split_at_mut(4 * c);
+                let (d2, d3) = rest.split_at_mut(4 * c);
+                zip_map(&mut d0[..c], p0, p2, |a, b| a - b);
+                zip_map(&mut d1[..c], p1, p2, |a, b| a + b);
+                zip_map(&mut d2[..c], p2, p1, |a, b| a - b);
+                zip_map(&mut d3[..c], p1, p3, |a, b| a - b);
+            }
+            for i in 0..4 {
+                let q = |j: usize| &d[(4 * i + j) * c..][..c];
+                let dst = |j: usize| ((4 * i + j) * nb + col) * c;
+                zip_map(&mut v[dst(0)..][..c], q(0), q(2), |a, b| a - b);
+                zip_map(&mut v[dst(1)..][..c], q(1), q(2), |a, b| a + b);
+                zip_map(&mut v[dst(2)..][..c], q(2), q(1), |a, b| a - b);
+                zip_map(&mut v[dst(3)..][..c], q(1), q(3), |a, b| a - b);
+            }
+        }
+    }
+}
+}
+
 /// Runs `f(ξ, part)` on each of the 16 equal parts of `dst`, one per Winograd product. With
 /// several threads the 16 independent products are shared out, each on one thread: splitting
 /// each small product across threads costs more than it gains (2.2× slower at 2×64×24×32
@@ -350,7 +452,8 @@ fn rows_per_block(channels: usize, tw: usize, rows: usize) -> usize {
 
 /// `dst = lhs (m, k) · rhs (k, n)` stored transposed, as (n, m) row-major, so that gemm's
 /// register tiles run along `m` (the output channels: multiples of 64 in ResNet18) however
-/// few the tiles `n` are. `lhs` is column-major, `rhs` row-major.
+/// few the tiles `n` are. `lhs` is column-major, `rhs` has column and row strides
+/// `rhs_cs`, `rhs_rs` (row-major: (1, n); column-major: (k, 1)).
 ///
 /// # Safety
 /// `dst` must hold `m·n` elements, `lhs` `m·k`, `rhs` `k·n`.
@@ -359,6 +462,7 @@ unsafe fn product_tile_major(
     lhs: &[f32],
     rhs: &[f32],
     (m, n, k): (usize, usize, usize),
+    (rhs_cs, rhs_rs): (usize, usize),
     par: gemm::Parallelism,
 ) {
     debug_assert!(dst.len() >= m * n && lhs.len() >= m * k && rhs.len() >= k * n);
@@ -374,8 +478,8 @@ unsafe fn product_tile_major(
         m as isize,
         1,
         rhs.as_ptr(),
-        1,
-        n as isize,
+        rhs_cs as isize,
+        rhs_rs as isize,
         0.0,
         1.0,
         false,
@@ -485,6 +589,41 @@ mod tests {
         assert!(base.iter().any(|&v| v != 0.0));
         assert_eq!(base, bits(Level::Avx2));
         assert_eq!(base, bits(Level::Avx512));
+    }
+
+    /// The channels-last input transform (inference) gives the bits of the row-wise one
+    /// (training), in its tile-major layout, on odd and even sides and a partial block of
+    /// tile rows.
+    #[test]
+    fn the_channels_last_transform_equals_the_row_wise_one() {
+        let (n, c, h, w) = (2usize, 5usize, 7usize, 10usize);
+        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let src: Vec<f32> = (0..n * c * h * w)
+            .map(|i| ((i * 7919) % 1000) as f32 / 250.0 - 2.0)
+            .collect();
+        let mut xt = vec![0f32; src.len()];
+        channels_last(&src, c, h * w, &mut xt);
+        assert_eq!(
+            xt[((h + 2) * w + 3) * c + 4],
+            src[((c + 4) * h + 2) * w + 3]
+        );
+        for (r0, r1) in [(0, n * th), (1, th + 2)] {
+            let nb = (r1 - r0) * tw;
+            let (mut rows, mut tiles) = (vec![0f32; 16 * c * nb], vec![0f32; 16 * c * nb]);
+            transform_input(&src, c, (h, w), (r0, r1), &mut rows);
+            transform_input_channels_last(&xt, c, (h, w), (r0, r1), &mut tiles);
+            for xi in 0..16 {
+                for ci in 0..c {
+                    for col in 0..nb {
+                        let (a, b) = (
+                            rows[(xi * c + ci) * nb + col],
+                            tiles[(xi * nb + col) * c + ci],
+                        );
+                        assert_eq!(a.to_bits(), b.to_bits(), "ξ {xi}, channel {ci}, tile {col}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
