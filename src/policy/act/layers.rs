@@ -146,7 +146,6 @@ impl Linear {
                     packed: self.packed.clone(),
                     weight_t: wt.clone(),
                     bias: self.bias.clone(),
-                    weight: self.weight.clone(),
                     relu,
                 };
                 return flat.contiguous()?.apply_op1(op)?.reshape(out);

@@ -240,8 +240,6 @@ pub struct FrozenLinear {
     pub weight_t: Tensor,
     /// `(n)`.
     pub bias: Tensor,
-    /// The torch weight `(n, k)`, for the backward.
-    pub weight: Tensor,
     pub relu: bool,
 }
 
@@ -281,7 +279,7 @@ impl CustomOp1 for FrozenLinear {
         } else {
             grad_res.clone()
         };
-        Ok(Some(g.matmul(&self.weight)?))
+        Ok(Some(g.matmul(&self.weight_t.t()?)?))
     }
 }
 
@@ -364,7 +362,6 @@ mod tests {
                     packed: packed.clone(),
                     weight_t: w_t.clone(),
                     bias: b.clone(),
-                    weight: w.clone(),
                     relu,
                 };
                 let y = x.as_tensor().apply_op1_no_bwd(&op())?;
