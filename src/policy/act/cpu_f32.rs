@@ -1,6 +1,7 @@
 //! Raw access to the f32 elements of contiguous CPU tensors, for the hand-written kernels of
-//! the custom ops ([`super::fused`], [`super::conv`], [`super::pool`]). Anything else (another
-//! dtype, another device, a strided layout) is an error naming the op, never a silent copy.
+//! the custom ops ([`super::fused`], [`super::conv`], [`super::pool`]) and, mutably, for the
+//! optimizer's in-place update. Anything else (another dtype, another device, a strided
+//! layout) is an error naming the op, never a silent copy.
 
 use candle_core::{CpuStorage, Error, Layout, Result, Storage, Tensor};
 
@@ -30,4 +31,44 @@ pub(crate) fn with_tensor<T>(
         return Err(Error::Msg(format!("{op}: expected a tensor on the CPU")));
     };
     f(storage_slice(cpu, layout, op)?)
+}
+
+/// Runs `f` on the f32 elements of a contiguous CPU tensor, mutably, in its own storage (no
+/// copy; every tensor sharing that storage sees the change). Used by the optimizer to update
+/// parameters and moments in place.
+pub(crate) fn with_tensor_mut(
+    t: &Tensor,
+    op: &'static str,
+    f: impl FnOnce(&mut [f32]) -> Result<()>,
+) -> Result<()> {
+    /// The closure, run once from candle's in-place hook, which hands out the storage mutably.
+    struct Mutate<F> {
+        op: &'static str,
+        f: std::cell::RefCell<Option<F>>,
+    }
+    impl<F: FnOnce(&mut [f32]) -> Result<()>> candle_core::InplaceOp1 for Mutate<F> {
+        fn name(&self) -> &'static str {
+            self.op
+        }
+        fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> Result<()> {
+            let CpuStorage::F32(data) = storage else {
+                return Err(Error::Msg(format!("{}: expected f32 input", self.op)));
+            };
+            let Some((a, b)) = layout.contiguous_offsets() else {
+                return Err(Error::Msg(format!("{}: non-contiguous input", self.op)));
+            };
+            let f = self.f.borrow_mut().take();
+            match f {
+                Some(f) => f(&mut data[a..b]),
+                None => Err(Error::Msg(format!("{}: ran twice", self.op))),
+            }
+        }
+    }
+    if !t.device().is_cpu() {
+        return Err(Error::Msg(format!("{op}: expected a tensor on the CPU")));
+    }
+    t.inplace_op1(&Mutate {
+        op,
+        f: std::cell::RefCell::new(Some(f)),
+    })
 }

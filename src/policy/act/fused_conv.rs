@@ -24,6 +24,7 @@ use std::sync::Mutex;
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
 
+use super::buffers::Buffer;
 use super::conv::{
     check_shapes, col2im_add, conv2d_im2col, im2col_rows, parallelism, ConvGeometry,
 };
@@ -130,7 +131,7 @@ struct ConvAffineAct {
     /// trainable: saliency differentiates with respect to the image alone): the im2col
     /// columns, or on the Winograd path the transformed input.
     keep_cols: bool,
-    cols: Mutex<Option<Vec<f32>>>,
+    cols: Mutex<Option<Buffer>>,
     /// On the Winograd path, keep the forward pass's transformed kernel for the input
     /// gradient (only when the input needs one).
     keep_kernel: bool,
@@ -187,9 +188,9 @@ impl Dims {
 }
 
 /// im2col of the whole batch: (C·k·k, B·Ho·Wo), image b in columns b·Ho·Wo….
-fn batch_cols(x: &[f32], d: Dims, g: ConvGeometry) -> Vec<f32> {
+fn batch_cols(x: &[f32], d: Dims, g: ConvGeometry) -> Buffer {
     let (npix, ld) = (d.npix(), d.n * d.npix());
-    let mut cols = vec![0f32; d.kdim(g) * ld];
+    let mut cols = Buffer::zeroed(d.kdim(g) * ld);
     for (b, img) in x.chunks_exact(d.c * d.h * d.w).enumerate() {
         im2col_rows(
             img,
@@ -232,7 +233,7 @@ impl ConvAffineAct {
     }
 
     /// The output (B, O, Ho, Wo) and what the weight gradient needs from the forward pass.
-    fn convolve(&self, x: &[f32], w: &[f32], shift: &[f32], d: Dims) -> (Vec<f32>, Vec<f32>) {
+    fn convolve(&self, x: &[f32], w: &[f32], shift: &[f32], d: Dims) -> (Vec<f32>, Buffer) {
         let g = self.geometry;
         let (kdim, npix, ld) = (d.kdim(g), d.npix(), d.n * d.npix());
         let mut out = vec![0f32; d.n * d.o * npix];
@@ -253,7 +254,8 @@ impl ConvAffineAct {
             return (out, v);
         }
         let cols = batch_cols(x, d, g);
-        let mut prod = vec![0f32; d.o * ld];
+        // The product overwrites every element.
+        let mut prod = Buffer::for_overwrite(d.o * ld);
         // prod (o, ld) = w (o, kdim) · cols (kdim, ld), all row-major.
         gemm_strided(
             (d.o, ld, kdim),
@@ -337,7 +339,8 @@ impl CustomOp3 for ConvAffineAct {
         // The masked output gradient (for dshift) and, scaled, as (B, O, P) for the Winograd
         // path or (O, B·P) for the im2col products.
         let mut dshift = vec![0f32; d.o];
-        let mut gz = vec![0f32; d.o * ld];
+        // Every (image, channel) row is written below.
+        let mut gz = Buffer::for_overwrite(d.o * ld);
         with_tensor(&grad, self.name(), |gs| {
             with_tensor(&y, self.name(), |ys| {
                 for (b, (gb, yb)) in gs
@@ -401,7 +404,7 @@ impl ConvAffineAct {
         x: &Tensor,
         w: &Tensor,
         gz: &[f32],
-        kept: Option<Vec<f32>>,
+        kept: Option<Buffer>,
         d: Dims,
         (need_x, need_w): (bool, bool),
     ) -> Result<Grads> {
@@ -429,7 +432,7 @@ impl ConvAffineAct {
         x: &Tensor,
         w: &Tensor,
         gz: &[f32],
-        kept: Option<Vec<f32>>,
+        kept: Option<Buffer>,
         d: Dims,
         (need_x, need_w): (bool, bool),
     ) -> Result<Grads> {
@@ -457,7 +460,8 @@ impl ConvAffineAct {
             let mut dx = vec![0f32; d.n * d.c * d.h * d.w];
             with_tensor(&w, self.name(), |ws| {
                 let per_block = (DCOLS_BLOCK_ELEMS / (kdim * npix).max(1)).clamp(1, d.n);
-                let mut dcols = vec![0f32; kdim * per_block * npix];
+                // Each block's product overwrites the part it then reads.
+                let mut dcols = Buffer::for_overwrite(kdim * per_block * npix);
                 for b0 in (0..d.n).step_by(per_block) {
                     let nb = per_block.min(d.n - b0);
                     let bld = nb * npix;

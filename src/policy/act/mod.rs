@@ -3,6 +3,7 @@
 //! switched on (see [`crate::policy::pact`]).
 
 pub mod backbone;
+mod buffers;
 pub mod config;
 pub mod conv;
 pub(crate) mod cpu_f32;

@@ -10,9 +10,9 @@
 //! constants are 0, ±1 and ½, so only the order of the additions (the rounding) differs from
 //! the direct convolution.
 //!
-//! At inference the input is first laid out channels last, so that the input transform runs
-//! along the channels of each tile ([`transform_input_channels_last`]); training keeps the
-//! row-wise [`transform_input`] and its layout, which its weight gradient reads.
+//! The input is first laid out channels last, so that the input transform runs along the
+//! channels of each tile ([`transform_input_channels_last`]), at inference and in training
+//! ([`super::winograd_train`]).
 //!
 //! The transformed kernel is 16/9 the size of the direct one, so on small maps (few tiles per
 //! product, ResNet18's last stage) the products are bound by reading the weights, and the
@@ -21,6 +21,8 @@
 use std::cell::RefCell;
 
 use rayon::prelude::*;
+
+use super::buffers::Buffer;
 
 /// Below this many tiles in a batch the direct im2col path is used (measured at 96×128 and
 /// 480×640, docs/performance-policy.md).
@@ -43,7 +45,7 @@ thread_local! {
 pub(super) struct Winograd {
     /// The 16 matrices `U_ξ`, ξ = 4·i + j, each (O, C) column-major (the layout gemm packs
     /// fastest): `u[(ξ·C + c)·O + o]`.
-    u: Vec<f32>,
+    u: Buffer,
     o: usize,
     c: usize,
 }
@@ -56,7 +58,8 @@ impl Winograd {
             o * c * 9,
             "Winograd: weight is not (O, C, 3, 3)"
         );
-        let mut u = vec![0f32; 16 * o * c];
+        // Every element is written below.
+        let mut u = Buffer::for_overwrite(16 * o * c);
         // For each input channel, the kernels of LANES output channels at a time, tap-major
         // in `taps`, so that every step below runs across the lanes (vectorised) and each of
         // the 16 matrices is written along its contiguous output-channel columns (the kernel
@@ -122,43 +125,24 @@ impl Winograd {
                 let nb = (r1 - r0) * tw;
                 let (v, m) = rest[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
                 transform_input_channels_last(xt, c, (h, w), (r0, r1), v);
-                self.products_of(v, nb, m, (c, 1), par);
+                self.products(v, nb, m, par);
                 transform_output(m, o, (h, w), (r0, r1), out);
             }
         });
     }
 
-    /// The 16 products `M_ξ = U_ξ · V_ξ` of a block of `nb` tiles, from
-    /// `v[(ξ·C + c)·nb + col]` into `m[(ξ·nb + col)·O + o]` (tile-major).
+    /// The 16 products `M_ξ = U_ξ · V_ξ` of a block of `nb` tiles, from the tile-major
+    /// `v[(ξ·nb + col)·C + c]` of [`transform_input_channels_last`] into the tile-major
+    /// `m[(ξ·nb + col)·O + o]`.
     pub(super) fn products(&self, v: &[f32], nb: usize, m: &mut [f32], par: gemm::Parallelism) {
-        self.products_of(v, nb, m, (1, nb), par)
-    }
-
-    /// [`Winograd::products`] with each `V_ξ` (C, nb) read with column and row strides
-    /// `v_strides`: (1, nb) for `v[(ξ·C + c)·nb + col]`, (C, 1) for the tile-major
-    /// `v[(ξ·nb + col)·C + c]` of [`transform_input_channels_last`].
-    fn products_of(
-        &self,
-        v: &[f32],
-        nb: usize,
-        m: &mut [f32],
-        v_strides: (usize, usize),
-        par: gemm::Parallelism,
-    ) {
         let (o, c) = (self.o, self.c);
         assert_eq!(v.len(), 16 * c * nb, "Winograd: transformed input size");
         assert_eq!(m.len(), 16 * o * nb, "Winograd: products size");
-        assert!(
-            v_strides == (1, nb) || v_strides == (c, 1),
-            "Winograd: V strides"
-        );
         each_of_16(m, par, |xi, mm| {
             let (uu, vv) = (&self.u[xi * o * c..][..o * c], &v[xi * c * nb..][..c * nb]);
-            // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb) in
-            // either layout of exactly that length (the asserts above).
-            unsafe {
-                product_tile_major(mm, uu, vv, (o, nb, c), v_strides, gemm::Parallelism::None)
-            };
+            // SAFETY: mm holds (nb, o) row-major, uu (o, c) column-major and vv (c, nb)
+            // column-major (tile-major), each of exactly that length (the asserts above).
+            unsafe { product_tile_major(mm, uu, vv, (o, nb, c), (c, 1), gemm::Parallelism::None) };
         });
     }
 
@@ -166,67 +150,6 @@ impl Winograd {
     pub(super) fn matrices(&self) -> &[f32] {
         &self.u
     }
-}
-
-crate::multiversioned! {
-/// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch) of `src` (N, C, H, W),
-/// into `v[(ξ·C + c)·nb + col]` with col = (row − r0)·tw + tx.
-///
-/// Tile tx reads padded columns 2·tx .. 2·tx + 3 of its four input rows (padded column x
-/// is input column x − 1). Each padded row is split into its even and odd columns, so
-/// those four are `e[tx], od[tx], e[tx + 1], od[tx + 1]` and every step below is an
-/// element-wise operation on contiguous slices.
-pub(super) fn transform_input(
-    src: &[f32],
-    c: usize,
-    h_w: (usize, usize),
-    r0_r1: (usize, usize),
-    v: &mut [f32],
-) {
-    let (h, w) = h_w;
-    let (r0, r1) = r0_r1;
-    let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
-    let nb = (r1 - r0) * tw;
-    let n1 = tw + 1;
-    // Rows 0..4 of the patch, even columns then odd columns: pad[(2·i + parity)·n1 ..].
-    let mut pad = vec![0f32; 8 * n1];
-    // Bᵀ applied along the rows, same layout.
-    let mut d = vec![0f32; 8 * n1];
-    for row in r0..r1 {
-        let (img, ty) = (row / th, row % th);
-        let col0 = (row - r0) * tw;
-        for ci in 0..c {
-            let plane = &src[(img * c + ci) * h * w..][..h * w];
-            for (i, eo) in pad.chunks_exact_mut(2 * n1).enumerate() {
-                eo.fill(0.0);
-                let y = (2 * ty + i).wrapping_sub(1);
-                if y < h {
-                    let (even, odd) = eo.split_at_mut(n1);
-                    split_padded_row(&plane[y * w..][..w], even, odd);
-                }
-            }
-            // Bᵀ along the rows: d0 = p0 − p2, d1 = p1 + p2, d2 = p2 − p1, d3 = p1 − p3.
-            let p = |i: usize| &pad[2 * i * n1..][..2 * n1];
-            let (d0, rest) = d.split_at_mut(2 * n1);
-            let (d1, rest) = rest.split_at_mut(2 * n1);
-            let (d2, d3) = rest.split_at_mut(2 * n1);
-            zip_map(d0, p(0), p(2), |a, b| a - b);
-            zip_map(d1, p(1), p(2), |a, b| a + b);
-            zip_map(d2, p(2), p(1), |a, b| a - b);
-            zip_map(d3, p(1), p(3), |a, b| a - b);
-            // B along the columns: q0 − q2, q1 + q2, q2 − q1, q1 − q3.
-            for i in 0..4 {
-                let (e, od) = d[2 * i * n1..][..2 * n1].split_at(n1);
-                let dst = |j: usize| ((4 * i + j) * c + ci) * nb + col0;
-                let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &od[..tw], &od[1..]);
-                zip_map(&mut v[dst(0)..][..tw], e0, e1, |a, b| a - b);
-                zip_map(&mut v[dst(1)..][..tw], o0, e1, |a, b| a + b);
-                zip_map(&mut v[dst(2)..][..tw], e1, o0, |a, b| a - b);
-                zip_map(&mut v[dst(3)..][..tw], o0, o1, |a, b| a - b);
-            }
-        }
-    }
-}
 }
 
 crate::multiversioned! {
@@ -281,7 +204,7 @@ pub(super) fn transform_output(
 }
 
 /// `xt (N, H·W, C) = src (N, C, H·W)`, in 16 × 16 blocks (each read and written line by line).
-fn channels_last(src: &[f32], c: usize, hw: usize, xt: &mut [f32]) {
+pub(super) fn channels_last(src: &[f32], c: usize, hw: usize, xt: &mut [f32]) {
     const B: usize = 16;
     for (img, dst) in src.chunks_exact(c * hw).zip(xt.chunks_exact_mut(c * hw)) {
         for p0 in (0..hw).step_by(B) {
@@ -299,13 +222,32 @@ fn channels_last(src: &[f32], c: usize, hw: usize, xt: &mut [f32]) {
     }
 }
 
+/// `dst (N, C, H·W) = xt (N, H·W, C)`, the inverse of [`channels_last`], in the same blocks.
+pub(super) fn channels_first(xt: &[f32], c: usize, hw: usize, dst: &mut [f32]) {
+    const B: usize = 16;
+    for (img, out) in xt.chunks_exact(c * hw).zip(dst.chunks_exact_mut(c * hw)) {
+        for p0 in (0..hw).step_by(B) {
+            let p1 = (p0 + B).min(hw);
+            for c0 in (0..c).step_by(B) {
+                let c1 = (c0 + B).min(c);
+                for ci in c0..c1 {
+                    let row = &mut out[ci * hw..][p0..p1];
+                    for (p, y) in (p0..p1).zip(row) {
+                        *y = img[p * c + ci];
+                    }
+                }
+            }
+        }
+    }
+}
+
 crate::multiversioned! {
 /// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch) of `xt` (N, H, W, C),
 /// into the tile-major `v[(ξ·nb + col)·C + c]` (col = (row − r0)·tw + tx). Every step runs
 /// along the C channels of one tile, contiguous in both, so the vectors are full whatever
-/// the map's width (4 to 16 tiles per row at 96×128, where the row-wise form of
-/// [`transform_input`] ran mostly in remainders). The same additions in the same order as
-/// [`transform_input`], so the same bits.
+/// the map's width (4 to 16 tiles per row at 96×128, where a row-wise form ran mostly in
+/// remainders). The same additions in the same order as that form (kept in the tests), so
+/// the same bits.
 pub(super) fn transform_input_channels_last(
     xt: &[f32],
     c: usize,
@@ -405,21 +347,6 @@ fn kernel_tiles(taps: &[[f32; LANES]; 9], u: &mut [[f32; LANES]; 16]) {
     }
 }
 
-/// Splits a row of `w` inputs, zero-padded by one on the left (and right), into its even and
-/// odd padded columns: `even[t]` = input column 2·t − 1, `odd[t]` = input column 2·t (zero
-/// outside the row). Both have ⌈w/2⌉ + 1 elements and arrive zeroed.
-#[inline]
-fn split_padded_row(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
-    let pairs = row.chunks_exact(2);
-    if let &[last] = pairs.remainder() {
-        odd[row.len() / 2] = last;
-    }
-    for ((o, e), pair) in odd.iter_mut().zip(&mut even[1..]).zip(pairs) {
-        *o = pair[0];
-        *e = pair[1];
-    }
-}
-
 /// `dst[i] = f(a[i], b[i])`.
 #[inline]
 pub(super) fn zip_map(dst: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
@@ -494,6 +421,81 @@ mod tests {
     use super::*;
     use crate::policy::act::test_util::max_abs_diff;
     use candle_core::{Device, Tensor};
+
+    /// The row-wise form of [`transform_input_channels_last`] (training used it until
+    /// session 9), kept as the reference that transform must equal bit for bit: `V = Bᵀ d B`
+    /// of every tile in tile rows `r0..r1` (over the batch) of `src` (N, C, H, W),
+    /// into `v[(ξ·C + c)·nb + col]` with col = (row − r0)·tw + tx.
+    ///
+    /// Tile tx reads padded columns 2·tx .. 2·tx + 3 of its four input rows (padded column x
+    /// is input column x − 1). Each padded row is split into its even and odd columns, so
+    /// those four are `e[tx], od[tx], e[tx + 1], od[tx + 1]` and every step below is an
+    /// element-wise operation on contiguous slices.
+    fn transform_input(
+        src: &[f32],
+        c: usize,
+        h_w: (usize, usize),
+        r0_r1: (usize, usize),
+        v: &mut [f32],
+    ) {
+        let (h, w) = h_w;
+        let (r0, r1) = r0_r1;
+        let (th, tw) = (h.div_ceil(2), w.div_ceil(2));
+        let nb = (r1 - r0) * tw;
+        let n1 = tw + 1;
+        // Rows 0..4 of the patch, even columns then odd columns: pad[(2·i + parity)·n1 ..].
+        let mut pad = vec![0f32; 8 * n1];
+        // Bᵀ applied along the rows, same layout.
+        let mut d = vec![0f32; 8 * n1];
+        for row in r0..r1 {
+            let (img, ty) = (row / th, row % th);
+            let col0 = (row - r0) * tw;
+            for ci in 0..c {
+                let plane = &src[(img * c + ci) * h * w..][..h * w];
+                for (i, eo) in pad.chunks_exact_mut(2 * n1).enumerate() {
+                    eo.fill(0.0);
+                    let y = (2 * ty + i).wrapping_sub(1);
+                    if y < h {
+                        let (even, odd) = eo.split_at_mut(n1);
+                        split_padded_row(&plane[y * w..][..w], even, odd);
+                    }
+                }
+                // Bᵀ along the rows: d0 = p0 − p2, d1 = p1 + p2, d2 = p2 − p1, d3 = p1 − p3.
+                let p = |i: usize| &pad[2 * i * n1..][..2 * n1];
+                let (d0, rest) = d.split_at_mut(2 * n1);
+                let (d1, rest) = rest.split_at_mut(2 * n1);
+                let (d2, d3) = rest.split_at_mut(2 * n1);
+                zip_map(d0, p(0), p(2), |a, b| a - b);
+                zip_map(d1, p(1), p(2), |a, b| a + b);
+                zip_map(d2, p(2), p(1), |a, b| a - b);
+                zip_map(d3, p(1), p(3), |a, b| a - b);
+                // B along the columns: q0 − q2, q1 + q2, q2 − q1, q1 − q3.
+                for i in 0..4 {
+                    let (e, od) = d[2 * i * n1..][..2 * n1].split_at(n1);
+                    let dst = |j: usize| ((4 * i + j) * c + ci) * nb + col0;
+                    let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &od[..tw], &od[1..]);
+                    zip_map(&mut v[dst(0)..][..tw], e0, e1, |a, b| a - b);
+                    zip_map(&mut v[dst(1)..][..tw], o0, e1, |a, b| a + b);
+                    zip_map(&mut v[dst(2)..][..tw], e1, o0, |a, b| a - b);
+                    zip_map(&mut v[dst(3)..][..tw], o0, o1, |a, b| a - b);
+                }
+            }
+        }
+    }
+
+    /// Splits a row of `w` inputs, zero-padded by one on the left (and right), into its even and
+    /// odd padded columns: `even[t]` = input column 2·t − 1, `odd[t]` = input column 2·t (zero
+    /// outside the row). Both have ⌈w/2⌉ + 1 elements and arrive zeroed.
+    fn split_padded_row(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
+        let pairs = row.chunks_exact(2);
+        if let &[last] = pairs.remainder() {
+            odd[row.len() / 2] = last;
+        }
+        for ((o, e), pair) in odd.iter_mut().zip(&mut even[1..]).zip(pairs) {
+            *o = pair[0];
+            *e = pair[1];
+        }
+    }
 
     /// `base + conv3x3(x, k)` through the Winograd path, as a tensor of `base`'s shape.
     fn winograd_conv(x: &Tensor, k: &Tensor, base: &Tensor, par: gemm::Parallelism) -> Tensor {

@@ -14,10 +14,18 @@
 //! Each of the three products is 16 matrix products of 16 multiply-adds per channel pair and
 //! tile, where im2col needs 36, and no column matrix (9× the input) is written or scattered
 //! back. The transformed input kept for the weight gradient is 4× the input, not 9×.
+//!
+//! `V`, `M`, `dM` and `dV` are stored tile-major (`[(ξ·T + t)·C + c]`), and every transform
+//! runs channels last, along the C (or O) channels of one tile: full vectors whatever the
+//! map's width. The maps are laid out channels last before a transform and back after one.
 
+use super::buffers::Buffer;
 use super::conv::parallelism;
 use super::fused_conv::gemm_strided;
-use super::winograd::{each_of_16, transform_input, transform_output, zip3_map, zip_map, Winograd};
+use super::winograd::{
+    channels_first, channels_last, each_of_16, transform_input_channels_last, transform_output,
+    zip3_map, zip_map, Winograd,
+};
 
 /// Sizes of one call: `n` images of `c` channels, `h × w`, into `o` channels.
 #[derive(Debug, Clone, Copy)]
@@ -45,95 +53,101 @@ impl Sizes {
 }
 
 /// `out (N, O, H, W) += conv3x3(x)` with the kernel `wg`; returns the transformed input
-/// `v[(ξ·C + c)·T + t]` for [`grad_weight`].
-pub(super) fn forward(x: &[f32], wg: &Winograd, s: Sizes, out: &mut [f32]) -> Vec<f32> {
+/// `v[(ξ·T + t)·C + c]` for [`grad_weight`].
+pub(super) fn forward(x: &[f32], wg: &Winograd, s: Sizes, out: &mut [f32]) -> Buffer {
     assert_eq!(x.len(), s.n * s.c * s.h * s.w, "Winograd: input size");
     assert_eq!(out.len(), s.n * s.o * s.h * s.w, "Winograd: output size");
     let v = transformed_input(x, s);
-    let mut m = vec![0f32; 16 * s.tiles() * s.o];
+    // The products write every element.
+    let mut m = Buffer::for_overwrite(16 * s.tiles() * s.o);
     wg.products(&v, s.tiles(), &mut m, parallelism());
     transform_output(&m, s.o, (s.h, s.w), (0, s.tile_rows()), out);
     v
 }
 
-/// The transformed input `v[(ξ·C + c)·T + t]` of the whole batch `x` (N, C, H, W).
-pub(super) fn transformed_input(x: &[f32], s: Sizes) -> Vec<f32> {
-    let mut v = vec![0f32; 16 * s.c * s.tiles()];
-    transform_input(x, s.c, (s.h, s.w), (0, s.tile_rows()), &mut v);
+/// The transformed input of the whole batch `x` (N, C, H, W), tile-major:
+/// `v[(ξ·T + t)·C + c]`.
+pub(super) fn transformed_input(x: &[f32], s: Sizes) -> Buffer {
+    // Both are written in full.
+    let mut xt = Buffer::for_overwrite(x.len());
+    channels_last(x, s.c, s.h * s.w, &mut xt);
+    let mut v = Buffer::for_overwrite(16 * s.c * s.tiles());
+    transform_input_channels_last(&xt, s.c, (s.h, s.w), (0, s.tile_rows()), &mut v);
     v
 }
 
-/// `dM = A dY Aᵀ` of every output tile, `dm[(ξ·O + o)·T + t]`, from the output gradient `gy`
-/// (N, O, H, W). The tiles past an odd side read zeros (their outputs do not exist).
+crate::multiversioned! {
+/// `dM = A dY Aᵀ` of every output tile, tile-major `dm[(ξ·T + t)·O + o]`, from the output
+/// gradient `gy` (N, O, H, W), laid out channels last first so that every step runs along
+/// the O channels of one tile. The outputs past an odd side do not exist: they read zeros.
 ///
-/// With `A = [[1, 0], [1, 1], [1, −1], [0, −1]]` and the tile's rows `g0`, `g1`: along the
-/// columns `r_a = (g_a0, g_a0 + g_a1, g_a0 − g_a1, −g_a1)`, then along the rows `(r_0,
-/// r_0 + r_1, r_0 − r_1, −r_1)`.
-pub(super) fn transform_grad(gy: &[f32], s: Sizes) -> Vec<f32> {
-    assert_eq!(gy.len(), s.n * s.o * s.h * s.w, "Winograd: gradient size");
-    let (th, tw, t) = (s.h.div_ceil(2), s.tiles_per_row(), s.tiles());
-    let mut dm = vec![0f32; 16 * s.o * t];
-    // The tile row's two output rows split into even and odd columns: e[a], od[a].
-    let mut eo = vec![0f32; 4 * tw];
-    // r[a][j] along the columns, a = 0, 1.
-    let mut r = vec![0f32; 8 * tw];
-    for img in 0..s.n {
-        for oc in 0..s.o {
-            let plane = &gy[(img * s.o + oc) * s.h * s.w..][..s.h * s.w];
-            for ty in 0..th {
-                let col0 = (img * th + ty) * tw;
-                for a in 0..2 {
-                    let (e, od) = eo[2 * a * tw..][..2 * tw].split_at_mut(tw);
-                    e.fill(0.0);
-                    od.fill(0.0);
-                    let y = 2 * ty + a;
-                    if y < s.h {
-                        for (x, &g) in plane[y * s.w..][..s.w].iter().enumerate() {
-                            if x % 2 == 0 {
-                                e[x / 2] = g;
-                            } else {
-                                od[x / 2] = g;
-                            }
-                        }
-                    }
-                    let (e, od) = (&eo[2 * a * tw..][..tw], &eo[(2 * a + 1) * tw..][..tw]);
-                    let ra = &mut r[4 * a * tw..][..4 * tw];
-                    let (r0, rest) = ra.split_at_mut(tw);
-                    let (r1, rest) = rest.split_at_mut(tw);
-                    let (r2, r3) = rest.split_at_mut(tw);
-                    r0.copy_from_slice(e);
-                    zip_map(r1, e, od, |p, q| p + q);
-                    zip_map(r2, e, od, |p, q| p - q);
-                    zip_map(r3, od, od, |_, q| -q);
+/// With `A = [[1, 0], [1, 1], [1, −1], [0, −1]]` and the tile's output rows `g0`, `g1`:
+/// along the columns `r_a = (g_a0, g_a0 + g_a1, g_a0 − g_a1, −g_a1)`, then along the rows
+/// `(r_0, r_0 + r_1, r_0 − r_1, −r_1)`.
+pub(super) fn transform_grad(gy: &[f32], s: Sizes) -> Buffer {
+    let (o, h, w) = (s.o, s.h, s.w);
+    assert_eq!(gy.len(), s.n * o * h * w, "Winograd: gradient size");
+    let (th, tw, t) = (h.div_ceil(2), s.tiles_per_row(), s.tiles());
+    // Both are written in full.
+    let mut gt = Buffer::for_overwrite(gy.len());
+    channels_last(gy, o, h * w, &mut gt);
+    let mut dm = Buffer::for_overwrite(16 * o * t);
+    let zero = vec![0f32; o];
+    // r[(4·a + j)·O ..]: output row a combined along the columns, for tile column j.
+    let mut r = vec![0f32; 8 * o];
+    for row in 0..s.tile_rows() {
+        let (img, ty) = (row / th, row % th);
+        for tx in 0..tw {
+            let col = row * tw + tx;
+            let px = |a: usize, b: usize| -> &[f32] {
+                let (y, x) = (2 * ty + a, 2 * tx + b);
+                if y < h && x < w {
+                    &gt[((img * h + y) * w + x) * o..][..o]
+                } else {
+                    &zero
                 }
-                for j in 0..4 {
-                    let (ra0, ra1) = (&r[j * tw..][..tw], &r[(4 + j) * tw..][..tw]);
-                    let dst = |i: usize| ((4 * i + j) * s.o + oc) * t + col0;
-                    dm[dst(0)..][..tw].copy_from_slice(ra0);
-                    zip_map(&mut dm[dst(1)..][..tw], ra0, ra1, |p, q| p + q);
-                    zip_map(&mut dm[dst(2)..][..tw], ra0, ra1, |p, q| p - q);
-                    zip_map(&mut dm[dst(3)..][..tw], ra1, ra1, |_, q| -q);
-                }
+            };
+            for a in 0..2 {
+                let (g0, g1) = (px(a, 0), px(a, 1));
+                let (r0, rest) = r[4 * a * o..][..4 * o].split_at_mut(o);
+                let (r1, rest) = rest.split_at_mut(o);
+                let (r2, r3) = rest.split_at_mut(o);
+                r0.copy_from_slice(g0);
+                zip_map(r1, g0, g1, |p, q| p + q);
+                zip_map(r2, g0, g1, |p, q| p - q);
+                zip_map(r3, g1, g1, |_, q| -q);
+            }
+            for j in 0..4 {
+                let (ra0, ra1) = (&r[j * o..][..o], &r[(4 + j) * o..][..o]);
+                let dst = |i: usize| ((4 * i + j) * t + col) * o;
+                dm[dst(0)..][..o].copy_from_slice(ra0);
+                zip_map(&mut dm[dst(1)..][..o], ra0, ra1, |p, q| p + q);
+                zip_map(&mut dm[dst(2)..][..o], ra0, ra1, |p, q| p - q);
+                zip_map(&mut dm[dst(3)..][..o], ra1, ra1, |_, q| -q);
             }
         }
     }
     dm
 }
+}
 
 /// The kernel gradient (O, C, 3, 3) from `dm` ([`transform_grad`]) and the forward pass's
-/// transformed input `v`: `dU_ξ = dM_ξ · V_ξᵀ`, then `Gᵀ dU G` per channel pair.
+/// transformed input `v` (both tile-major): `dU_ξ = dM_ξ · V_ξᵀ`, then `Gᵀ dU G` per channel
+/// pair.
 pub(super) fn grad_weight(dm: &[f32], v: &[f32], s: Sizes) -> Vec<f32> {
     let (o, c, t) = (s.o, s.c, s.tiles());
     assert_eq!(dm.len(), 16 * o * t, "Winograd: dM size");
     assert_eq!(v.len(), 16 * c * t, "Winograd: V size");
-    let mut du = vec![0f32; 16 * o * c];
+    // Each product overwrites its (o, c) matrix.
+    let mut du = Buffer::for_overwrite(16 * o * c);
     each_of_16(&mut du, parallelism(), |xi, d| {
-        // d (o, c) = dM_ξ (o, t) · V_ξᵀ, V_ξ (c, t) read as (t, c): unit row stride.
+        // d (o, c) = dM_ξ (o, t) · V_ξᵀ (t, c); both are stored tile-major, (t, o) and (t, c)
+        // row-major, so dM_ξ is read with unit row stride.
         gemm_strided(
             (o, c, t),
             (d, c),
-            (&dm[xi * o * t..][..o * t], t, 1),
-            (&v[xi * c * t..][..c * t], 1, t),
+            (&dm[xi * o * t..][..o * t], 1, o),
+            (&v[xi * c * t..][..c * t], c, 1),
             false,
             gemm::Parallelism::None,
         );
@@ -186,14 +200,16 @@ pub(super) fn grad_input(dm: &[f32], wg: &Winograd, s: Sizes) -> Vec<f32> {
     let (o, c, t) = (s.o, s.c, s.tiles());
     assert_eq!(dm.len(), 16 * o * t, "Winograd: dM size");
     let u = wg.matrices();
-    let mut dv = vec![0f32; 16 * c * t];
+    // Each product overwrites its (t, c) matrix.
+    let mut dv = Buffer::for_overwrite(16 * c * t);
     each_of_16(&mut dv, parallelism(), |xi, d| {
-        // d (c, t) = U_ξᵀ · dM_ξ; U_ξ (o, c) column-major is U_ξᵀ (c, o) row-major.
+        // d (t, c) = dM_ξᵀ (t, o) · U_ξ (o, c), tile-major like V: dM_ξ is stored (t, o)
+        // row-major, U_ξ (o, c) column-major.
         gemm_strided(
-            (c, t, o),
-            (d, t),
-            (&u[xi * o * c..][..o * c], o, 1),
-            (&dm[xi * o * t..][..o * t], t, 1),
+            (t, c, o),
+            (d, c),
+            (&dm[xi * o * t..][..o * t], o, 1),
+            (&u[xi * o * c..][..o * c], 1, o),
             false,
             gemm::Parallelism::None,
         );
@@ -203,71 +219,82 @@ pub(super) fn grad_input(dm: &[f32], wg: &Winograd, s: Sizes) -> Vec<f32> {
     dx
 }
 
-/// `dx += B dV Bᵀ` of every tile, onto the 4×4 patch (padded rows 2·ty .. 2·ty + 3, columns
-/// 2·tx .. 2·tx + 3) that [`transform_input`] read; the padding's share is dropped.
+/// `dx (N, C, H, W) = Σ B dV Bᵀ` over the tiles, each onto the 4×4 patch (padded rows 2·ty ..
+/// 2·ty + 3, columns 2·tx .. 2·tx + 3) that [`transform_input_channels_last`] read; the
+/// padding's share is dropped. `dv` is tile-major, `dv[(ξ·T + t)·C + c]`; the sum is taken
+/// channels last, along the C channels of each tile, then laid out as (N, C, H, W).
 ///
-/// The steps of [`transform_input`] transposed, in reverse order: its column step
-/// `(q0 − q2, q1 + q2, q2 − q1, q1 − q3)` on `(e[tx], od[tx], e[tx + 1], od[tx + 1])`, then its
-/// row step `(p0 − p2, p1 + p2, p2 − p1, p1 − p3)`, then the split into even and odd padded
-/// columns.
+/// The steps of the input transform transposed, in reverse order: its column step
+/// `(q0 − q2, q1 + q2, q2 − q1, q1 − q3)` gives `(v0, v1 − v2 + v3, v1 + v2 − v0, −v3)`,
+/// then its row step `(p0 − p2, p1 + p2, p2 − p1, p1 − p3)` the same combination of rows.
 fn transform_input_adjoint(dv: &[f32], s: Sizes, dx: &mut [f32]) {
     let (c, h, w) = (s.c, s.h, s.w);
+    assert_eq!(dv.len(), 16 * c * s.tiles(), "Winograd: dV size");
+    assert_eq!(dx.len(), s.n * c * h * w, "Winograd: input gradient size");
+    let mut dxt = Buffer::zeroed(dx.len());
+    adjoint_channels_last(dv, s, &mut dxt);
+    channels_first(&dxt, c, h * w, dx);
+}
+
+crate::multiversioned! {
+/// `dxt (N, H, W, C) += B dV Bᵀ` of every tile ([`transform_input_adjoint`]).
+fn adjoint_channels_last(dv: &[f32], s: Sizes, dxt: &mut [f32]) {
+    let (c, h, w) = (s.c, s.h, s.w);
     let (th, tw, t) = (h.div_ceil(2), s.tiles_per_row(), s.tiles());
-    let n1 = tw + 1;
-    // dd[i]: the gradient of the row step's output i, even columns then odd: dd[2·i·n1 ..].
-    let mut dd = vec![0f32; 8 * n1];
-    // dp[i]: the gradient of padded patch row i, same layout.
-    let mut dp = vec![0f32; 8 * n1];
+    // dd[(4·i + j)·C ..]: the gradient of the row step's output at patch row i, column j.
+    let mut dd = vec![0f32; 16 * c];
     for row in 0..s.tile_rows() {
         let (img, ty) = (row / th, row % th);
-        let col0 = row * tw;
-        for ci in 0..c {
+        for tx in 0..tw {
+            let col = row * tw + tx;
             for i in 0..4 {
-                let v = |j: usize| &dv[((4 * i + j) * c + ci) * t + col0..][..tw];
+                let v = |j: usize| &dv[((4 * i + j) * t + col) * c..][..c];
                 let (v0, v1, v2, v3) = (v(0), v(1), v(2), v(3));
-                let (e, od) = dd[2 * i * n1..][..2 * n1].split_at_mut(n1);
-                // e[tx] gets v0; e[tx + 1] gets v1 + v2 − v0; od[tx] gets v1 − v2 + v3;
-                // od[tx + 1] gets −v3.
-                e[..tw].copy_from_slice(v0);
-                e[tw] = 0.0;
-                od[0] = 0.0;
-                for (x, dst) in od[1..].iter_mut().enumerate() {
-                    *dst = -v3[x];
-                }
-                for x in 0..tw {
-                    e[x + 1] += v1[x] + v2[x] - v0[x];
-                    od[x] += v1[x] - v2[x] + v3[x];
-                }
+                let (d0, rest) = dd[4 * i * c..][..4 * c].split_at_mut(c);
+                let (d1, rest) = rest.split_at_mut(c);
+                let (d2, d3) = rest.split_at_mut(c);
+                d0.copy_from_slice(v0);
+                zip3_map(d1, v1, v2, v3, |a, b, q| a - b + q);
+                zip3_map(d2, v1, v2, v0, |a, b, q| a + b - q);
+                zip_map(d3, v3, v3, |_, q| -q);
             }
-            // The row step transposed: dp0 = dd0, dp1 = dd1 − dd2 + dd3, dp2 = dd1 + dd2 − dd0,
-            // dp3 = −dd3.
-            let d = |i: usize| &dd[2 * i * n1..][..2 * n1];
-            let (p0, rest) = dp.split_at_mut(2 * n1);
-            let (p1, rest) = rest.split_at_mut(2 * n1);
-            let (p2, p3) = rest.split_at_mut(2 * n1);
-            p0.copy_from_slice(d(0));
-            zip3_map(p1, d(1), d(2), d(3), |a, b, q| a - b + q);
-            zip3_map(p2, d(1), d(2), d(0), |a, b, q| a + b - q);
-            zip_map(p3, d(3), d(3), |_, q| -q);
-            // Padded patch row i is input row 2·ty + i − 1; padded column 2·k is input column
-            // 2·k − 1 (even part), 2·k + 1 is input column 2·k (odd part).
-            let plane = &mut dx[(img * c + ci) * h * w..][..h * w];
-            for i in 0..4 {
-                let y = (2 * ty + i).wrapping_sub(1);
-                if y >= h {
+            // Patch pixel (i, j) is input pixel (2·ty + i − 1, 2·tx + j − 1).
+            for j in 0..4 {
+                let x = (2 * tx + j).wrapping_sub(1);
+                if x >= w {
                     continue;
                 }
-                let (e, od) = dp[2 * i * n1..][..2 * n1].split_at(n1);
-                let dst = &mut plane[y * w..][..w];
-                for (x, v) in dst.iter_mut().enumerate() {
-                    *v += if x % 2 == 0 {
-                        od[x / 2]
-                    } else {
-                        e[x.div_ceil(2)]
-                    };
+                let q = |i: usize| &dd[(4 * i + j) * c..][..c];
+                for i in 0..4 {
+                    let y = (2 * ty + i).wrapping_sub(1);
+                    if y >= h {
+                        continue;
+                    }
+                    let dst = &mut dxt[((img * h + y) * w + x) * c..][..c];
+                    match i {
+                        0 => dst.iter_mut().zip(q(0)).for_each(|(d, &a)| *d += a),
+                        1 => add_combination(dst, q(1), q(2), q(3), |a, b, e| a - b + e),
+                        2 => add_combination(dst, q(1), q(2), q(0), |a, b, e| a + b - e),
+                        _ => dst.iter_mut().zip(q(3)).for_each(|(d, &a)| *d -= a),
+                    }
                 }
             }
         }
+    }
+}
+}
+
+/// `dst[i] += f(a[i], b[i], e[i])`.
+#[inline]
+fn add_combination(
+    dst: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    e: &[f32],
+    f: impl Fn(f32, f32, f32) -> f32,
+) {
+    for (((d, &x), &y), &z) in dst.iter_mut().zip(a).zip(b).zip(e) {
+        *d += f(x, y, z);
     }
 }
 
@@ -338,8 +365,7 @@ mod tests {
     fn the_gradient_transform_is_the_transposed_output_transform() {
         for (i, s) in SIZES.into_iter().enumerate() {
             let t = s.tiles();
-            // transform_output reads m tile-major, m[(ξ·T + t)·O + o]; transform_grad writes
-            // dm[(ξ·O + o)·T + t].
+            // Both are tile-major: m[(ξ·T + t)·O + o], dm the same.
             let m = random(16 * t * s.o, i as u64);
             let gy = random(s.n * s.o * s.h * s.w, 200 + i as u64);
             let mut y = vec![0f32; gy.len()];
@@ -350,7 +376,7 @@ mod tests {
                 for tt in 0..t {
                     for o in 0..s.o {
                         paired +=
-                            m[(xi * t + tt) * s.o + o] as f64 * dm[(xi * s.o + o) * t + tt] as f64;
+                            m[(xi * t + tt) * s.o + o] as f64 * dm[(xi * t + tt) * s.o + o] as f64;
                     }
                 }
             }

@@ -1,14 +1,14 @@
 //! AdamW (torch semantics: decoupled weight decay applied before the Adam step) with global
 //! gradient-norm clipping. The moment estimates are exposed so training can resume exactly.
-//! On the CPU each parameter is updated in one pass over its elements; elsewhere with tensor
-//! ops (the same arithmetic, tested equal).
+//! On the CPU each parameter and its moments are updated in place, in one pass over their
+//! elements; elsewhere with tensor ops (the same arithmetic, tested equal).
 
 use std::collections::HashMap;
 
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
 
-use crate::policy::act::cpu_f32::with_tensor;
+use crate::policy::act::cpu_f32::{with_tensor, with_tensor_mut};
 
 /// The scalars of one update, as f32 (what candle's tensor-scalar ops compute with).
 #[derive(Debug, Clone, Copy)]
@@ -25,66 +25,63 @@ struct Coefs {
     lr: f32,
 }
 
-/// Runs `f` on the f32 slice of `t`, or of nothing when `t` is absent (a first step).
-fn with_optional<T>(t: Option<&Tensor>, f: impl FnOnce(Option<&[f32]>) -> Result<T>) -> Result<T> {
-    match t {
-        Some(t) => with_tensor(t, "adamw", |s| f(Some(s))),
-        None => f(None),
-    }
-}
-
 /// True when every tensor is a contiguous f32 CPU tensor of `n` elements.
-fn fusable(n: usize, ts: &[Option<&Tensor>]) -> bool {
-    ts.iter().flatten().all(|t| {
+fn fusable(n: usize, ts: &[&Tensor]) -> bool {
+    ts.iter().all(|t| {
         t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous() && t.elem_count() == n
     })
 }
 
-/// One AdamW update of `p` in a single pass: the new parameter and moments, or `None` when the
-/// tensors are not contiguous f32 CPU tensors (the caller then uses tensor ops).
-fn fused_update(
-    p: &Tensor,
-    g: &Tensor,
-    m: Option<&Tensor>,
-    v: Option<&Tensor>,
-    k: Coefs,
-) -> Result<Option<(Tensor, Tensor, Tensor)>> {
-    let n = p.elem_count();
-    if !fusable(n, &[Some(p), Some(g), m, v]) {
-        return Ok(None);
+/// One AdamW update of `p` and its moments `m`, `v`, in place and in a single pass over their
+/// elements. Returns false, touching nothing, when the tensors are not contiguous f32 CPU
+/// tensors (the caller then uses tensor ops). Zero moments give the first step's update.
+fn update_in_place(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, k: Coefs) -> Result<bool> {
+    if !fusable(p.elem_count(), &[p, g, m, v]) {
+        return Ok(false);
     }
-    let (mut p2, mut m2, mut v2) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
-    with_tensor(p, "adamw", |ps| {
-        with_tensor(g, "adamw", |gs| {
-            with_optional(m, |ms| {
-                with_optional(v, |vs| {
-                    for i in 0..n {
-                        let gi = gs[i] * k.clip;
-                        let mi = match ms {
-                            Some(ms) => ms[i] * k.beta1 + gi * k.one_minus_beta1,
-                            None => gi * k.one_minus_beta1,
-                        };
-                        let vi = match vs {
-                            Some(vs) => vs[i] * k.beta2 + gi * gi * k.one_minus_beta2,
-                            None => gi * gi * k.one_minus_beta2,
-                        };
-                        let upd = (mi * k.inv_bc1) / ((vi * k.inv_bc2).sqrt() + k.eps);
-                        p2[i] = ps[i] * k.decay - upd * k.lr;
-                        m2[i] = mi;
-                        v2[i] = vi;
+    with_tensor(g, "adamw", |gs| {
+        with_tensor_mut(m, "adamw", |ms| {
+            with_tensor_mut(v, "adamw", |vs| {
+                with_tensor_mut(p, "adamw", |ps| {
+                    for (((p, m), v), &g) in
+                        ps.iter_mut().zip(ms.iter_mut()).zip(vs.iter_mut()).zip(gs)
+                    {
+                        let g = g * k.clip;
+                        *m = *m * k.beta1 + g * k.one_minus_beta1;
+                        *v = *v * k.beta2 + g * g * k.one_minus_beta2;
+                        let upd = (*m * k.inv_bc1) / ((*v * k.inv_bc2).sqrt() + k.eps);
+                        *p = *p * k.decay - upd * k.lr;
                     }
                     Ok(())
                 })
             })
         })
     })?;
-    let shape = p.shape();
-    let dev = p.device();
-    Ok(Some((
-        Tensor::from_vec(p2, shape, dev)?,
-        Tensor::from_vec(m2, shape, dev)?,
-        Tensor::from_vec(v2, shape, dev)?,
-    )))
+    Ok(true)
+}
+
+/// Σ g² over the elements of one gradient, in f64.
+fn sum_of_squares(g: &Tensor) -> Result<f64> {
+    if fusable(g.elem_count(), &[g]) {
+        with_tensor(g, "adamw", |gs| {
+            // 16 partial sums, so that the loop runs across vector lanes.
+            let mut acc = [0f64; 16];
+            let chunks = gs.chunks_exact(16);
+            let tail: f64 = chunks
+                .remainder()
+                .iter()
+                .map(|&x| f64::from(x).powi(2))
+                .sum();
+            for chunk in chunks {
+                for (a, &x) in acc.iter_mut().zip(chunk) {
+                    *a += f64::from(x) * f64::from(x);
+                }
+            }
+            Ok(acc.iter().sum::<f64>() + tail)
+        })
+    } else {
+        Ok(g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64)
+    }
 }
 
 pub struct AdamW {
@@ -124,7 +121,7 @@ impl AdamW {
         let mut total = 0f64;
         for (_, var) in &self.vars {
             if let Some(g) = grads.get(var.as_tensor()) {
-                total += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+                total += sum_of_squares(g)?;
             }
         }
         Ok(total.sqrt())
@@ -159,12 +156,13 @@ impl AdamW {
                 continue;
             };
             if !self.composed {
-                let fused =
-                    fused_update(var.as_tensor(), g, self.m.get(name), self.v.get(name), k)?;
-                if let Some((p, m, v)) = fused {
-                    var.set(&p)?;
-                    self.m.insert(name.clone(), m);
-                    self.v.insert(name.clone(), v);
+                let p = var.as_tensor();
+                let zeros = || Tensor::zeros(p.shape(), p.dtype(), p.device());
+                if !self.m.contains_key(name) {
+                    self.m.insert(name.clone(), zeros()?);
+                    self.v.insert(name.clone(), zeros()?);
+                }
+                if update_in_place(p, g, &self.m[name], &self.v[name], k)? {
                     continue;
                 }
             }
