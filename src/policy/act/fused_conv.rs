@@ -17,11 +17,14 @@
 //! candle's composed versions cost five to eight graph nodes per convolution, and candle's
 //! backward writes every node's gradient into a fresh zero tensor and adds it (two full memory
 //! passes per node and input) and builds ReLU masks from comparison tensors; these are one node
-//! each. Where the gradient of ReLU at exactly 0 matters, they follow PyTorch (`y > 0`), not
+//! each. [`backward_with_weight_grads_aside`] also keeps the convolution weights' gradients
+//! out of that accumulation. Where the gradient of ReLU at exactly 0 matters, they follow PyTorch (`y > 0`), not
 //! candle (`x ≥ 0`). On other devices or dtypes they fall back to the composed ops.
 
+use std::cell::RefCell;
 use std::sync::Mutex;
 
+use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
 
 use super::buffers::Buffer;
@@ -381,7 +384,8 @@ impl CustomOp3 for ConvAffineAct {
         };
         let dw = dw
             .map(|v| Tensor::from_vec(v, w.shape(), w.device()))
-            .transpose()?;
+            .transpose()?
+            .and_then(|g| hand_over_weight_grad(w, g));
         let dx = dx
             .map(|v| Tensor::from_vec(v, x.shape(), x.device()))
             .transpose()?;
@@ -392,6 +396,49 @@ impl CustomOp3 for ConvAffineAct {
         };
         Ok((dx, dw, ds))
     }
+}
+
+thread_local! {
+    /// While [`backward_with_weight_grads_aside`] runs on this thread: the weight gradients
+    /// of the convolutions whose weight is a variable, set aside instead of going through
+    /// candle's accumulation.
+    static WEIGHT_GRADS: RefCell<Option<Vec<(Tensor, Tensor)>>> = const { RefCell::new(None) };
+}
+
+/// `grad` back for candle to accumulate, or `None` when it was set aside (`w` is a variable,
+/// so nothing upstream needs it, and a collection is running).
+fn hand_over_weight_grad(w: &Tensor, grad: Tensor) -> Option<Tensor> {
+    if !w.is_variable() {
+        return Some(grad);
+    }
+    WEIGHT_GRADS.with_borrow_mut(|aside| match aside {
+        Some(list) => {
+            list.push((w.clone(), grad));
+            None
+        }
+        None => Some(grad),
+    })
+}
+
+/// `loss.backward()`, with the same gradients, but each trainable convolution weight's
+/// gradient inserted directly instead of accumulated by candle, which adds every gradient
+/// onto fresh zeros: two passes over 11 M elements per step for ResNet18's weights.
+pub fn backward_with_weight_grads_aside(loss: &Tensor) -> Result<GradStore> {
+    WEIGHT_GRADS.with_borrow_mut(|aside| *aside = Some(Vec::new()));
+    let grads = loss.backward();
+    let aside = WEIGHT_GRADS
+        .with_borrow_mut(|aside| aside.take())
+        .unwrap_or_default();
+    let mut grads = grads?;
+    for (w, g) in aside {
+        // A weight used twice gets the sum, as candle would give.
+        let g = match grads.remove(&w) {
+            Some(earlier) => (earlier + g)?,
+            None => g,
+        };
+        grads.insert(&w, g);
+    }
+    Ok(grads)
 }
 
 /// The weight and input gradients of one call, each computed only when asked for.
@@ -652,6 +699,40 @@ mod tests {
             y.relu().unwrap()
         } else {
             y
+        }
+    }
+
+    /// Setting the weight gradients aside gives the same gradients as candle's own backward:
+    /// for a weight that is a variable (set aside), one used by two convolutions (summed),
+    /// and one computed from a variable (left to candle, which carries it on to the
+    /// variable), on both the im2col and the Winograd paths.
+    #[test]
+    fn weight_gradients_set_aside_equal_candles() {
+        let g3 = ConvGeometry::new(3, 1, 1);
+        let x = var(&[4, 3, 8, 8], 1.0);
+        let (w1, w2, shift) = (
+            var(&[3, 3, 3, 3], 0.5),
+            var(&[3, 3, 3, 3], 0.5),
+            var(&[3], 0.5),
+        );
+        for geometry in [g3, ConvGeometry::new(3, 2, 1)] {
+            let loss = || {
+                let doubled = (w2.as_tensor() * 2.0).unwrap();
+                let a = conv_affine_act(&x, w1.as_tensor(), None, &shift, geometry, true).unwrap();
+                let b = conv_affine_act(&a, w1.as_tensor(), None, &shift, g3, true).unwrap();
+                let c = conv_affine_act(&b, &doubled, None, &shift, g3, false).unwrap();
+                let weights = Tensor::ones(c.dims(), DType::F32, &Device::Cpu).unwrap();
+                weighted_sum(&c.sin().unwrap(), &weights)
+            };
+            let theirs = loss().backward().unwrap();
+            let ours = backward_with_weight_grads_aside(&loss()).unwrap();
+            for (v, name) in [(&x, "x"), (&w1, "w1"), (&w2, "w2"), (&shift, "shift")] {
+                let (a, e) = (ours.get(v.as_tensor()), theirs.get(v.as_tensor()));
+                let (a, e) = (a.unwrap(), e.unwrap());
+                assert_close(a, e, 1e-6, &format!("d{name} {geometry:?}"));
+            }
+            // Outside a collection nothing is set aside.
+            assert!(WEIGHT_GRADS.with_borrow(|aside| aside.is_none()));
         }
     }
 
