@@ -119,7 +119,7 @@ impl Winograd {
                 scratch.resize(cap, 0.0);
             }
             let (xt, rest) = scratch.split_at_mut(n * c * h * w);
-            channels_last(src, c, h * w, xt);
+            transpose_images(src, c, h * w, xt);
             for r0 in (0..rows).step_by(rows_per_block) {
                 let r1 = (r0 + rows_per_block).min(rows);
                 let nb = (r1 - r0) * tw;
@@ -203,37 +203,23 @@ pub(super) fn transform_output(
 }
 }
 
-/// `xt (N, H·W, C) = src (N, C, H·W)`, in 16 × 16 blocks (each read and written line by line).
-pub(super) fn channels_last(src: &[f32], c: usize, hw: usize, xt: &mut [f32]) {
+/// `dst (N, cols, rows) = src (N, rows, cols)`: each of the N images transposed, in 16 × 16
+/// blocks (each read and written line by line). Channels last is `(rows, cols) = (C, H·W)`,
+/// back to channels first `(H·W, C)`.
+pub(super) fn transpose_images(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     const B: usize = 16;
-    for (img, dst) in src.chunks_exact(c * hw).zip(xt.chunks_exact_mut(c * hw)) {
-        for p0 in (0..hw).step_by(B) {
-            let p1 = (p0 + B).min(hw);
-            for c0 in (0..c).step_by(B) {
-                let c1 = (c0 + B).min(c);
-                for ci in c0..c1 {
-                    let row = &img[ci * hw..][p0..p1];
-                    for (p, &x) in (p0..p1).zip(row) {
-                        dst[p * c + ci] = x;
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// `dst (N, C, H·W) = xt (N, H·W, C)`, the inverse of [`channels_last`], in the same blocks.
-pub(super) fn channels_first(xt: &[f32], c: usize, hw: usize, dst: &mut [f32]) {
-    const B: usize = 16;
-    for (img, out) in xt.chunks_exact(c * hw).zip(dst.chunks_exact_mut(c * hw)) {
-        for p0 in (0..hw).step_by(B) {
-            let p1 = (p0 + B).min(hw);
-            for c0 in (0..c).step_by(B) {
-                let c1 = (c0 + B).min(c);
-                for ci in c0..c1 {
-                    let row = &mut out[ci * hw..][p0..p1];
-                    for (p, y) in (p0..p1).zip(row) {
-                        *y = img[p * c + ci];
+    for (img, out) in src
+        .chunks_exact(rows * cols)
+        .zip(dst.chunks_exact_mut(rows * cols))
+    {
+        for p0 in (0..cols).step_by(B) {
+            let p1 = (p0 + B).min(cols);
+            for r0 in (0..rows).step_by(B) {
+                let r1 = (r0 + B).min(rows);
+                for r in r0..r1 {
+                    let line = &img[r * cols..][p0..p1];
+                    for (p, &x) in (p0..p1).zip(line) {
+                        out[p * rows + r] = x;
                     }
                 }
             }
@@ -604,7 +590,7 @@ mod tests {
             .map(|i| ((i * 7919) % 1000) as f32 / 250.0 - 2.0)
             .collect();
         let mut xt = vec![0f32; src.len()];
-        channels_last(&src, c, h * w, &mut xt);
+        transpose_images(&src, c, h * w, &mut xt);
         assert_eq!(
             xt[((h + 2) * w + 3) * c + 4],
             src[((c + 4) * h + 2) * w + 3]

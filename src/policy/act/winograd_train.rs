@@ -23,8 +23,8 @@ use super::buffers::Buffer;
 use super::conv::parallelism;
 use super::fused_conv::gemm_strided;
 use super::winograd::{
-    channels_first, channels_last, each_of_16, transform_input_channels_last, transform_output,
-    zip3_map, zip_map, Winograd,
+    each_of_16, transform_input_channels_last, transform_output, transpose_images, zip3_map,
+    zip_map, Winograd,
 };
 
 /// Sizes of one call: `n` images of `c` channels, `h × w`, into `o` channels.
@@ -70,7 +70,7 @@ pub(super) fn forward(x: &[f32], wg: &Winograd, s: Sizes, out: &mut [f32]) -> Bu
 pub(super) fn transformed_input(x: &[f32], s: Sizes) -> Buffer {
     // Both are written in full.
     let mut xt = Buffer::for_overwrite(x.len());
-    channels_last(x, s.c, s.h * s.w, &mut xt);
+    transpose_images(x, s.c, s.h * s.w, &mut xt);
     let mut v = Buffer::for_overwrite(16 * s.c * s.tiles());
     transform_input_channels_last(&xt, s.c, (s.h, s.w), (0, s.tile_rows()), &mut v);
     v
@@ -90,7 +90,7 @@ pub(super) fn transform_grad(gy: &[f32], s: Sizes) -> Buffer {
     let (th, tw, t) = (h.div_ceil(2), s.tiles_per_row(), s.tiles());
     // Both are written in full.
     let mut gt = Buffer::for_overwrite(gy.len());
-    channels_last(gy, o, h * w, &mut gt);
+    transpose_images(gy, o, h * w, &mut gt);
     let mut dm = Buffer::for_overwrite(16 * o * t);
     let zero = vec![0f32; o];
     // r[(4·a + j)·O ..]: output row a combined along the columns, for tile column j.
@@ -233,7 +233,7 @@ fn transform_input_adjoint(dv: &[f32], s: Sizes, dx: &mut [f32]) {
     assert_eq!(dx.len(), s.n * c * h * w, "Winograd: input gradient size");
     let mut dxt = Buffer::zeroed(dx.len());
     adjoint_channels_last(dv, s, &mut dxt);
-    channels_first(&dxt, c, h * w, dx);
+    transpose_images(&dxt, h * w, c, dx);
 }
 
 crate::multiversioned! {
