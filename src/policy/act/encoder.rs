@@ -39,19 +39,40 @@ impl EncoderLayer {
         mask: Option<&Tensor>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
+        self.forward_leading(x, pos, mask, ctx, x.dim(1)?)
+    }
+
+    /// The layer's output for the first `rows` tokens only, (B, rows, D): every token is
+    /// still a key and a value, but the queries, the feed-forward block and the norms run on
+    /// those rows alone (everything after attention is row by row).
+    pub fn forward_leading(
+        &self,
+        x: &Tensor,
+        pos: &Tensor,
+        mask: Option<&Tensor>,
+        ctx: &mut Ctx,
+        rows: usize,
+    ) -> Result<Tensor> {
         let t = ctx.train;
+        let leading = |t: &Tensor| -> Result<Tensor> {
+            if rows == t.dim(1)? {
+                Ok(t.clone())
+            } else {
+                t.narrow(1, 0, rows)
+            }
+        };
         if self.pre_norm {
             let n = self.norm1.forward(x, t)?;
             let qk = broadcast_add(&n, pos)?;
-            let a = self.self_attn.forward(&qk, &qk, &n, mask, ctx)?;
-            let x = (x + ctx.dropout(&a)?)?;
+            let a = self.self_attn.forward(&leading(&qk)?, &qk, &n, mask, ctx)?;
+            let x = (leading(x)? + ctx.dropout(&a)?)?;
             let n = self.norm2.forward(&x, t)?;
             let f = self.ff.forward(&n, ctx)?;
             x + ctx.dropout(&f)?
         } else {
             let qk = broadcast_add(x, pos)?;
-            let a = self.self_attn.forward(&qk, &qk, x, mask, ctx)?;
-            let x = self.norm1.forward(&(x + ctx.dropout(&a)?)?, t)?;
+            let a = self.self_attn.forward(&leading(&qk)?, &qk, x, mask, ctx)?;
+            let x = self.norm1.forward(&(leading(x)? + ctx.dropout(&a)?)?, t)?;
             let f = self.ff.forward(&x, ctx)?;
             self.norm2.forward(&(&x + ctx.dropout(&f)?)?, t)
         }
@@ -85,13 +106,85 @@ impl Encoder {
         mask: Option<&Tensor>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
+        self.forward_leading(x, pos, mask, ctx, x.dim(1)?)
+    }
+
+    /// The stack's output for the first `rows` tokens, (B, rows, D), the same as those rows
+    /// of [`Encoder::forward`]: the last layer computes only them (the VAE encoder uses only
+    /// its cls token's output).
+    pub fn forward_leading(
+        &self,
+        x: &Tensor,
+        pos: &Tensor,
+        mask: Option<&Tensor>,
+        ctx: &mut Ctx,
+        rows: usize,
+    ) -> Result<Tensor> {
         let mut x = x.clone();
-        for layer in &self.layers {
-            x = layer.forward(&x, pos, mask, ctx)?;
+        let s = x.dim(1)?;
+        for (i, layer) in self.layers.iter().enumerate() {
+            let last = i + 1 == self.layers.len();
+            x = layer.forward_leading(&x, pos, mask, ctx, if last { rows } else { s })?;
+        }
+        if self.layers.is_empty() && rows < s {
+            x = x.narrow(1, 0, rows)?;
         }
         match &self.norm {
             Some(n) => n.forward(&x, ctx.train),
             None => Ok(x),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::act::test_util::max_abs_diff;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    fn config(pre_norm: bool) -> ActConfig {
+        let json = format!(
+            r#"{{"input_features":{{"observation.state":{{"type":"STATE","shape":[2]}},
+            "observation.environment_state":{{"type":"ENV","shape":[3]}}}},
+            "output_features":{{"action":{{"type":"ACTION","shape":[2]}}}},
+            "dim_model":16,"n_heads":4,"dim_feedforward":24,"pre_norm":{pre_norm}}}"#
+        );
+        ActConfig::from_json(&json, "test").unwrap()
+    }
+
+    /// The last layer computing only the first rows gives exactly those rows of the whole
+    /// output, forward and in the parameters' gradients (training mode, no dropout).
+    #[test]
+    fn leading_rows_equal_those_rows_of_the_full_output() {
+        let dev = Device::Cpu;
+        for pre_norm in [false, true] {
+            let varmap = VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+            let enc = Encoder::new(vb, &config(pre_norm), 2).unwrap();
+            for v in varmap.data().lock().unwrap().values() {
+                v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
+                    .unwrap();
+            }
+            let x = Tensor::randn(0f32, 1.0, (3, 7, 16), &dev).unwrap();
+            let pos = Tensor::randn(0f32, 1.0, (1, 7, 16), &dev).unwrap();
+            let pad = vec![vec![false, false, false, false, false, true, true]; 3];
+            let mask = super::super::layers::additive_mask(&pad, &dev).unwrap();
+            let mut ctx = Ctx::training(0.0, 1);
+            let full = enc.forward(&x, &pos, Some(&mask), &mut ctx).unwrap();
+            let lead = enc
+                .forward_leading(&x, &pos, Some(&mask), &mut ctx, 2)
+                .unwrap();
+            assert_eq!(lead.dims(), [3, 2, 16]);
+            let full2 = full.narrow(1, 0, 2).unwrap();
+            assert!(max_abs_diff(&lead, &full2) < 1e-6, "pre-norm {pre_norm}");
+            let g1 = full2.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+            let g2 = lead.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+            for (name, v) in varmap.data().lock().unwrap().iter() {
+                let (a, e) = (g2.get(v.as_tensor()), g1.get(v.as_tensor()));
+                let (a, e) = (a.unwrap(), e.unwrap());
+                assert!(max_abs_diff(a, e) < 1e-5, "d{name}, pre-norm {pre_norm}");
+            }
         }
     }
 }

@@ -10,6 +10,8 @@
 //!
 //! Softmax: `y = exp(x − max) / Σ exp(x − max)`; backward `dx = y · (g − Σ g · y)`.
 //!
+//! Multiplication by a constant mask (dropout): `y = x · m`, `dx = g · m`.
+//!
 //! Broadcast add of a parameter (biases, learned position tables): `y = x + b` where `b`'s
 //! shape is a run of `x`'s dimensions (`x` viewed as (outer, mid, inner), `b` as (mid)). candle
 //! reduces the gradient of a broadcast over leading dimensions with a per-element index
@@ -44,6 +46,43 @@ pub fn broadcast_add(x: &Tensor, b: &Tensor) -> Result<Tensor> {
     match (fusable(&[x, b]), split_for(x.dims(), b.dims())) {
         (true, Some(split)) => x.contiguous()?.apply_op2(&b.contiguous()?, split),
         _ => x.broadcast_add(b),
+    }
+}
+
+/// `x · mask` element-wise for a constant `mask` of `x`'s elements (dropout's kept and rescaled
+/// entries), as one node whose backward is `g · mask`, for `x` only: candle's `mul` also
+/// computes, and accumulates, the gradient of the constant.
+pub fn mul_by_constant(x: &Tensor, mask: Vec<f32>) -> Result<Tensor> {
+    if mask.len() != x.elem_count() {
+        return Err(candle_core::Error::Msg(format!(
+            "a mask of {} elements for a tensor of {:?}",
+            mask.len(),
+            x.dims()
+        )));
+    }
+    if !fusable(&[x]) {
+        return x.mul(&Tensor::from_vec(mask, x.shape(), x.device())?);
+    }
+    x.contiguous()?
+        .apply_op1(ConstantMul(std::sync::Arc::new(mask)))
+}
+
+struct ConstantMul(std::sync::Arc<Vec<f32>>);
+
+impl CustomOp1 for ConstantMul {
+    fn name(&self) -> &'static str {
+        "pact-mul-by-constant"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = storage_slice(s, l, self.name())?;
+        let y = x.iter().zip(self.0.iter()).map(|(x, m)| x * m).collect();
+        Ok((CpuStorage::F32(y), l.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, _y: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
+        let op = ConstantMul(self.0.clone());
+        Ok(Some(g.contiguous()?.apply_op1_no_bwd(&op)?))
     }
 }
 
@@ -99,16 +138,22 @@ impl CustomOp2 for BiasSplit {
 
     fn bwd(
         &self,
-        _x: &Tensor,
+        x: &Tensor,
         b: &Tensor,
         _y: &Tensor,
         g: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let db = g
-            .contiguous()?
-            .apply_op1_no_bwd(&SumToMid(*self))?
-            .reshape(b.shape())?;
-        Ok((Some(g.clone()), Some(db)))
+        // Only for the inputs that need one: a constant position table gets none.
+        let db = if b.track_op() {
+            Some(
+                g.contiguous()?
+                    .apply_op1_no_bwd(&SumToMid(*self))?
+                    .reshape(b.shape())?,
+            )
+        } else {
+            None
+        };
+        Ok((x.track_op().then(|| g.clone()), db))
     }
 }
 
@@ -456,6 +501,36 @@ mod tests {
         let b = Tensor::ones((2, 1, 4), candle_core::DType::F32, &dev).unwrap();
         let y = broadcast_add(&x, &b).unwrap();
         assert_eq!(y.sum_all().unwrap().to_scalar::<f32>().unwrap(), 48.0);
+    }
+
+    #[test]
+    fn a_constant_b_gets_no_gradient_and_x_keeps_its_own() {
+        let dev = Device::Cpu;
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, 4), &dev).unwrap()).unwrap();
+        let pos = Tensor::randn(0f32, 1.0, (1, 3, 4), &dev).unwrap();
+        let loss_w = Tensor::randn(0f32, 1.0, (2, 3, 4), &dev).unwrap();
+        let grads = weighted_sum(&broadcast_add(&x, &pos).unwrap(), &loss_w)
+            .backward()
+            .unwrap();
+        assert!(grads.get(&pos).is_none());
+        assert_eq!(max_abs_diff(grads.get(&x).unwrap(), &loss_w), 0.0);
+    }
+
+    #[test]
+    fn multiplying_by_a_constant_mask_matches_candle_and_leaves_the_mask_alone() {
+        let dev = Device::Cpu;
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, 7), &dev).unwrap()).unwrap();
+        let mask: Vec<f32> = (0..21).map(|i| [0.0, 1.25, 1.25][i % 3]).collect();
+        let m = Tensor::from_vec(mask.clone(), (3, 7), &dev).unwrap();
+        let loss_w = Tensor::randn(0f32, 1.0, (3, 7), &dev).unwrap();
+        let ours = mul_by_constant(&x, mask).unwrap();
+        let theirs = x.mul(&m).unwrap();
+        assert_eq!(max_abs_diff(&ours, &theirs), 0.0);
+        let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
+        let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
+        assert_eq!(max_abs_diff(g1.get(&x).unwrap(), g2.get(&x).unwrap()), 0.0);
+        assert!(g1.get(&m).is_none() && g2.get(&m).is_some());
+        assert!(mul_by_constant(&x, vec![1.0; 20]).is_err());
     }
 
     #[test]

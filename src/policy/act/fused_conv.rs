@@ -17,14 +17,12 @@
 //! candle's composed versions cost five to eight graph nodes per convolution, and candle's
 //! backward writes every node's gradient into a fresh zero tensor and adds it (two full memory
 //! passes per node and input) and builds ReLU masks from comparison tensors; these are one node
-//! each. [`backward_with_weight_grads_aside`] also keeps the convolution weights' gradients
-//! out of that accumulation. Where the gradient of ReLU at exactly 0 matters, they follow PyTorch (`y > 0`), not
+//! each. Under [`grads_aside::backward_with_grads_aside`] their trainable weights' and biases'
+//! gradients stay out of that accumulation. Where the gradient of ReLU at exactly 0 matters, they follow PyTorch (`y > 0`), not
 //! candle (`x ≥ 0`). On other devices or dtypes they fall back to the composed ops.
 
-use std::cell::RefCell;
 use std::sync::Mutex;
 
-use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
 
 use super::buffers::Buffer;
@@ -32,6 +30,7 @@ use super::conv::{
     check_shapes, col2im_add, conv2d_im2col, im2col_rows, parallelism, ConvGeometry,
 };
 use super::cpu_f32::{storage_slice, with_tensor};
+use super::grads_aside;
 use super::winograd::Winograd;
 use super::winograd_train;
 
@@ -383,62 +382,19 @@ impl CustomOp3 for ConvAffineAct {
             self.im2col_grads(x, w, &gz, kept, d, (need_x, need_w))?
         };
         let dw = dw
+            .and_then(|v| grads_aside::give(w, v))
             .map(|v| Tensor::from_vec(v, w.shape(), w.device()))
-            .transpose()?
-            .and_then(|g| hand_over_weight_grad(w, g));
+            .transpose()?;
         let dx = dx
             .map(|v| Tensor::from_vec(v, x.shape(), x.device()))
             .transpose()?;
-        let ds = if need_s {
-            Some(Tensor::from_vec(dshift, shift.shape(), shift.device())?)
-        } else {
-            None
-        };
+        let ds = Some(dshift)
+            .filter(|_| need_s)
+            .and_then(|v| grads_aside::give(shift, v))
+            .map(|v| Tensor::from_vec(v, shift.shape(), shift.device()))
+            .transpose()?;
         Ok((dx, dw, ds))
     }
-}
-
-thread_local! {
-    /// While [`backward_with_weight_grads_aside`] runs on this thread: the weight gradients
-    /// of the convolutions whose weight is a variable, set aside instead of going through
-    /// candle's accumulation.
-    static WEIGHT_GRADS: RefCell<Option<Vec<(Tensor, Tensor)>>> = const { RefCell::new(None) };
-}
-
-/// `grad` back for candle to accumulate, or `None` when it was set aside (`w` is a variable,
-/// so nothing upstream needs it, and a collection is running).
-fn hand_over_weight_grad(w: &Tensor, grad: Tensor) -> Option<Tensor> {
-    if !w.is_variable() {
-        return Some(grad);
-    }
-    WEIGHT_GRADS.with_borrow_mut(|aside| match aside {
-        Some(list) => {
-            list.push((w.clone(), grad));
-            None
-        }
-        None => Some(grad),
-    })
-}
-
-/// `loss.backward()`, with the same gradients, but each trainable convolution weight's
-/// gradient inserted directly instead of accumulated by candle, which adds every gradient
-/// onto fresh zeros: two passes over 11 M elements per step for ResNet18's weights.
-pub fn backward_with_weight_grads_aside(loss: &Tensor) -> Result<GradStore> {
-    WEIGHT_GRADS.with_borrow_mut(|aside| *aside = Some(Vec::new()));
-    let grads = loss.backward();
-    let aside = WEIGHT_GRADS
-        .with_borrow_mut(|aside| aside.take())
-        .unwrap_or_default();
-    let mut grads = grads?;
-    for (w, g) in aside {
-        // A weight used twice gets the sum, as candle would give.
-        let g = match grads.remove(&w) {
-            Some(earlier) => (earlier + g)?,
-            None => g,
-        };
-        grads.insert(&w, g);
-    }
-    Ok(grads)
 }
 
 /// The weight and input gradients of one call, each computed only when asked for.
@@ -725,14 +681,14 @@ mod tests {
                 weighted_sum(&c.sin().unwrap(), &weights)
             };
             let theirs = loss().backward().unwrap();
-            let ours = backward_with_weight_grads_aside(&loss()).unwrap();
+            let ours = grads_aside::backward_with_grads_aside(&loss()).unwrap();
             for (v, name) in [(&x, "x"), (&w1, "w1"), (&w2, "w2"), (&shift, "shift")] {
                 let (a, e) = (ours.get(v.as_tensor()), theirs.get(v.as_tensor()));
                 let (a, e) = (a.unwrap(), e.unwrap());
                 assert_close(a, e, 1e-6, &format!("d{name} {geometry:?}"));
             }
             // Outside a collection nothing is set aside.
-            assert!(WEIGHT_GRADS.with_borrow(|aside| aside.is_none()));
+            assert!(!grads_aside::collecting());
         }
     }
 

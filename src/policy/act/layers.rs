@@ -2,6 +2,8 @@
 //! torch-compatible multi-head attention (`in_proj_weight` split into q/k/v row blocks), dropout
 //! and the forward context. With `Ctx::train` layer norm and softmax run through our fused ops
 //! with a backward ([`super::fused`]; candle's fused ones have none); otherwise candle's.
+//! Trainable linear layers and attention projections are one node each
+//! ([`super::train_linear`]); frozen ones are packed once ([`super::thin_gemm`]).
 
 use std::sync::Arc;
 
@@ -12,6 +14,7 @@ use rand_pcg::Pcg64Mcg;
 
 use super::config::Activation;
 use super::thin_gemm::{FrozenLinear, PackedLinear};
+use super::train_linear::train_linear;
 
 /// Forward-pass context: training flag, dropout probability and the seeded RNG that draws
 /// dropout masks and VAE noise (candle's CPU RNG cannot be seeded).
@@ -60,8 +63,7 @@ impl Ctx {
                 }
             })
             .collect();
-        let mask = Tensor::from_vec(mask, x.shape(), x.device())?;
-        x.mul(&mask)
+        super::fused::mul_by_constant(x, mask)
     }
 
     /// Standard normal samples of `shape` from the seeded RNG.
@@ -133,6 +135,9 @@ impl Linear {
 
     /// `relu?(x Wᵀ + b)`; the few-row kernel applies the ReLU in its store.
     pub fn forward_act(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
+        let Some(wt) = &self.weight_t else {
+            return train_linear(x, &self.weight, &self.bias, None, relu);
+        };
         let dims = x.dims().to_vec();
         let last = dims[dims.len() - 1];
         let rows = x.elem_count() / last.max(1);
@@ -140,33 +145,19 @@ impl Linear {
         let n = out.len();
         out[n - 1] = self.bias.dim(0)?;
         let flat = x.reshape((rows, last))?;
-        let y = match &self.weight_t {
-            Some(wt) if x.device().is_cpu() && x.dtype() == DType::F32 => {
-                let op = FrozenLinear {
-                    packed: self.packed.clone(),
-                    weight_t: wt.clone(),
-                    bias: self.bias.clone(),
-                    relu,
-                };
-                return flat.contiguous()?.apply_op1(op)?.reshape(out);
-            }
-            Some(wt) => super::fused::broadcast_add(&flat.matmul(wt)?, &self.bias)?,
-            None => super::fused::broadcast_add(&flat.matmul(&self.weight.t()?)?, &self.bias)?,
-        };
+        if x.device().is_cpu() && x.dtype() == DType::F32 {
+            let op = FrozenLinear {
+                packed: self.packed.clone(),
+                weight_t: wt.clone(),
+                bias: self.bias.clone(),
+                relu,
+            };
+            return flat.contiguous()?.apply_op1(op)?.reshape(out);
+        }
+        let y = super::fused::broadcast_add(&flat.matmul(wt)?, &self.bias)?;
         let y = if relu { y.relu()? } else { y };
         y.reshape(out)
     }
-}
-
-/// `x Wᵀ + b` with W `(out, in)` (no packing: for weights that change, such as training's).
-pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
-    Linear {
-        weight: w.clone(),
-        bias: b.clone(),
-        weight_t: None,
-        packed: None,
-    }
-    .forward(x)
 }
 
 /// LayerNorm over the last dimension, eps 1e-5.
@@ -253,9 +244,14 @@ impl Mha {
             return blocks[block].forward(x);
         }
         let d = self.dim;
-        let w = self.in_proj_weight.narrow(0, block * d, d)?;
-        let b = self.in_proj_bias.narrow(0, block * d, d)?;
-        linear(x, &w, &b)
+        let rows = block * d..(block + 1) * d;
+        train_linear(
+            x,
+            &self.in_proj_weight,
+            &self.in_proj_bias,
+            Some(rows),
+            false,
+        )
     }
 
     /// (B, L, D) → (B, H, L, hd)

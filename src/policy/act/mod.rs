@@ -11,6 +11,7 @@ pub mod decoder;
 pub mod encoder;
 pub mod fused;
 pub mod fused_conv;
+pub mod grads_aside;
 pub mod layers;
 pub mod model;
 pub mod normalize;
@@ -21,6 +22,7 @@ pub mod small_backbone;
 #[cfg(test)]
 pub(crate) mod test_util;
 pub mod thin_gemm;
+pub mod train_linear;
 pub mod vae;
 mod winograd;
 mod winograd_train;

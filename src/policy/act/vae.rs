@@ -82,10 +82,11 @@ impl VaeEncoder {
             .map(|r| lead.iter().copied().chain(r.iter().copied()).collect())
             .collect();
         let mask = additive_mask(&mask_rows, x.device())?;
-        let out = self
+        // Only the cls token's output is used, so the last layer computes only its row.
+        let cls = self
             .encoder
-            .forward(&x, &self.pos_const, Some(&mask), ctx)?;
-        let cls = out.narrow(1, 0, 1)?.squeeze(1)?;
+            .forward_leading(&x, &self.pos_const, Some(&mask), ctx, 1)?
+            .squeeze(1)?;
         let lat = self.latent_out.forward(&cls)?;
         Ok((
             lat.narrow(1, 0, self.latent_dim)?,

@@ -18,7 +18,7 @@ use crate::dataset::EpisodeData;
 use crate::policy::act::config::{
     ActConfig, Activation, BackboneKind, Feature, FeatureType, NormMode,
 };
-use crate::policy::act::fused_conv::backward_with_weight_grads_aside;
+use crate::policy::act::grads_aside::backward_with_grads_aside;
 use crate::policy::act::layers::{gaussian, Ctx};
 use crate::policy::act::model::{ActModel, ModelInput, VaeTargets};
 use crate::policy::act::normalize::{Normalizer, Stats};
@@ -450,7 +450,7 @@ impl<'a> Trainer<'a> {
             }
             None => (l1.clone(), None),
         };
-        let grads = backward_with_weight_grads_aside(&loss).map_err(t_err)?;
+        let grads = backward_with_grads_aside(&loss).map_err(t_err)?;
         let scalar = |t: &Tensor| t.to_scalar::<f32>().map_err(t_err);
         let kl = kl.as_ref().map(scalar).transpose()?.unwrap_or(0.0);
         Ok((scalar(&loss)?, scalar(&l1)?, kl, grads))
