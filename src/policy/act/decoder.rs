@@ -57,13 +57,13 @@ impl DecoderLayer {
             let a = self.self_attn.forward(&q, &q, &n, None, ctx)?;
             let y = (y + ctx.dropout(&a)?)?;
             let n = self.norm2.forward(&y, t)?;
-            let qh = self.multihead_attn.query_heads(&broadcast_add(&n, qpos)?)?;
+            let qh = self.multihead_attn.queries(&broadcast_add(&n, qpos)?, t)?;
             Ok((y, qh))
         } else {
             let q = broadcast_add(y, qpos)?;
             let a = self.self_attn.forward(&q, &q, y, None, ctx)?;
             let y = self.norm1.forward(&(y + ctx.dropout(&a)?)?, t)?;
-            let qh = self.multihead_attn.query_heads(&broadcast_add(&y, qpos)?)?;
+            let qh = self.multihead_attn.queries(&broadcast_add(&y, qpos)?, t)?;
             Ok((y, qh))
         }
     }

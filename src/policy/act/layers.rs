@@ -1,9 +1,10 @@
 //! Building blocks shared by the ACT encoder, decoder and VAE encoder: linear layers, layer norm,
 //! torch-compatible multi-head attention (`in_proj_weight` split into q/k/v row blocks), dropout
-//! and the forward context. With `Ctx::train` layer norm and softmax run through our fused ops
-//! with a backward ([`super::fused`]; candle's fused ones have none); otherwise candle's.
-//! Trainable linear layers and attention projections are one node each
-//! ([`super::train_linear`]); frozen ones are packed once ([`super::thin_gemm`]).
+//! and the forward context. With `Ctx::train` layer norm runs through our fused op with a
+//! backward ([`super::fused`]; candle's fused ones have none), otherwise candle's. In
+//! training, linear layers and attention projections are one node each
+//! ([`super::train_linear`]), and so is attention's core ([`super::train_attention`]); frozen
+//! linear layers are packed once ([`super::thin_gemm`]).
 
 use std::sync::Arc;
 
@@ -14,6 +15,7 @@ use rand_pcg::Pcg64Mcg;
 
 use super::config::Activation;
 use super::thin_gemm::{FrozenLinear, PackedLinear};
+use super::train_attention;
 use super::train_linear::train_linear;
 
 /// Forward-pass context: training flag, dropout probability and the seeded RNG that draws
@@ -48,22 +50,28 @@ impl Ctx {
 
     /// Inverted dropout (identity outside training).
     pub fn dropout(&mut self, x: &Tensor) -> Result<Tensor> {
+        match self.dropout_mask(x.elem_count()) {
+            Some(mask) => super::fused::mul_by_constant(x, mask),
+            None => Ok(x.clone()),
+        }
+    }
+
+    /// `n` inverted-dropout factors (0, or 1 / keep with probability keep), or `None` when
+    /// nothing is dropped (outside training, or p = 0).
+    pub fn dropout_mask(&mut self, n: usize) -> Option<Vec<f32>> {
         if !self.train || self.dropout <= 0.0 {
-            return Ok(x.clone());
+            return None;
         }
         let keep = 1.0 - self.dropout;
-        let n = x.elem_count();
         let scale = 1.0 / keep;
-        let mask: Vec<f32> = (0..n)
-            .map(|_| {
-                if self.rng.random::<f32>() < keep {
-                    scale
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        super::fused::mul_by_constant(x, mask)
+        let draw = |_| {
+            if self.rng.random::<f32>() < keep {
+                scale
+            } else {
+                0.0
+            }
+        };
+        Some((0..n).map(draw).collect())
     }
 
     /// Standard normal samples of `shape` from the seeded RNG.
@@ -184,15 +192,6 @@ impl LayerNorm {
     }
 }
 
-/// Softmax over the last dimension: ours (with a backward) when training, candle's otherwise.
-pub fn softmax(x: &Tensor, train: bool) -> Result<Tensor> {
-    if train {
-        super::fused::softmax_last_dim(x)
-    } else {
-        candle_nn::ops::softmax_last_dim(&x.contiguous()?)
-    }
-}
-
 pub fn activate(x: &Tensor, act: Activation) -> Result<Tensor> {
     match act {
         Activation::Relu => x.relu(),
@@ -262,14 +261,20 @@ impl Mha {
             .contiguous()
     }
 
-    /// Scaled query heads `(B, H, Lq, hd)` for `q` (input-independent parts can be cached).
-    pub fn query_heads(&self, q: &Tensor) -> Result<Tensor> {
+    /// The queries of `q` as [`Mha::attend`] takes them: in training the projection
+    /// `(B, Lq, D)` for the fused core ([`super::train_attention`]), otherwise the scaled
+    /// heads `(B, H, Lq, hd)` (inference caches the input-independent ones).
+    pub fn queries(&self, q: &Tensor, train: bool) -> Result<Tensor> {
+        if train {
+            return self.proj(q, 0);
+        }
         let hd = self.dim / self.heads;
         let scale = 1.0 / (hd as f64).sqrt();
         self.split(&self.proj(q, 0)?)?.affine(scale, 0.0)
     }
 
-    /// Attention with precomputed query heads. `mask`: additive `(B, 1, 1, Lk)` (−inf = ignore).
+    /// Attention with precomputed [`Mha::queries`]. `mask`: additive `(B, 1, 1, Lk)`
+    /// (−inf = ignore).
     pub fn attend(
         &self,
         qh: &Tensor,
@@ -278,6 +283,13 @@ impl Mha {
         mask: Option<&Tensor>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
+        if ctx.train {
+            let (k, v) = (self.proj(k, 1)?, self.proj(v, 2)?);
+            let (b, lq, lk) = (qh.dim(0)?, qh.dim(1)?, k.dim(1)?);
+            let drop = ctx.dropout_mask(b * self.heads * lq * lk);
+            let out = train_attention::attention(qh, &k, &v, self.heads, mask, drop)?;
+            return self.out_proj.forward(&out);
+        }
         let kh = self.split(&self.proj(k, 1)?)?;
         let vh = self.split(&self.proj(v, 2)?)?;
         let b = kh.dim(0)?;
@@ -291,7 +303,7 @@ impl Mha {
         if let Some(m) = mask {
             scores = scores.broadcast_add(m)?;
         }
-        let attn = ctx.dropout(&softmax(&scores, ctx.train)?)?;
+        let attn = candle_nn::ops::softmax_last_dim(&scores.contiguous()?)?;
         let out = attn.matmul(&vh)?; // (B, H, Lq, hd)
         let lq = out.dim(2)?;
         let out = out.transpose(1, 2)?.reshape((b, lq, self.dim))?;
@@ -306,7 +318,7 @@ impl Mha {
         mask: Option<&Tensor>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
-        let qh = self.query_heads(q)?;
+        let qh = self.queries(q, ctx.train)?;
         self.attend(&qh, k, v, mask, ctx)
     }
 }

@@ -22,6 +22,7 @@ pub mod small_backbone;
 #[cfg(test)]
 pub(crate) mod test_util;
 pub mod thin_gemm;
+pub mod train_attention;
 pub mod train_linear;
 pub mod vae;
 mod winograd;

@@ -17,6 +17,7 @@ use candle_core::{CpuStorage, CustomOp3, DType, Error, Layout, Result, Shape, Te
 
 use super::conv::parallelism;
 use super::cpu_f32::{storage_slice, with_tensor};
+use super::fused_conv::gemm_strided;
 use super::grads_aside;
 
 /// `relu?(x · W[rows]ᵀ + b[rows])` on the last dimension of `x` (…, in), for `w` (R, in), `b`
@@ -60,45 +61,6 @@ struct TrainLinear {
     relu: bool,
 }
 
-/// `dst (m, n; row stride dst_rs) = [dst +] lhs · rhs`, lhs (m, k) and rhs (k, n) given by
-/// their row and column strides.
-///
-/// # Safety
-/// Each pointer must address every element its strides reach.
-#[allow(clippy::too_many_arguments)]
-unsafe fn gemm_strided(
-    (m, n, k): (usize, usize, usize),
-    dst: *mut f32,
-    dst_rs: usize,
-    accumulate: bool,
-    lhs: (*const f32, usize, usize),
-    rhs: (*const f32, usize, usize),
-) {
-    let (lp, l_rs, l_cs) = lhs;
-    let (rp, r_rs, r_cs) = rhs;
-    gemm::gemm(
-        m,
-        n,
-        k,
-        dst,
-        1,
-        dst_rs as isize,
-        accumulate,
-        lp,
-        l_cs as isize,
-        l_rs as isize,
-        rp,
-        r_cs as isize,
-        r_rs as isize,
-        1.0,
-        1.0,
-        false,
-        false,
-        false,
-        parallelism(),
-    );
-}
-
 impl CustomOp3 for TrainLinear {
     fn name(&self) -> &'static str {
         "pact-train-linear"
@@ -120,18 +82,15 @@ impl CustomOp3 for TrainLinear {
         let n = self.rows.len();
         let mut y = b[self.rows.clone()].repeat(m);
         let wb = &w[self.rows.start * k..self.rows.end * k];
-        // SAFETY: y is (m, n) row-major, x (m, k) row-major, wb (n, k) row-major read as its
-        // transpose (k, n): row stride 1, column stride k.
-        unsafe {
-            gemm_strided(
-                (m, n, k),
-                y.as_mut_ptr(),
-                n,
-                true,
-                (x.as_ptr(), k, 1),
-                (wb.as_ptr(), 1, k),
-            )
-        };
+        // wb (n, k) row-major, read as its transpose (k, n): row stride 1, column stride k.
+        gemm_strided(
+            (m, n, k),
+            (&mut y, n),
+            (x, k, 1),
+            (wb, 1, k),
+            true,
+            parallelism(),
+        );
         if self.relu {
             y.iter_mut().for_each(|v| *v = v.max(0.0));
         }
@@ -164,17 +123,16 @@ impl CustomOp3 for TrainLinear {
         let dx = if x.track_op() {
             let mut dx = vec![0f32; m * k];
             with_tensor(w, name, |w| {
-                // SAFETY: dx (m, k), g (m, n), W[rows] (n, k), all row-major.
-                unsafe {
-                    gemm_strided(
-                        (m, k, n),
-                        dx.as_mut_ptr(),
-                        k,
-                        false,
-                        (g.as_ptr(), n, 1),
-                        (w[r0 * k..].as_ptr(), k, 1),
-                    )
-                };
+                // dx (m, k) = g (m, n) · W[rows] (n, k), all row-major.
+                let wb = &w[r0 * k..][..n * k];
+                gemm_strided(
+                    (m, k, n),
+                    (&mut dx, k),
+                    (&g, n, 1),
+                    (wb, k, 1),
+                    false,
+                    parallelism(),
+                );
                 Ok(())
             })?;
             Some(Tensor::from_vec(dx, x.shape(), x.device())?)
@@ -183,16 +141,17 @@ impl CustomOp3 for TrainLinear {
         };
         let dw = if w.track_op() {
             with_tensor(x, name, |xs| {
-                // dW[rows] += gᵀ · x: gᵀ (n, m) is g read with row stride 1, column stride n.
-                let add = |dw: &mut [f32]| unsafe {
-                    // SAFETY: dw holds the whole (R, k) weight; rows r0.. of it are written.
+                // dW[rows] += gᵀ · x: gᵀ (n, m) is g read with row stride 1, column stride n;
+                // `dw` holds the whole (R, k) weight.
+                let add = |dw: &mut [f32]| {
+                    let block = &mut dw[r0 * k..][..n * k];
                     gemm_strided(
                         (n, k, m),
-                        dw[r0 * k..].as_mut_ptr(),
-                        k,
+                        (block, k),
+                        (&g, 1, n),
+                        (xs, k, 1),
                         true,
-                        (g.as_ptr(), 1, n),
-                        (xs.as_ptr(), k, 1),
+                        parallelism(),
                     )
                 };
                 whole_unless_aside(w, add)
