@@ -350,7 +350,7 @@ mod tests {
             let q = if same { x.clone() } else { var(&[b, lq, d]) };
             let v = var(&[b, lk, d]);
             let pad: Vec<Vec<bool>> = (0..b)
-                .map(|i| (0..lk).map(|j| j + i >= lk + 1).collect())
+                .map(|i| (0..lk).map(|j| j + i > lk).collect())
                 .collect();
             let mask = additive_mask(&pad, &dev).unwrap();
             let drop: Vec<f32> = (0..b * h * lq * lk)
