@@ -78,6 +78,9 @@ fn crash_writer_child() {
     let mut w =
         DatasetWriter::open_or_create(Path::new(&root), "local/crash", s.clone()).expect("open");
     let mut out = std::io::stdout();
+    // On a line of its own: the test harness has already printed "test … " without one.
+    writeln!(out, "\nready").ok();
+    out.flush().ok();
     loop {
         let k = w.totals().0;
         w.begin_episode(if k.is_multiple_of(3) { "feed" } else { "wipe" })
@@ -156,12 +159,14 @@ fn kill_loop(video: bool, rounds: usize) {
     eprintln!("crash test seed {seed} (PACT_CRASH_SEED={seed} reproduces the kill times)");
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut total_reported = 0usize;
-    let mut grew = 0;
-    // kill at a random moment once the child is running (start-up, mid-episode or mid-save);
-    // video episodes take longer (two ffmpeg children start per episode). On a slow or loaded
-    // machine the window widens whenever a round saw no episode saved, so the test never
-    // degenerates into killing children that never got to write anything.
-    let mut max_ms: u64 = if video { 2000 } else { 700 };
+    // Each round kills the child at a random moment: a quarter of the rounds while it starts
+    // and recovers (before it reports ready, within the start-up time seen so far), the rest
+    // within `window` of its being ready: mid-episode or mid-save (video episodes take
+    // longer: two ffmpeg children start per episode). Timing from "ready" keeps the kills
+    // where the writing happens however slow the machine's start-up is; on a slow machine the
+    // window doubles after each such round that saw no episode saved.
+    let mut window_ms: u64 = if video { 2000 } else { 400 };
+    let mut startup = Duration::from_millis(100);
     for round in 0..rounds {
         let mut cmd = Command::new(std::env::current_exe().unwrap());
         cmd.args([
@@ -176,43 +181,54 @@ fn kill_loop(video: bool, rounds: usize) {
         if video {
             cmd.env(VIDEO_VAR, "1");
         }
+        let t0 = Instant::now();
         let mut child = cmd.spawn().unwrap();
         let saved = Arc::new(Mutex::new(None::<usize>));
         let stdout = child.stdout.take().unwrap();
         let seen = saved.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         let reader = std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if let Some(k) = line.strip_prefix("saved ").and_then(|k| k.parse().ok()) {
+                if line == "ready" {
+                    ready_tx.send(()).ok();
+                } else if let Some(k) = line.strip_prefix("saved ").and_then(|k| k.parse().ok()) {
                     *seen.lock().unwrap() = Some(k);
                 }
             }
         });
-        let delay = Duration::from_millis(rng.random_range(40..max_ms));
-        let t0 = Instant::now();
-        while t0.elapsed() < delay {
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let early = rng.random_range(0..4) == 0;
+        let when = if early {
+            let at = rng.random_range(0..startup.as_millis().max(1) as u64);
+            std::thread::sleep(Duration::from_millis(at));
+            format!("{at} ms after the start")
+        } else {
+            ready_rx
+                .recv_timeout(Duration::from_secs(120))
+                .expect("the writer child never reported ready");
+            startup = startup.max(t0.elapsed());
+            let at = rng.random_range(0..window_ms);
+            std::thread::sleep(Duration::from_millis(at));
+            format!("{at} ms after ready")
+        };
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
         reader.join().unwrap();
-        let saved_this_round = saved.lock().unwrap().is_some();
-        if !saved_this_round {
-            max_ms = (max_ms * 2).min(16_000);
+        let saved_one = saved.lock().unwrap().is_some();
+        if !early && !saved_one {
+            window_ms = (window_ms * 2).min(8_000);
         }
         let reported = saved.lock().unwrap().map_or(total_reported, |k| k + 1);
         total_reported = total_reported.max(reported);
         let n = check_intact(&root, &s, total_reported);
-        if n > total_reported {
-            grew += 1;
-        }
-        eprintln!("round {round}: killed after {delay:?}, {n} episode(s) intact (reported {total_reported})");
+        eprintln!(
+            "round {round}: killed {when}, {n} episode(s) intact (reported {total_reported})"
+        );
         total_reported = n;
     }
     assert!(
         total_reported >= 3,
         "the child barely wrote anything ({total_reported} episodes)"
     );
-    let _ = grew;
 }
 
 #[test]

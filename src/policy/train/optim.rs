@@ -43,21 +43,27 @@ fn update_in_place(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, k: Coefs) -> 
         with_tensor_mut(m, "adamw", |ms| {
             with_tensor_mut(v, "adamw", |vs| {
                 with_tensor_mut(p, "adamw", |ps| {
-                    for (((p, m), v), &g) in
-                        ps.iter_mut().zip(ms.iter_mut()).zip(vs.iter_mut()).zip(gs)
-                    {
-                        let g = g * k.clip;
-                        *m = *m * k.beta1 + g * k.one_minus_beta1;
-                        *v = *v * k.beta2 + g * g * k.one_minus_beta2;
-                        let upd = (*m * k.inv_bc1) / ((*v * k.inv_bc2).sqrt() + k.eps);
-                        *p = *p * k.decay - upd * k.lr;
-                    }
+                    update_elements(ps, ms, vs, gs, k);
                     Ok(())
                 })
             })
         })
     })?;
     Ok(true)
+}
+
+crate::multiversioned! {
+/// The update of each element (vectorised per CPU; no fused multiply-adds, so every level
+/// gives the same bits).
+fn update_elements(ps: &mut [f32], ms: &mut [f32], vs: &mut [f32], gs: &[f32], k: Coefs) {
+    for (((p, m), v), &g) in ps.iter_mut().zip(ms.iter_mut()).zip(vs.iter_mut()).zip(gs) {
+        let g = g * k.clip;
+        *m = *m * k.beta1 + g * k.one_minus_beta1;
+        *v = *v * k.beta2 + g * g * k.one_minus_beta2;
+        let upd = (*m * k.inv_bc1) / ((*v * k.inv_bc2).sqrt() + k.eps);
+        *p = *p * k.decay - upd * k.lr;
+    }
+}
 }
 
 /// Σ g² over the elements of one gradient, in f64.
