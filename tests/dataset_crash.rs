@@ -202,9 +202,10 @@ fn kill_loop(video: bool, rounds: usize) {
             std::thread::sleep(Duration::from_millis(at));
             format!("{at} ms after the start")
         } else {
-            ready_rx
-                .recv_timeout(Duration::from_secs(120))
-                .expect("the writer child never reported ready");
+            if ready_rx.recv_timeout(Duration::from_secs(120)).is_err() {
+                child.kill().ok(); // it writes forever: never leave it behind
+                panic!("the writer child never reported ready");
+            }
             startup = startup.max(t0.elapsed());
             let at = rng.random_range(0..window_ms);
             std::thread::sleep(Duration::from_millis(at));
