@@ -328,17 +328,8 @@ impl CustomOp1 for SoftmaxOp {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = storage_slice(s, l, self.name())?;
         let d = last_dim(l)?;
-        let mut y = vec![0f32; x.len()];
-        for (row, out) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
-            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0f32;
-            for (o, &v) in out.iter_mut().zip(row) {
-                *o = (v - max).exp();
-                sum += *o;
-            }
-            let inv = 1.0 / sum;
-            out.iter_mut().for_each(|o| *o *= inv);
-        }
+        let mut y = x.to_vec();
+        y.chunks_exact_mut(d).for_each(softmax_in_place);
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 
@@ -367,19 +358,30 @@ impl CustomOp2 for SoftmaxGradOp {
         let y = storage_slice(s1, l1, self.name())?;
         let g = storage_slice(s2, l2, self.name())?;
         let d = last_dim(l1)?;
-        let mut dx = vec![0f32; y.len()];
-        for ((yr, gr), out) in y
-            .chunks_exact(d)
-            .zip(g.chunks_exact(d))
-            .zip(dx.chunks_exact_mut(d))
-        {
-            let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
-            for j in 0..d {
-                out[j] = yr[j] * (gr[j] - dot);
-            }
+        let mut dx = g.to_vec();
+        for (yr, gr) in y.chunks_exact(d).zip(dx.chunks_exact_mut(d)) {
+            softmax_grad_in_place(yr, gr);
         }
         Ok((CpuStorage::F32(dx), l1.shape().clone()))
     }
+}
+
+/// `row ← softmax(row)`: `exp(v − max) / Σ exp(v − max)`.
+pub(super) fn softmax_in_place(row: &mut [f32]) {
+    let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0f32;
+    for v in row.iter_mut() {
+        *v = (*v - max).exp();
+        sum += *v;
+    }
+    let inv = 1.0 / sum;
+    row.iter_mut().for_each(|v| *v *= inv);
+}
+
+/// `g ← y · (g − Σ g · y)`: the gradient through `y = softmax(x)` of one row.
+pub(super) fn softmax_grad_in_place(y: &[f32], g: &mut [f32]) {
+    let dot: f32 = y.iter().zip(g.iter()).map(|(a, b)| a * b).sum();
+    g.iter_mut().zip(y).for_each(|(g, y)| *g = y * (*g - dot));
 }
 
 #[cfg(test)]

@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
 
 use super::cpu_f32::{storage_slice, with_tensor};
-use super::fused::{mul_by_constant, softmax_last_dim};
+use super::fused::{mul_by_constant, softmax_grad_in_place, softmax_in_place, softmax_last_dim};
 use super::fused_conv::gemm_strided;
 
 /// Attention of `q` (B, Lq, D) over `k`, `v` (B, Lk, D) with `heads` heads → (B, Lq, D).
@@ -196,14 +196,7 @@ fn softmax_row(row: &mut [f32], scale: f32, mask: Option<&[f32]>) {
         Some(m) => row.iter_mut().zip(m).for_each(|(s, m)| *s = *s * scale + m),
         None => row.iter_mut().for_each(|s| *s *= scale),
     }
-    let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut sum = 0f32;
-    for s in row.iter_mut() {
-        *s = (*s - max).exp();
-        sum += *s;
-    }
-    let inv = 1.0 / sum;
-    row.iter_mut().for_each(|s| *s *= inv);
+    softmax_in_place(row);
 }
 
 impl CustomOp3 for Attention {
@@ -287,10 +280,8 @@ impl CustomOp3 for Attention {
                                 }
                                 // dS = P ∘ (dP − rowsum(dP ∘ P)) · scale.
                                 for (g, p) in ds.chunks_exact_mut(lk).zip(p.chunks_exact(lk)) {
-                                    let dot: f32 = g.iter().zip(p).map(|(g, p)| g * p).sum();
-                                    g.iter_mut()
-                                        .zip(p)
-                                        .for_each(|(g, p)| *g = p * (*g - dot) * scale);
+                                    softmax_grad_in_place(p, g);
+                                    g.iter_mut().for_each(|g| *g *= scale);
                                 }
                                 // dQ_bh (lq, hd) = dS · K_bh; dK_bh (lk, hd) = dSᵀ · Q_bh.
                                 gemm_strided(
