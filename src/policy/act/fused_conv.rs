@@ -18,8 +18,9 @@
 //! backward writes every node's gradient into a fresh zero tensor and adds it (two full memory
 //! passes per node and input) and builds ReLU masks from comparison tensors; these are one node
 //! each. Under [`grads_aside::backward_with_grads_aside`] their trainable weights' and biases'
-//! gradients stay out of that accumulation. Where the gradient of ReLU at exactly 0 matters, they follow PyTorch (`y > 0`), not
-//! candle (`x ≥ 0`). On other devices or dtypes they fall back to the composed ops.
+//! gradients stay out of that accumulation. Where the gradient of ReLU at exactly 0 matters,
+//! they follow PyTorch (`y > 0`), not candle (`x ≥ 0`). On other devices or dtypes they fall
+//! back to the composed ops.
 
 use std::sync::Mutex;
 

@@ -188,6 +188,72 @@ impl Attention {
         }
         (out, probs)
     }
+
+    /// The backward pass from the output gradient `go` (B, Lq, D) and the forward's `probs`:
+    /// [dQ, dK, dV].
+    fn grads(&self, q: &[f32], k: &[f32], v: &[f32], go: &[f32], probs: &[f32]) -> [Vec<f32>; 3] {
+        let Dims { b, h, lq, lk, d } = self.dims;
+        let (hd, scale) = (self.dims.hd(), self.dims.scale());
+        let (mut dq, mut dk, mut dv) = (
+            vec![0f32; b * lq * d],
+            vec![0f32; b * lk * d],
+            vec![0f32; b * lk * d],
+        );
+        let none = gemm::Parallelism::None;
+        let (mut scratch, mut ds) = (Vec::new(), vec![0f32; lq * lk]);
+        for bi in 0..b {
+            for hi in 0..h {
+                let at = (bi * h + hi) * lq * lk;
+                let (qo, ko) = (bi * lq * d + hi * hd, bi * lk * d + hi * hd);
+                let p = &probs[at..][..lq * lk];
+                // dV_bh (lk, hd) = P'ᵀ (lk, lq) · dO_bh (lq, hd).
+                let pd = self.dropped(p, at, &mut scratch);
+                gemm_strided(
+                    (lk, hd, lq),
+                    (&mut dv[ko..], d),
+                    (pd, 1, lk),
+                    (&go[qo..], d, 1),
+                    false,
+                    none,
+                );
+                // dP (lq, lk) = dO_bh · V_bhᵀ, then the dropout's factors.
+                gemm_strided(
+                    (lq, lk, hd),
+                    (&mut ds, lk),
+                    (&go[qo..], d, 1),
+                    (&v[ko..], 1, d),
+                    false,
+                    none,
+                );
+                if let Some(drop) = &self.drop {
+                    ds.iter_mut().zip(&drop[at..]).for_each(|(g, m)| *g *= m);
+                }
+                // dS = P ∘ (dP − rowsum(dP ∘ P)) · scale.
+                for (g, p) in ds.chunks_exact_mut(lk).zip(p.chunks_exact(lk)) {
+                    softmax_grad_in_place(p, g);
+                    g.iter_mut().for_each(|g| *g *= scale);
+                }
+                // dQ_bh (lq, hd) = dS · K_bh; dK_bh (lk, hd) = dSᵀ · Q_bh.
+                gemm_strided(
+                    (lq, hd, lk),
+                    (&mut dq[qo..], d),
+                    (&ds, lk, 1),
+                    (&k[ko..], d, 1),
+                    false,
+                    none,
+                );
+                gemm_strided(
+                    (lk, hd, lq),
+                    (&mut dk[ko..], d),
+                    (&ds, 1, lk),
+                    (&q[qo..], d, 1),
+                    false,
+                    none,
+                );
+            }
+        }
+        [dq, dk, dv]
+    }
 }
 
 /// `row ← softmax(scale · row + mask)` in place.
@@ -231,17 +297,10 @@ impl CustomOp3 for Attention {
         _out: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let Dims { b, h, lq, lk, d } = self.dims;
-        let (hd, scale) = (self.dims.hd(), self.dims.scale());
         let name = self.name();
         let go = grad.contiguous()?;
         let kept = self.probs.lock().ok().and_then(|mut p| p.take());
-        let (mut dq, mut dk, mut dv) = (
-            vec![0f32; b * lq * d],
-            vec![0f32; b * lk * d],
-            vec![0f32; b * lk * d],
-        );
-        with_tensor(q, name, |q| {
+        let [dq, dk, dv] = with_tensor(q, name, |q| {
             with_tensor(k, name, |k| {
                 with_tensor(v, name, |v| {
                     with_tensor(&go, name, |go| {
@@ -249,60 +308,7 @@ impl CustomOp3 for Attention {
                             Some(p) => p,
                             None => self.run(q, k, v).1,
                         };
-                        let none = gemm::Parallelism::None;
-                        let (mut scratch, mut ds) = (Vec::new(), vec![0f32; lq * lk]);
-                        for bi in 0..b {
-                            for hi in 0..h {
-                                let at = (bi * h + hi) * lq * lk;
-                                let (qo, ko) = (bi * lq * d + hi * hd, bi * lk * d + hi * hd);
-                                let p = &probs[at..][..lq * lk];
-                                // dV_bh (lk, hd) = P'ᵀ (lk, lq) · dO_bh (lq, hd).
-                                let pd = self.dropped(p, at, &mut scratch);
-                                gemm_strided(
-                                    (lk, hd, lq),
-                                    (&mut dv[ko..], d),
-                                    (pd, 1, lk),
-                                    (&go[qo..], d, 1),
-                                    false,
-                                    none,
-                                );
-                                // dP (lq, lk) = dO_bh · V_bhᵀ, then the dropout's factors.
-                                gemm_strided(
-                                    (lq, lk, hd),
-                                    (&mut ds, lk),
-                                    (&go[qo..], d, 1),
-                                    (&v[ko..], 1, d),
-                                    false,
-                                    none,
-                                );
-                                if let Some(drop) = &self.drop {
-                                    ds.iter_mut().zip(&drop[at..]).for_each(|(g, m)| *g *= m);
-                                }
-                                // dS = P ∘ (dP − rowsum(dP ∘ P)) · scale.
-                                for (g, p) in ds.chunks_exact_mut(lk).zip(p.chunks_exact(lk)) {
-                                    softmax_grad_in_place(p, g);
-                                    g.iter_mut().for_each(|g| *g *= scale);
-                                }
-                                // dQ_bh (lq, hd) = dS · K_bh; dK_bh (lk, hd) = dSᵀ · Q_bh.
-                                gemm_strided(
-                                    (lq, hd, lk),
-                                    (&mut dq[qo..], d),
-                                    (&ds, lk, 1),
-                                    (&k[ko..], d, 1),
-                                    false,
-                                    none,
-                                );
-                                gemm_strided(
-                                    (lk, hd, lq),
-                                    (&mut dk[ko..], d),
-                                    (&ds, 1, lk),
-                                    (&q[qo..], d, 1),
-                                    false,
-                                    none,
-                                );
-                            }
-                        }
-                        Ok(())
+                        Ok(self.grads(q, k, v, go, &probs))
                     })
                 })
             })
