@@ -11,7 +11,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use criterion::{criterion_group, BenchmarkId, Criterion, Throughput};
 
 use pact::camera::Frame;
 use pact::dataset::EpisodeData;
@@ -19,6 +19,11 @@ use pact::policy::ensemble::{ActionSelector, Execution};
 use pact::policy::runtime::{select_action_step, synthetic_input};
 use pact::policy::train::{TrainOptions, Trainer};
 use pact::policy::{load_policy, Policy};
+
+// The allocator `pact` itself runs with (pact::alloc), so that training measures what
+// `pact train` does.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn episodes(n: usize, len: usize, h: u32, w: u32) -> Vec<EpisodeData> {
     (0..n)
@@ -236,4 +241,8 @@ criterion_group!(
     train_step_sim,
     train_step_resnet18
 );
-criterion_main!(benches);
+fn main() {
+    pact::alloc::tune();
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

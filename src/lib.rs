@@ -3,6 +3,7 @@
 //! Layers, with dependencies pointing one way: `ui` → `control` → `robot` / `policy` /
 //! `dataset` / `camera`. Nothing below `ui` knows it exists.
 
+pub mod alloc;
 pub mod camera;
 pub mod control;
 pub mod dataset;

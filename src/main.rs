@@ -12,16 +12,6 @@ use mimalloc::MiMalloc;
 #[global_allocator]
 static GLOBAL: MiMalloc = MiMalloc;
 
-/// `mi_option_purge_delay` in mimalloc.h (v2 and v3); libmimalloc-sys names only the older
-/// options.
-const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
-
-/// How long mimalloc keeps freed memory before returning it to the OS. Its default (1 s) is
-/// shorter than a training step of the wide models (~1.2 s at dim 512), so the step's buffers
-/// were returned and faulted in again, zero-filled by the kernel, every step: 6.7 GiB purged
-/// in 12 steps, ~25 % of the step's time in the kernel's page clearing (perf).
-const PURGE_DELAY_MS: std::ffi::c_long = 10_000;
-
 /// Operator console for low-cost imitation-learning robot arms.
 #[derive(Parser, Debug)]
 #[command(name = "pact", version, about, long_about = None)]
@@ -67,8 +57,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    // SAFETY: sets one integer option; mimalloc reads it at its next purge.
-    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, PURGE_DELAY_MS) };
+    pact::alloc::tune();
     // One candle barrier-pool worker: gemm still uses both cores, with far less contention.
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");

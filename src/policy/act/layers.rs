@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use candle_core::{DType, Result, Tensor};
 use candle_nn::VarBuilder;
-use rand::Rng;
+use rand::{Rng, RngCore};
 use rand_pcg::Pcg64Mcg;
 
 use super::config::Activation;
@@ -64,14 +64,20 @@ impl Ctx {
         }
         let keep = 1.0 - self.dropout;
         let scale = 1.0 / keep;
-        let draw = |_| {
-            if self.rng.random::<f32>() < keep {
-                scale
-            } else {
-                0.0
-            }
-        };
-        Some((0..n).map(draw).collect())
+        // `random::<f32>()` is (u32 >> 8)·2⁻²⁴, below `keep` exactly when (u32 >> 8) is below
+        // ⌈keep·2²⁴⌉. Each 64-bit draw gives two such words, the low half first.
+        let below = (f64::from(keep) * 16_777_216.0).ceil() as u32;
+        let factor = |u: u32| if (u >> 8) < below { scale } else { 0.0 };
+        let mut mask = Vec::with_capacity(n);
+        for _ in 0..n / 2 {
+            let v = self.rng.next_u64();
+            mask.push(factor(v as u32));
+            mask.push(factor((v >> 32) as u32));
+        }
+        if n % 2 == 1 {
+            mask.push(factor(self.rng.next_u64() as u32));
+        }
+        Some(mask)
     }
 
     /// Standard normal samples of `shape` from the seeded RNG.
@@ -358,5 +364,42 @@ impl FeedForward {
         };
         let h = ctx.dropout(&h)?;
         self.linear2.forward(&h)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dropout_masks_keep_what_rands_f32_draws_keep_two_per_draw() {
+        for (p, n) in [(0.1f32, 10_001usize), (0.5, 4_000), (0.3, 1)] {
+            let mut ctx = Ctx::training(p, 7);
+            let mask = ctx.dropout_mask(n).expect("training with p > 0");
+            assert_eq!(mask.len(), n);
+            // The same draws, each half turned into an f32 in [0, 1) the way rand does.
+            let keep = 1.0 - p;
+            let mut rng = Pcg64Mcg::new(7 | 1);
+            let mut expect = Vec::new();
+            while expect.len() < n {
+                let v = rng.next_u64();
+                for half in [v as u32, (v >> 32) as u32] {
+                    let u = (half >> 8) as f32 * (1.0 / 16_777_216.0);
+                    expect.push(if u < keep { 1.0 / keep } else { 0.0 });
+                }
+            }
+            expect.truncate(n);
+            assert_eq!(mask, expect, "p {p}");
+            if n > 1000 {
+                let kept = mask.iter().filter(|&&f| f > 0.0).count() as f64 / n as f64;
+                let sd = (f64::from(keep * p) / n as f64).sqrt();
+                assert!(
+                    (kept - f64::from(keep)).abs() < 5.0 * sd,
+                    "p {p}: kept {kept}"
+                );
+            }
+        }
+        assert!(Ctx::training(0.0, 1).dropout_mask(5).is_none());
+        assert!(Ctx::inference().dropout_mask(5).is_none());
     }
 }
