@@ -130,18 +130,23 @@ fn check_image_gradient(
     );
     let mut idx: Vec<usize> = (0..g.len()).collect();
     idx.sort_by(|a, b| g[*b].abs().total_cmp(&g[*a].abs()));
+    // A ReLU or max-pool switch within one step spoils that step's difference, so each pixel
+    // is tried at h, h/2 and h/4; a wrong gradient fails at all three.
     for &k in idx.iter().take(3) {
-        let mut p = x.clone();
-        let mut q = x.clone();
-        let h = h_px;
-        p[k] += h;
-        q[k] -= h;
-        let fd = (m.value_raw(st, &[p], 0.3, target).unwrap()
-            - m.value_raw(st, &[q], 0.3, target).unwrap())
-            / (2.0 * h);
+        let fd_at = |h: f32| {
+            let mut p = x.clone();
+            let mut q = x.clone();
+            p[k] += h;
+            q[k] -= h;
+            (m.value_raw(st, &[p], 0.3, target).unwrap()
+                - m.value_raw(st, &[q], 0.3, target).unwrap())
+                / (2.0 * h)
+        };
+        let fds: Vec<f32> = [h_px, h_px / 2.0, h_px / 4.0].map(fd_at).to_vec();
         assert!(
-            (fd - g[k]).abs() <= 0.05 * g[k].abs() + 1e-4,
-            "pixel {k}: finite difference {fd}, gradient {}",
+            fds.iter()
+                .any(|fd| (fd - g[k]).abs() <= 0.05 * g[k].abs() + 1e-4),
+            "pixel {k}: finite differences {fds:?}, gradient {}",
             g[k]
         );
     }

@@ -399,6 +399,12 @@ mod tests {
                 );
             }
         }
+        // That conversion is rand's: its f32 from the same generator is the low half's.
+        let (mut a, mut b) = (Pcg64Mcg::new(3), Pcg64Mcg::new(3));
+        for _ in 0..100 {
+            let low = (b.next_u64() as u32 >> 8) as f32 * (1.0 / 16_777_216.0);
+            assert_eq!(a.random::<f32>(), low);
+        }
         assert!(Ctx::training(0.0, 1).dropout_mask(5).is_none());
         assert!(Ctx::inference().dropout_mask(5).is_none());
     }
