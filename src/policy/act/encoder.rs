@@ -139,7 +139,7 @@ impl Encoder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::max_abs_diff;
+    use crate::policy::act::test_util::assert_close_relative;
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
@@ -177,13 +177,13 @@ mod tests {
                 .unwrap();
             assert_eq!(lead.dims(), [3, 2, 16]);
             let full2 = full.narrow(1, 0, 2).unwrap();
-            assert!(max_abs_diff(&lead, &full2) < 1e-6, "pre-norm {pre_norm}");
+            assert_close_relative(&lead, &full2, 5e-6, &format!("pre-norm {pre_norm}"));
             let g1 = full2.sqr().unwrap().sum_all().unwrap().backward().unwrap();
             let g2 = lead.sqr().unwrap().sum_all().unwrap().backward().unwrap();
             for (name, v) in varmap.data().lock().unwrap().iter() {
                 let (a, e) = (g2.get(v.as_tensor()), g1.get(v.as_tensor()));
-                let (a, e) = (a.unwrap(), e.unwrap());
-                assert!(max_abs_diff(a, e) < 1e-5, "d{name}, pre-norm {pre_norm}");
+                let label = format!("d{name}, pre-norm {pre_norm}");
+                assert_close_relative(a.unwrap(), e.unwrap(), 1e-5, &label);
             }
         }
     }

@@ -312,9 +312,14 @@ mod tests {
 
     #[test]
     fn every_row_tail_column_tail_and_depth_slice_matches_the_reference() {
-        let Some(_) = PackedLinear::new(&[0.0], 1, 1, &[0.0]) else {
-            panic!("this test needs AVX-512 (the kernel is the product's path on such CPUs)");
-        };
+        // The kernel is AVX-512 code: it exists exactly on CPUs that have it, and elsewhere
+        // every product takes gemm (tested with the graph node below).
+        let avx512 = simd::detected() >= Level::Avx512;
+        assert_eq!(PackedLinear::new(&[0.0], 1, 1, &[0.0]).is_some(), avx512);
+        if !avx512 {
+            eprintln!("no AVX-512 on this CPU: the packed kernel is not its path, nothing to test");
+            return;
+        }
         let mut rng = Pcg64Mcg::seed_from_u64(7);
         // rows 1..=27 take every block size (12, 8, 4, 2, 1); n = 45 leaves a 13-column panel;
         // k = 600 is three depth slices, the last one partial.
