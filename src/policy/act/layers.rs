@@ -104,8 +104,8 @@ pub struct Linear {
     /// checkpoint): the matmul then reads it row by row, about twice as fast on CPU for the
     /// few-token shapes of inference. None for trainable weights.
     weight_t: Option<Tensor>,
-    /// Frozen weights on an AVX-512 CPU: the weight and bias packed for the few-row kernel
-    /// ([`super::thin_gemm`]), used up to [`super::thin_gemm::MAX_ROWS`] rows.
+    /// Frozen weights on a CPU with AVX-512 or AVX2 + FMA: the weight and bias packed for the
+    /// few-row kernel ([`super::thin_gemm`]), used up to [`super::thin_gemm::MAX_ROWS`] rows.
     packed: Option<Arc<PackedLinear>>,
 }
 

@@ -5,12 +5,18 @@
 //! At these shapes (m ≈ 26 rows against a 512 × 3200 weight) the general gemm reaches about
 //! half of what the machine does, because every weight is used only m times (`cargo bench
 //! --bench policy -- thin_linear` compares the two). Here the weight is packed once, at load,
-//! into panels of 32 columns (`k × 32`, row after row), and one AVX-512 kernel keeps up to
-//! 12 rows × 32 columns of the result in 24 registers while it streams a panel: each weight
-//! vector loaded feeds 12 rows. The bias starts the accumulators and the ReLU is applied
-//! before the store, so there is no second pass over the output. Without AVX-512
-//! [`PackedLinear::new`] returns `None`. [`FrozenLinear`], the graph node of a frozen layer,
-//! takes larger inputs (and every input without AVX-512) through gemm onto the bias.
+//! into panels (`k × 32` on AVX-512, `k × 16` on AVX2, row after row). The AVX-512 kernel
+//! keeps up to 12 rows × 32 columns of the result in 24 registers while it streams a panel:
+//! each weight vector loaded feeds 12 rows. The AVX2 + FMA kernel (16 registers) keeps up to
+//! 6 rows × 16 columns in 12. Its panels are 16 columns wide so that a depth slice of one is
+//! contiguous: read as every other cache line of 32-column panels, a slice filled all the
+//! ways of half of L1's sets and was evicted by the input rows (`26 × 512 · 512 × 3200` ran
+//! at two thirds of gemm's speed on a Zen 3). Both start the accumulators from
+//! the bias, add the products in the same order with the same fused multiply-adds (so their
+//! results are bit-identical) and apply the ReLU before the store, so there is no second pass
+//! over the output. Without AVX2 + FMA [`PackedLinear::new`] returns `None`. [`FrozenLinear`],
+//! the graph node of a frozen layer, takes larger inputs (and every input on such CPUs)
+//! through gemm onto the bias.
 
 use std::sync::Arc;
 
@@ -21,8 +27,11 @@ use super::conv::{gemm_acc, parallelism};
 use super::cpu_f32::{storage_slice, with_tensor};
 use super::simd::{self, Level};
 
-/// Columns per panel: two AVX-512 vectors.
+/// Columns per panel of the AVX-512 kernel: two vectors.
 const NR: usize = 32;
+
+/// Columns per panel of the AVX2 kernel: two vectors.
+const NR_AVX2: usize = 16;
 
 /// Depth of one pass over a panel: 256 rows of it (32 KiB) stay in L1 while every row block
 /// of the input goes through them.
@@ -40,7 +49,10 @@ const PARALLEL_FROM: usize = 1 << 20;
 pub struct PackedLinear {
     k: usize,
     n: usize,
-    /// Panel `j` holds columns `32·j ..` of every row, `k × 32` row-major, zero past `n`.
+    /// The kernel the panels are packed for: AVX-512 or AVX2.
+    level: Level,
+    /// Panel `j` holds columns `nr·j ..` of every row, `k × nr` row-major, zero past `n`
+    /// (`nr` = [`NR`] or [`NR_AVX2`], after `level`).
     panels: Vec<f32>,
     /// The bias, zero-padded to whole panels.
     bias: Vec<f32>,
@@ -48,33 +60,45 @@ pub struct PackedLinear {
 
 impl PackedLinear {
     /// Packs `w_t`, `(k, n)` row-major (the transposed torch weight), and `bias` (`n`).
-    /// `None` when this CPU has no AVX-512.
+    /// `None` when this CPU has neither AVX-512 nor AVX2 + FMA.
     pub fn new(w_t: &[f32], k: usize, n: usize, bias: &[f32]) -> Option<PackedLinear> {
-        if simd::detected() < Level::Avx512 {
-            return None;
+        match simd::detected() {
+            Level::Baseline => None,
+            level => Some(Self::pack(w_t, k, n, bias, level)),
         }
-        Some(Self::pack(w_t, k, n, bias))
     }
 
-    fn pack(w_t: &[f32], k: usize, n: usize, bias: &[f32]) -> PackedLinear {
+    /// Packs for `level`'s kernel (AVX-512 or AVX2), which the CPU must have.
+    fn pack(w_t: &[f32], k: usize, n: usize, bias: &[f32], level: Level) -> PackedLinear {
         assert_eq!(w_t.len(), k * n, "packed linear: weight is not (k, n)");
         assert_eq!(bias.len(), n, "packed linear: bias is not (n)");
-        let np = n.div_ceil(NR);
-        let mut panels = vec![0f32; np * k * NR];
-        for (j, panel) in panels.chunks_exact_mut(k * NR).enumerate() {
-            let c0 = j * NR;
-            let cols = (n - c0).min(NR);
-            for (row, dst) in w_t.chunks_exact(n).zip(panel.chunks_exact_mut(NR)) {
+        assert!(level >= Level::Avx2 && level <= simd::detected());
+        let nr = Self::width(level);
+        let np = n.div_ceil(nr);
+        let mut panels = vec![0f32; np * k * nr];
+        for (j, panel) in panels.chunks_exact_mut(k * nr).enumerate() {
+            let c0 = j * nr;
+            let cols = (n - c0).min(nr);
+            for (row, dst) in w_t.chunks_exact(n).zip(panel.chunks_exact_mut(nr)) {
                 dst[..cols].copy_from_slice(&row[c0..c0 + cols]);
             }
         }
         let mut padded = bias.to_vec();
-        padded.resize(np * NR, 0.0);
+        padded.resize(np * nr, 0.0);
         PackedLinear {
             k,
             n,
+            level,
             panels,
             bias: padded,
+        }
+    }
+
+    fn width(level: Level) -> usize {
+        if level >= Level::Avx512 {
+            NR
+        } else {
+            NR_AVX2
         }
     }
 
@@ -82,19 +106,24 @@ impl PackedLinear {
     pub fn forward(&self, x: &[f32], m: usize, relu: bool) -> Vec<f32> {
         assert_eq!(x.len(), m * self.k, "packed linear: input is not (m, k)");
         let mut out = vec![0f32; m * self.n];
-        let np = self.n.div_ceil(NR);
+        let np = self.n.div_ceil(Self::width(self.level));
         let dst = OutPtr(out.as_mut_ptr());
+        let wide = self.level >= Level::Avx512;
         let panel = |j: usize| {
-            // SAFETY: AVX-512 was detected when `self` was built; x holds m·k elements and
-            // out m·n; panel j writes only columns 32·j .. 32·j + 32 (masked at n) of each
-            // row, so panels never write the same element.
+            // SAFETY: the CPU has `self.level` (checked in `pack`); x holds m·k elements and
+            // out m·n; panel j writes only its own columns (masked at n) of each row, so
+            // panels never write the same element.
             #[cfg(target_arch = "x86_64")]
             unsafe {
-                self.panel(j, x, m, relu, dst)
+                if wide {
+                    self.panel(j, x, m, relu, dst)
+                } else {
+                    self.panel_avx2(j, x, m, relu, dst)
+                }
             }
             #[cfg(not(target_arch = "x86_64"))]
             unreachable!(
-                "packed linear layers exist only on x86-64 ({j}, {relu}, {:p})",
+                "packed linear layers exist only on x86-64 ({j}, {relu}, {wide}, {:p})",
                 dst.0
             )
         };
@@ -144,6 +173,40 @@ impl PackedLinear {
             }
         }
     }
+
+    /// Panel `j` of 16 columns, 6 rows at a time.
+    ///
+    /// # Safety
+    /// AVX2 and FMA must be available; `x` is `(m, k)`, `out` points at `(m, n)`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn panel_avx2(&self, j: usize, x: &[f32], m: usize, relu: bool, out: OutPtr) {
+        let (k, n) = (self.k, self.n);
+        for k0 in (0..k).step_by(KC) {
+            let block = Block {
+                x: x.as_ptr().add(k0),
+                rs: k,
+                w: self.panels.as_ptr().add((j * k + k0) * NR_AVX2),
+                depth: (k - k0).min(KC),
+                bias: self.bias.as_ptr().add(j * NR_AVX2),
+                first: k0 == 0,
+                relu: relu && k0 + KC >= k,
+                out: out.0.add(j * NR_AVX2),
+                ldo: n,
+                mask: (n - j * NR_AVX2).min(NR_AVX2) as u32,
+            };
+            let mut r = 0;
+            while r < m {
+                let b = block.at_row(r);
+                r += match m - r {
+                    6.. => rows_avx2::<6>(&b),
+                    4.. => rows_avx2::<4>(&b),
+                    2.. => rows_avx2::<2>(&b),
+                    _ => rows_avx2::<1>(&b),
+                };
+            }
+        }
+    }
 }
 
 /// The output pointer, shared by the panels of one product (they write disjoint columns).
@@ -168,6 +231,8 @@ struct Block {
     relu: bool,
     out: *mut f32,
     ldo: usize,
+    /// AVX-512: a bit per column of the panel's 32. AVX2: how many of the panel's 16 columns
+    /// are real (1–16).
     mask: u32,
 }
 
@@ -228,13 +293,73 @@ unsafe fn rows<const MR: usize>(b: &Block) -> usize {
     MR
 }
 
+/// `MR` rows × the 16 columns of one panel (`b.mask` of them real); returns `MR`. The bias is
+/// padded to whole panels, so it is always read whole; the output is read and written only in
+/// its real columns.
+///
+/// # Safety
+/// AVX2 and FMA; `b` describes `MR` valid rows of input and output.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rows_avx2<const MR: usize>(b: &Block) -> usize {
+    use std::arch::x86_64::*;
+    let cols = b.mask as i32;
+    let full = cols == NR_AVX2 as i32;
+    let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let m0 = _mm256_cmpgt_epi32(_mm256_set1_epi32(cols), lane);
+    let m1 = _mm256_cmpgt_epi32(_mm256_set1_epi32(cols - 8), lane);
+    let mut acc0 = [_mm256_setzero_ps(); MR];
+    let mut acc1 = [_mm256_setzero_ps(); MR];
+    for r in 0..MR {
+        if b.first {
+            acc0[r] = _mm256_loadu_ps(b.bias);
+            acc1[r] = _mm256_loadu_ps(b.bias.add(8));
+        } else {
+            let o = b.out.add(r * b.ldo) as *const f32;
+            if full {
+                acc0[r] = _mm256_loadu_ps(o);
+                acc1[r] = _mm256_loadu_ps(o.add(8));
+            } else {
+                acc0[r] = _mm256_maskload_ps(o, m0);
+                acc1[r] = _mm256_maskload_ps(o.add(8), m1);
+            }
+        }
+    }
+    for kk in 0..b.depth {
+        let w0 = _mm256_loadu_ps(b.w.add(kk * NR_AVX2));
+        let w1 = _mm256_loadu_ps(b.w.add(kk * NR_AVX2 + 8));
+        for r in 0..MR {
+            let x = _mm256_broadcast_ss(&*b.x.add(r * b.rs + kk));
+            acc0[r] = _mm256_fmadd_ps(x, w0, acc0[r]);
+            acc1[r] = _mm256_fmadd_ps(x, w1, acc1[r]);
+        }
+    }
+    let zero = _mm256_setzero_ps();
+    for r in 0..MR {
+        let (mut v0, mut v1) = (acc0[r], acc1[r]);
+        if b.relu {
+            v0 = _mm256_max_ps(v0, zero);
+            v1 = _mm256_max_ps(v1, zero);
+        }
+        let o = b.out.add(r * b.ldo);
+        if full {
+            _mm256_storeu_ps(o, v0);
+            _mm256_storeu_ps(o.add(8), v1);
+        } else {
+            _mm256_maskstore_ps(o, m0, v0);
+            _mm256_maskstore_ps(o.add(8), m1, v1);
+        }
+    }
+    MR
+}
+
 /// `relu?(x · W + b)` of a frozen linear layer as one graph node. Forward: up to
-/// [`MAX_ROWS`] rows the packed kernel (on AVX-512 CPUs); otherwise gemm accumulates onto the
-/// bias written into the output, and the ReLU runs in place, so the bias and the activation
-/// take no extra tensor passes (602 encoder tokens at LeRobot's default). The backward (a
-/// saliency map through a frozen model) is `dy · Wᵀ`, masked by the ReLU.
+/// [`MAX_ROWS`] rows the packed kernel (on CPUs with AVX-512 or AVX2 + FMA); otherwise gemm
+/// accumulates onto the bias written into the output, and the ReLU runs in place, so the bias
+/// and the activation take no extra tensor passes (602 encoder tokens at LeRobot's default).
+/// The backward (a saliency map through a frozen model) is `dy · Wᵀ`, masked by the ReLU.
 pub struct FrozenLinear {
-    /// The packed weight and bias, where the CPU has AVX-512.
+    /// The packed weight and bias, where the CPU has AVX-512 or AVX2 + FMA.
     pub packed: Option<Arc<PackedLinear>>,
     /// The weight `(k, n)`, contiguous: gemm's right-hand side.
     pub weight_t: Tensor,
@@ -310,36 +435,60 @@ mod tests {
         y
     }
 
+    /// Both kernels against an f64 reference, and against each other bit for bit (the same
+    /// fused multiply-adds in the same order).
     #[test]
     fn every_row_tail_column_tail_and_depth_slice_matches_the_reference() {
-        // The kernel is AVX-512 code: it exists exactly on CPUs that have it, and elsewhere
-        // every product takes gemm (tested with the graph node below).
-        let avx512 = simd::detected() >= Level::Avx512;
-        assert_eq!(PackedLinear::new(&[0.0], 1, 1, &[0.0]).is_some(), avx512);
-        if !avx512 {
-            eprintln!("no AVX-512 on this CPU: the packed kernel is not its path, nothing to test");
+        let level = simd::detected();
+        assert_eq!(
+            PackedLinear::new(&[0.0], 1, 1, &[0.0]).is_some(),
+            level >= Level::Avx2
+        );
+        if level < Level::Avx2 {
+            eprintln!("neither AVX-512 nor AVX2 + FMA on this CPU: no packed kernel to test");
             return;
         }
+        let levels: &[Level] = if level >= Level::Avx512 {
+            &[Level::Avx512, Level::Avx2]
+        } else {
+            &[Level::Avx2]
+        };
         let mut rng = Pcg64Mcg::seed_from_u64(7);
-        // rows 1..=27 take every block size (12, 8, 4, 2, 1); n = 45 leaves a 13-column panel;
+        // rows 1..=27 take every block size (12, 8, 4, 2, 1 and 6, 4, 2, 1); n = 45 leaves a
+        // 13-column panel at both widths, n = 24 one of 24 or 8, n = 1 a single column;
         // k = 600 is three depth slices, the last one partial.
-        for &(k, n) in &[(600usize, 45usize), (32, 96), (7, 32), (256, 1)] {
+        for &(k, n) in &[(600usize, 45usize), (32, 96), (7, 32), (256, 1), (300, 24)] {
             let w = random(k * n, &mut rng);
             let b = random(n, &mut rng);
-            let p = PackedLinear::new(&w, k, n, &b).unwrap();
+            let packs: Vec<PackedLinear> = levels
+                .iter()
+                .map(|&l| PackedLinear::pack(&w, k, n, &b, l))
+                .collect();
             for m in 1..=27 {
                 let x = random(m * k, &mut rng);
                 for relu in [false, true] {
-                    let got = p.forward(&x, m, relu);
                     let want = reference(&x, &w, &b, m, k, relu);
-                    let err = got
-                        .iter()
-                        .zip(&want)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0f32, f32::max);
-                    assert!(err < 1e-4, "k {k} n {n} m {m} relu {relu}: max |Δ| {err}");
-                    if relu {
-                        assert!(got.iter().all(|v| *v >= 0.0));
+                    let runs: Vec<Vec<f32>> =
+                        packs.iter().map(|p| p.forward(&x, m, relu)).collect();
+                    for (got, l) in runs.iter().zip(levels) {
+                        let err = got
+                            .iter()
+                            .zip(&want)
+                            .map(|(a, b)| (a - b).abs())
+                            .fold(0f32, f32::max);
+                        assert!(err < 1e-4, "{l:?} k {k} n {n} m {m} relu {relu}: |Δ| {err}");
+                        if relu {
+                            assert!(got.iter().all(|v| *v >= 0.0));
+                        }
+                        let same = got
+                            .iter()
+                            .zip(&runs[0])
+                            .all(|(a, b)| a.to_bits() == b.to_bits());
+                        assert!(
+                            same,
+                            "{l:?} differs from {:?}: k {k} n {n} m {m}",
+                            levels[0]
+                        );
                     }
                 }
             }
