@@ -11,10 +11,9 @@
 //! 6 rows × 16 columns in 12. Its panels are 16 columns wide so that a depth slice of one is
 //! contiguous: read as every other cache line of 32-column panels, a slice filled all the
 //! ways of half of L1's sets and was evicted by the input rows (`26 × 512 · 512 × 3200` ran
-//! at two thirds of gemm's speed on a Zen 3). Both start the accumulators from
-//! the bias, add the products in the same order with the same fused multiply-adds (so their
-//! results are bit-identical) and apply the ReLU before the store, so there is no second pass
-//! over the output. Without AVX2 + FMA [`PackedLinear::new`] returns `None`. [`FrozenLinear`],
+//! slower than gemm on a Zen 3). Both start the accumulators from the bias, add the products
+//! in the same order with the same fused multiply-adds (so their results are bit-identical)
+//! and apply the ReLU before the store, so there is no second pass over the output. Without AVX2 + FMA [`PackedLinear::new`] returns `None`. [`FrozenLinear`],
 //! the graph node of a frozen layer, takes larger inputs (and every input on such CPUs)
 //! through gemm onto the bias.
 
@@ -33,8 +32,8 @@ const NR: usize = 32;
 /// Columns per panel of the AVX2 kernel: two vectors.
 const NR_AVX2: usize = 16;
 
-/// Depth of one pass over a panel: 256 rows of it (32 KiB) stay in L1 while every row block
-/// of the input goes through them.
+/// Depth of one pass over a panel: 256 rows of it (32 KiB at 32 columns, 16 KiB at 16) stay
+/// in L1 while every row block of the input goes through them.
 const KC: usize = 256;
 
 /// Inputs with more rows than this go through the general gemm. The decoder's 100 queries
