@@ -107,22 +107,17 @@ impl PackedLinear {
         let mut out = vec![0f32; m * self.n];
         let np = self.n.div_ceil(Self::width(self.level));
         let dst = OutPtr(out.as_mut_ptr());
-        let wide = self.level >= Level::Avx512;
         let panel = |j: usize| {
             // SAFETY: the CPU has `self.level` (checked in `pack`); x holds m·k elements and
             // out m·n; panel j writes only its own columns (masked at n) of each row, so
             // panels never write the same element.
             #[cfg(target_arch = "x86_64")]
             unsafe {
-                if wide {
-                    self.panel(j, x, m, relu, dst)
-                } else {
-                    self.panel_avx2(j, x, m, relu, dst)
-                }
+                self.panel(j, x, m, relu, dst)
             }
             #[cfg(not(target_arch = "x86_64"))]
             unreachable!(
-                "packed linear layers exist only on x86-64 ({j}, {relu}, {wide}, {:p})",
+                "packed linear layers exist only on x86-64 ({j}, {relu}, {:p})",
                 dst.0
             )
         };
@@ -134,74 +129,41 @@ impl PackedLinear {
         out
     }
 
-    /// # Safety
-    /// AVX-512F must be available; `x` is `(m, k)`, `out` points at `(m, n)`.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn panel(&self, j: usize, x: &[f32], m: usize, relu: bool, out: OutPtr) {
-        let (k, n) = (self.k, self.n);
-        let cols = (n - j * NR).min(NR);
-        let mask = if cols == NR {
-            u32::MAX
-        } else {
-            (1u32 << cols) - 1
-        };
-        for k0 in (0..k).step_by(KC) {
-            let block = Block {
-                x: x.as_ptr().add(k0),
-                rs: k,
-                w: self.panels.as_ptr().add((j * k + k0) * NR),
-                depth: (k - k0).min(KC),
-                bias: self.bias.as_ptr().add(j * NR),
-                first: k0 == 0,
-                relu: relu && k0 + KC >= k,
-                out: out.0.add(j * NR),
-                ldo: n,
-                mask,
-            };
-            let mut r = 0;
-            while r < m {
-                let b = block.at_row(r);
-                r += match m - r {
-                    12.. => rows::<12>(&b),
-                    8.. => rows::<8>(&b),
-                    4.. => rows::<4>(&b),
-                    2.. => rows::<2>(&b),
-                    _ => rows::<1>(&b),
-                };
-            }
-        }
-    }
-
-    /// Panel `j` of 16 columns, 6 rows at a time.
+    /// Panel `j`: every depth slice against the input's rows, in the row blocks of the
+    /// kernel the panels are packed for.
     ///
     /// # Safety
-    /// AVX2 and FMA must be available; `x` is `(m, k)`, `out` points at `(m, n)`.
+    /// The CPU has `self.level`; `x` is `(m, k)`, `out` points at `(m, n)`.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn panel_avx2(&self, j: usize, x: &[f32], m: usize, relu: bool, out: OutPtr) {
-        let (k, n) = (self.k, self.n);
+    unsafe fn panel(&self, j: usize, x: &[f32], m: usize, relu: bool, out: OutPtr) {
+        let (k, n, nr) = (self.k, self.n, Self::width(self.level));
+        let wide = self.level >= Level::Avx512;
         for k0 in (0..k).step_by(KC) {
             let block = Block {
                 x: x.as_ptr().add(k0),
                 rs: k,
-                w: self.panels.as_ptr().add((j * k + k0) * NR_AVX2),
+                w: self.panels.as_ptr().add((j * k + k0) * nr),
                 depth: (k - k0).min(KC),
-                bias: self.bias.as_ptr().add(j * NR_AVX2),
+                bias: self.bias.as_ptr().add(j * nr),
                 first: k0 == 0,
                 relu: relu && k0 + KC >= k,
-                out: out.0.add(j * NR_AVX2),
+                out: out.0.add(j * nr),
                 ldo: n,
-                mask: (n - j * NR_AVX2).min(NR_AVX2) as u32,
+                cols: (n - j * nr).min(nr),
             };
             let mut r = 0;
             while r < m {
                 let b = block.at_row(r);
-                r += match m - r {
-                    6.. => rows_avx2::<6>(&b),
-                    4.. => rows_avx2::<4>(&b),
-                    2.. => rows_avx2::<2>(&b),
-                    _ => rows_avx2::<1>(&b),
+                r += match (wide, m - r) {
+                    (true, 12..) => rows::<12>(&b),
+                    (true, 8..) => rows::<8>(&b),
+                    (true, 4..) => rows::<4>(&b),
+                    (true, 2..) => rows::<2>(&b),
+                    (true, _) => rows::<1>(&b),
+                    (false, 6..) => rows_avx2::<6>(&b),
+                    (false, 4..) => rows_avx2::<4>(&b),
+                    (false, 2..) => rows_avx2::<2>(&b),
+                    (false, _) => rows_avx2::<1>(&b),
                 };
             }
         }
@@ -230,9 +192,8 @@ struct Block {
     relu: bool,
     out: *mut f32,
     ldo: usize,
-    /// AVX-512: a bit per column of the panel's 32. AVX2: how many of the panel's 16 columns
-    /// are real (1–16).
-    mask: u32,
+    /// How many of the panel's columns are real (1 to its width); the rest are padding.
+    cols: usize,
 }
 
 impl Block {
@@ -255,7 +216,12 @@ impl Block {
 #[target_feature(enable = "avx512f")]
 unsafe fn rows<const MR: usize>(b: &Block) -> usize {
     use std::arch::x86_64::*;
-    let (lo, hi) = (b.mask as u16, (b.mask >> 16) as u16);
+    let mask = if b.cols == NR {
+        u32::MAX
+    } else {
+        (1u32 << b.cols) - 1
+    };
+    let (lo, hi) = (mask as u16, (mask >> 16) as u16);
     let mut acc0 = [_mm512_setzero_ps(); MR];
     let mut acc1 = [_mm512_setzero_ps(); MR];
     for r in 0..MR {
@@ -292,7 +258,7 @@ unsafe fn rows<const MR: usize>(b: &Block) -> usize {
     MR
 }
 
-/// `MR` rows × the 16 columns of one panel (`b.mask` of them real); returns `MR`. The bias is
+/// `MR` rows × the 16 columns of one panel (`b.cols` of them real); returns `MR`. The bias is
 /// padded to whole panels, so it is always read whole; the output is read and written only in
 /// its real columns.
 ///
@@ -302,8 +268,8 @@ unsafe fn rows<const MR: usize>(b: &Block) -> usize {
 #[target_feature(enable = "avx2,fma")]
 unsafe fn rows_avx2<const MR: usize>(b: &Block) -> usize {
     use std::arch::x86_64::*;
-    let cols = b.mask as i32;
-    let full = cols == NR_AVX2 as i32;
+    let cols = b.cols as i32;
+    let full = b.cols == NR_AVX2;
     let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     let m0 = _mm256_cmpgt_epi32(_mm256_set1_epi32(cols), lane);
     let m1 = _mm256_cmpgt_epi32(_mm256_set1_epi32(cols - 8), lane);
