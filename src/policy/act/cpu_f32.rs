@@ -5,6 +5,17 @@
 
 use candle_core::{CpuStorage, Error, Layout, Result, Storage, Tensor};
 
+/// Elements below which an elementwise or row-wise kernel runs on one thread: sharing out
+/// less work costs more than it saves.
+const SHARE_FROM: usize = 1 << 16;
+
+/// True when a kernel over `n` elements should share its rows or blocks out over the threads
+/// (more than one thread configured, and enough work). Every kernel that does computes each
+/// output element exactly as on one thread, so the bits do not depend on the thread count.
+pub(crate) fn share_out(n: usize) -> bool {
+    n >= SHARE_FROM && candle_core::utils::get_num_threads() > 1
+}
+
 /// The contiguous f32 slice of a CPU storage as a custom op receives it.
 pub(crate) fn storage_slice<'a>(
     storage: &'a CpuStorage,

@@ -19,7 +19,9 @@
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, D};
 
-use super::cpu_f32::storage_slice;
+use rayon::prelude::*;
+
+use super::cpu_f32::{share_out, storage_slice};
 
 /// Layer norm over the last dimension with weight and bias (both of that dimension's size).
 pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Result<Tensor> {
@@ -76,7 +78,14 @@ impl CustomOp1 for ConstantMul {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = storage_slice(s, l, self.name())?;
-        let y = x.iter().zip(self.0.iter()).map(|(x, m)| x * m).collect();
+        let y = if share_out(x.len()) {
+            x.par_iter()
+                .zip(self.0.par_iter())
+                .map(|(x, m)| x * m)
+                .collect()
+        } else {
+            x.iter().zip(self.0.iter()).map(|(x, m)| x * m).collect()
+        };
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 
@@ -234,11 +243,18 @@ impl CustomOp3 for LayerNormOp {
             )));
         }
         let mut y = vec![0f32; x.len()];
-        for (row, out) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
+        let norm = |(row, out): (&[f32], &mut [f32])| {
             let (mean, r) = row_stats(row, self.eps);
             for j in 0..d {
                 out[j] = (row[j] - mean) * r * w[j] + b[j];
             }
+        };
+        if share_out(x.len()) {
+            x.par_chunks_exact(d)
+                .zip(y.par_chunks_exact_mut(d))
+                .for_each(norm);
+        } else {
+            x.chunks_exact(d).zip(y.chunks_exact_mut(d)).for_each(norm);
         }
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
@@ -270,6 +286,13 @@ struct LayerNormGradOp {
     eps: f32,
 }
 
+/// Rows per block of the layer-norm gradient, each block summing its own share of dw and db.
+const LAYER_NORM_GRAD_ROWS: usize = 64;
+
+/// One block of the layer-norm gradient: its rows of x and of the output gradient, then its
+/// rows of dx and its share of (dw, db).
+type RowsBlock<'a> = ((&'a [f32], &'a [f32]), (&'a mut [f32], &'a mut [f32]));
+
 impl CustomOp3 for LayerNormGradOp {
     fn name(&self) -> &'static str {
         "pact-layer-norm-grad"
@@ -291,28 +314,52 @@ impl CustomOp3 for LayerNormGradOp {
         let rows = x.len() / d;
         let mut out = vec![0f32; (rows + 2) * d];
         let (dx_all, dwb) = out.split_at_mut(rows * d);
-        let (dw, db) = dwb.split_at_mut(d);
-        let mut xhat = vec![0f32; d];
-        let mut ghat = vec![0f32; d];
-        for ((xr, gr), dx) in x
-            .chunks_exact(d)
-            .zip(g.chunks_exact(d))
-            .zip(dx_all.chunks_exact_mut(d))
-        {
-            let (mean, r) = row_stats(xr, self.eps);
-            let (mut m_g, mut m_gx) = (0f32, 0f32);
-            for j in 0..d {
-                xhat[j] = (xr[j] - mean) * r;
-                ghat[j] = gr[j] * w[j];
-                m_g += ghat[j];
-                m_gx += ghat[j] * xhat[j];
-                dw[j] += gr[j] * xhat[j];
-                db[j] += gr[j];
+        // Each block of rows sums its share of dw and db apart; the shares are added in block
+        // order, so the sums are the same whether the blocks ran on one thread or several.
+        let block = LAYER_NORM_GRAD_ROWS * d;
+        let mut shares = vec![0f32; rows.div_ceil(LAYER_NORM_GRAD_ROWS) * 2 * d];
+        let grad_block = |((xb, gb), (dxb, share)): RowsBlock<'_>| {
+            let (dw, db) = share.split_at_mut(d);
+            let mut xhat = vec![0f32; d];
+            let mut ghat = vec![0f32; d];
+            for ((xr, gr), dx) in xb
+                .chunks_exact(d)
+                .zip(gb.chunks_exact(d))
+                .zip(dxb.chunks_exact_mut(d))
+            {
+                let (mean, r) = row_stats(xr, self.eps);
+                let (mut m_g, mut m_gx) = (0f32, 0f32);
+                for j in 0..d {
+                    xhat[j] = (xr[j] - mean) * r;
+                    ghat[j] = gr[j] * w[j];
+                    m_g += ghat[j];
+                    m_gx += ghat[j] * xhat[j];
+                    dw[j] += gr[j] * xhat[j];
+                    db[j] += gr[j];
+                }
+                let (m_g, m_gx) = (m_g / d as f32, m_gx / d as f32);
+                for j in 0..d {
+                    dx[j] = r * (ghat[j] - m_g - xhat[j] * m_gx);
+                }
             }
-            let (m_g, m_gx) = (m_g / d as f32, m_gx / d as f32);
-            for j in 0..d {
-                dx[j] = r * (ghat[j] - m_g - xhat[j] * m_gx);
-            }
+        };
+        if share_out(x.len()) {
+            x.par_chunks(block)
+                .zip(g.par_chunks(block))
+                .zip(
+                    dx_all
+                        .par_chunks_mut(block)
+                        .zip(shares.par_chunks_mut(2 * d)),
+                )
+                .for_each(grad_block);
+        } else {
+            x.chunks(block)
+                .zip(g.chunks(block))
+                .zip(dx_all.chunks_mut(block).zip(shares.chunks_mut(2 * d)))
+                .for_each(grad_block);
+        }
+        for share in shares.chunks_exact(2 * d) {
+            dwb.iter_mut().zip(share).for_each(|(t, s)| *t += s);
         }
         Ok((CpuStorage::F32(out), Shape::from((rows + 2, d))))
     }
@@ -387,7 +434,7 @@ pub(super) fn softmax_grad_in_place(y: &[f32], g: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::max_abs_diff;
+    use crate::policy::act::test_util::{assert_close_relative, max_abs_diff};
     use candle_core::{Device, Var};
 
     /// A loss that weights every output differently, so each gradient entry is distinct.
@@ -398,7 +445,14 @@ mod tests {
     #[test]
     fn layer_norm_matches_the_composed_ops_forward_and_backward() {
         let dev = Device::Cpu;
-        for shape in [vec![3usize, 5, 16], vec![7, 1], vec![2, 33]] {
+        // The last shape is shared out over the threads (when there are several), in 5 blocks
+        // of rows for the gradient.
+        for shape in [
+            vec![3usize, 5, 16],
+            vec![7, 1],
+            vec![2, 33],
+            vec![2, 130, 256],
+        ] {
             let d = *shape.last().unwrap();
             let x = Var::from_tensor(
                 &(Tensor::randn(0f32, 2.0, shape.as_slice(), &dev).unwrap() + 0.7).unwrap(),
@@ -409,18 +463,14 @@ mod tests {
             let loss_w = Tensor::randn(0f32, 1.0, shape.as_slice(), &dev).unwrap();
             let ours = layer_norm(&x, &w, &b, 1e-5).unwrap();
             let theirs = candle_nn::ops::layer_norm_slow(&x, &w, &b, 1e-5).unwrap();
-            assert!(max_abs_diff(&ours, &theirs) < 1e-5, "{shape:?}");
+            assert_close_relative(&ours, &theirs, 5e-6, &format!("{shape:?}"));
             let g1 = weighted_sum(&ours, &loss_w).backward().unwrap();
             let g2 = weighted_sum(&theirs, &loss_w).backward().unwrap();
             for (v, name) in [(&x, "x"), (&w, "w"), (&b, "b")] {
                 let a = g1.get(v.as_tensor()).unwrap();
                 let e = g2.get(v.as_tensor()).unwrap();
                 assert_eq!(a.dims(), e.dims());
-                assert!(
-                    max_abs_diff(a, e) < 1e-4,
-                    "d{name} {shape:?}: {}",
-                    max_abs_diff(a, e)
-                );
+                assert_close_relative(a, e, 2e-5, &format!("d{name} {shape:?}"));
             }
         }
     }

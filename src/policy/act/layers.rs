@@ -12,6 +12,7 @@ use candle_core::{DType, Result, Tensor};
 use candle_nn::VarBuilder;
 use rand::{Rng, RngCore};
 use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
 
 use super::config::Activation;
 use super::thin_gemm::{FrozenLinear, PackedLinear};
@@ -28,6 +29,9 @@ pub struct Ctx {
     /// LeRobot training fixtures were made, for a deterministic comparison).
     pub sample_latent: bool,
 }
+
+/// Factors per block of a dropout mask made in parallel (an even count: each draw gives two).
+const MASK_BLOCK: usize = 1 << 16;
 
 impl Ctx {
     pub fn inference() -> Ctx {
@@ -57,7 +61,9 @@ impl Ctx {
     }
 
     /// `n` inverted-dropout factors (0, or 1 / keep with probability keep), or `None` when
-    /// nothing is dropped (outside training, or p = 0).
+    /// nothing is dropped (outside training, or p = 0). Large masks are made in blocks shared
+    /// out over the threads, each block's generator jumped ahead to its first draw: the same
+    /// draws, so the same mask, whatever the thread count.
     pub fn dropout_mask(&mut self, n: usize) -> Option<Vec<f32>> {
         if !self.train || self.dropout <= 0.0 {
             return None;
@@ -65,17 +71,32 @@ impl Ctx {
         let keep = 1.0 - self.dropout;
         let scale = 1.0 / keep;
         // `random::<f32>()` is (u32 >> 8)·2⁻²⁴, below `keep` exactly when (u32 >> 8) is below
-        // ⌈keep·2²⁴⌉. Each 64-bit draw gives two such words, the low half first.
+        // ⌈keep·2²⁴⌉. Each 64-bit draw gives two such words, the low half first; an odd last
+        // factor takes the low half of one more draw.
         let below = (f64::from(keep) * 16_777_216.0).ceil() as u32;
         let factor = |u: u32| if (u >> 8) < below { scale } else { 0.0 };
-        let mut mask = Vec::with_capacity(n);
-        for _ in 0..n / 2 {
-            let v = self.rng.next_u64();
-            mask.push(factor(v as u32));
-            mask.push(factor((v >> 32) as u32));
-        }
-        if n % 2 == 1 {
-            mask.push(factor(self.rng.next_u64() as u32));
+        let fill = |rng: &mut Pcg64Mcg, part: &mut [f32]| {
+            for pair in part.chunks_mut(2) {
+                let v = rng.next_u64();
+                pair[0] = factor(v as u32);
+                if let Some(second) = pair.get_mut(1) {
+                    *second = factor((v >> 32) as u32);
+                }
+            }
+        };
+        let mut mask = vec![0f32; n];
+        if n >= 2 * MASK_BLOCK && candle_core::utils::get_num_threads() > 1 {
+            let start = self.rng.clone();
+            mask.par_chunks_mut(MASK_BLOCK)
+                .enumerate()
+                .for_each(|(i, part)| {
+                    let mut rng = start.clone();
+                    rng.advance((i * MASK_BLOCK / 2) as u128);
+                    fill(&mut rng, part);
+                });
+            self.rng.advance(n.div_ceil(2) as u128);
+        } else {
+            fill(&mut self.rng, &mut mask);
         }
         Some(mask)
     }
@@ -373,7 +394,15 @@ mod tests {
 
     #[test]
     fn dropout_masks_keep_what_rands_f32_draws_keep_two_per_draw() {
-        for (p, n) in [(0.1f32, 10_001usize), (0.5, 4_000), (0.3, 1)] {
+        // The last size is made in blocks (in parallel with several threads); it is odd, and
+        // its last block is partial.
+        let blocked = 3 * MASK_BLOCK + 4_097;
+        for (p, n) in [
+            (0.1f32, 10_001usize),
+            (0.5, 4_000),
+            (0.3, 1),
+            (0.1, blocked),
+        ] {
             let mut ctx = Ctx::training(p, 7);
             let mask = ctx.dropout_mask(n).expect("training with p > 0");
             assert_eq!(mask.len(), n);
@@ -389,7 +418,13 @@ mod tests {
                 }
             }
             expect.truncate(n);
-            assert_eq!(mask, expect, "p {p}");
+            assert_eq!(mask, expect, "p {p}, {n} factors");
+            // The generator is left after the draws the mask used.
+            assert_eq!(
+                ctx.rng.next_u64(),
+                rng.next_u64(),
+                "{n} factors: generator state"
+            );
             if n > 1000 {
                 let kept = mask.iter().filter(|&&f| f > 0.0).count() as f64 / n as f64;
                 let sd = (f64::from(keep * p) / n as f64).sqrt();

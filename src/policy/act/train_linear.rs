@@ -111,66 +111,78 @@ impl CustomOp3 for TrainLinear {
         let n = self.rows.len();
         let r0 = self.rows.start;
         let name = self.name();
-        let mut g: Vec<f32> = with_tensor(&grad.contiguous()?, name, |g| Ok(g.to_vec()))?;
-        if self.relu {
-            with_tensor(y, name, |y| {
-                g.iter_mut()
-                    .zip(y)
-                    .for_each(|(g, &y)| *g = if y > 0.0 { *g } else { 0.0 });
-                Ok(())
-            })?;
-        }
-        let dx = if x.track_op() {
-            let mut dx = vec![0f32; m * k];
-            with_tensor(w, name, |w| {
-                // dx (m, k) = g (m, n) · W[rows] (n, k), all row-major.
-                let wb = &w[r0 * k..][..n * k];
-                gemm_strided(
-                    (m, k, n),
-                    (&mut dx, k),
-                    (&g, n, 1),
-                    (wb, k, 1),
-                    false,
-                    parallelism(),
-                );
-                Ok(())
-            })?;
-            Some(Tensor::from_vec(dx, x.shape(), x.device())?)
-        } else {
-            None
-        };
-        let dw = if w.track_op() {
-            with_tensor(x, name, |xs| {
-                // dW[rows] += gᵀ · x: gᵀ (n, m) is g read with row stride 1, column stride n;
-                // `dw` holds the whole (R, k) weight.
-                let add = |dw: &mut [f32]| {
-                    let block = &mut dw[r0 * k..][..n * k];
-                    gemm_strided(
-                        (n, k, m),
-                        (block, k),
-                        (&g, 1, n),
-                        (xs, k, 1),
-                        true,
-                        parallelism(),
-                    )
-                };
-                whole_unless_aside(w, add)
-            })?
-        } else {
-            None
-        };
-        let db = if b.track_op() {
-            let add = |db: &mut [f32]| {
-                let db = &mut db[self.rows.clone()];
-                for row in g.chunks_exact(n) {
-                    db.iter_mut().zip(row).for_each(|(d, &v)| *d += v);
-                }
+        let grad = grad.contiguous()?;
+        // Through a ReLU the gradient is masked into a copy; otherwise it is read in place.
+        let masked: Option<Vec<f32>> = if self.relu {
+            let mask = |g: &[f32]| {
+                with_tensor(y, name, |y| {
+                    Ok(g.iter()
+                        .zip(y)
+                        .map(|(&g, &y)| if y > 0.0 { g } else { 0.0 })
+                        .collect())
+                })
             };
-            whole_unless_aside(b, add)?
+            Some(with_tensor(&grad, name, mask)?)
         } else {
             None
         };
-        Ok((dx, dw, db))
+        let grads = |g: &[f32]| -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+            let dx = if x.track_op() {
+                let mut dx = vec![0f32; m * k];
+                with_tensor(w, name, |w| {
+                    // dx (m, k) = g (m, n) · W[rows] (n, k), all row-major.
+                    let wb = &w[r0 * k..][..n * k];
+                    gemm_strided(
+                        (m, k, n),
+                        (&mut dx, k),
+                        (g, n, 1),
+                        (wb, k, 1),
+                        false,
+                        parallelism(),
+                    );
+                    Ok(())
+                })?;
+                Some(Tensor::from_vec(dx, x.shape(), x.device())?)
+            } else {
+                None
+            };
+            let dw = if w.track_op() {
+                with_tensor(x, name, |xs| {
+                    // dW[rows] += gᵀ · x: gᵀ (n, m) is g read with row stride 1, column
+                    // stride n; `dw` holds the whole (R, k) weight.
+                    let add = |dw: &mut [f32]| {
+                        let block = &mut dw[r0 * k..][..n * k];
+                        gemm_strided(
+                            (n, k, m),
+                            (block, k),
+                            (g, 1, n),
+                            (xs, k, 1),
+                            true,
+                            parallelism(),
+                        )
+                    };
+                    whole_unless_aside(w, add)
+                })?
+            } else {
+                None
+            };
+            let db = if b.track_op() {
+                let add = |db: &mut [f32]| {
+                    let db = &mut db[self.rows.clone()];
+                    for row in g.chunks_exact(n) {
+                        db.iter_mut().zip(row).for_each(|(d, &v)| *d += v);
+                    }
+                };
+                whole_unless_aside(b, add)?
+            } else {
+                None
+            };
+            Ok((dx, dw, db))
+        };
+        match &masked {
+            Some(g) => grads(g),
+            None => with_tensor(&grad, name, grads),
+        }
     }
 }
 

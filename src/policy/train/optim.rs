@@ -7,8 +7,20 @@ use std::collections::HashMap;
 
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
+use rayon::prelude::*;
 
 use crate::policy::act::cpu_f32::{with_tensor, with_tensor_mut};
+use crate::policy::act::simd;
+
+/// Elements per block of the update and of the gradient norm's partial sums. The blocks are
+/// fixed, whatever the thread count, so the norm's additions, and so every bit of a training
+/// run, do not depend on it.
+const BLOCK: usize = 1 << 15;
+
+/// True when the blocks of `n` elements are worth sharing out over the threads.
+fn in_parallel(n: usize) -> bool {
+    n >= 2 * BLOCK && candle_core::utils::get_num_threads() > 1
+}
 
 /// The scalars of one update, as f32 (what candle's tensor-scalar ops compute with).
 #[derive(Debug, Clone, Copy)]
@@ -43,13 +55,29 @@ fn update_in_place(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, k: Coefs) -> 
         with_tensor_mut(m, "adamw", |ms| {
             with_tensor_mut(v, "adamw", |vs| {
                 with_tensor_mut(p, "adamw", |ps| {
-                    update_elements(ps, ms, vs, gs, k);
+                    update_blocks(ps, ms, vs, gs, k);
                     Ok(())
                 })
             })
         })
     })?;
     Ok(true)
+}
+
+/// [`update_elements`] on each block of [`BLOCK`] elements, the blocks shared out over the
+/// threads when there are several (each element's update is independent of the others, so
+/// the bits are the same).
+fn update_blocks(ps: &mut [f32], ms: &mut [f32], vs: &mut [f32], gs: &[f32], k: Coefs) {
+    if !in_parallel(ps.len()) {
+        return update_elements(ps, ms, vs, gs, k);
+    }
+    // The workers run at this thread's level (tests cap it to check every path).
+    let level = simd::current();
+    ps.par_chunks_mut(BLOCK)
+        .zip(ms.par_chunks_mut(BLOCK))
+        .zip(vs.par_chunks_mut(BLOCK))
+        .zip(gs.par_chunks(BLOCK))
+        .for_each(|(((p, m), v), g)| simd::capped(level, || update_elements(p, m, v, g, k)));
 }
 
 crate::multiversioned! {
@@ -66,28 +94,38 @@ fn update_elements(ps: &mut [f32], ms: &mut [f32], vs: &mut [f32], gs: &[f32], k
 }
 }
 
-/// Σ g² over the elements of one gradient, in f64.
+/// Σ g² over the elements of one gradient, in f64: the partial sums of the [`BLOCK`]-element
+/// blocks (shared out over the threads when there are several), added in block order.
 fn sum_of_squares(g: &Tensor) -> Result<f64> {
     if fusable(g.elem_count(), &[g]) {
         with_tensor(g, "adamw", |gs| {
-            // 16 partial sums, so that the loop runs across vector lanes.
-            let mut acc = [0f64; 16];
-            let chunks = gs.chunks_exact(16);
-            let tail: f64 = chunks
-                .remainder()
-                .iter()
-                .map(|&x| f64::from(x).powi(2))
-                .sum();
-            for chunk in chunks {
-                for (a, &x) in acc.iter_mut().zip(chunk) {
-                    *a += f64::from(x) * f64::from(x);
-                }
-            }
-            Ok(acc.iter().sum::<f64>() + tail)
+            let sums: Vec<f64> = if in_parallel(gs.len()) {
+                gs.par_chunks(BLOCK).map(block_sum_of_squares).collect()
+            } else {
+                gs.chunks(BLOCK).map(block_sum_of_squares).collect()
+            };
+            Ok(sums.iter().sum())
         })
     } else {
         Ok(g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64)
     }
+}
+
+/// Σ x² of one block, in f64, in 16 partial sums so that the loop runs across vector lanes.
+fn block_sum_of_squares(xs: &[f32]) -> f64 {
+    let mut acc = [0f64; 16];
+    let chunks = xs.chunks_exact(16);
+    let tail: f64 = chunks
+        .remainder()
+        .iter()
+        .map(|&x| f64::from(x).powi(2))
+        .sum();
+    for chunk in chunks {
+        for (a, &x) in acc.iter_mut().zip(chunk) {
+            *a += f64::from(x) * f64::from(x);
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 pub struct AdamW {
@@ -255,5 +293,44 @@ mod tests {
             assert_eq!(moved(2), 0.0);
             assert!(!fused.m.contains_key("frozen"));
         }
+    }
+
+    /// The block-wise (and, with several threads, parallel) update gives the bits of one pass
+    /// over all the elements, and the blocked norm equals an f64 sum of squares.
+    #[test]
+    fn the_blocked_update_and_norm_equal_one_pass() {
+        let n = 5 * BLOCK + 123;
+        let wave = |i: usize, f: f64| ((i as f64 * f).sin() * 0.1) as f32;
+        let k = Coefs {
+            clip: 0.7,
+            beta1: 0.9,
+            one_minus_beta1: 0.1,
+            beta2: 0.999,
+            one_minus_beta2: 0.001,
+            decay: 0.9999,
+            inv_bc1: 10.0,
+            inv_bc2: 1000.0,
+            eps: 1e-8,
+            lr: 1e-3,
+        };
+        let start = |f: f64| (0..n).map(|i| wave(i, f)).collect::<Vec<f32>>();
+        let gs = start(0.11);
+        let (mut p1, mut m1, mut v1) = (start(0.3), start(0.5), start(0.7));
+        let (mut p2, mut m2, mut v2) = (p1.clone(), m1.clone(), v1.clone());
+        v1.iter_mut()
+            .chain(v2.iter_mut())
+            .for_each(|v| *v = v.abs());
+        update_blocks(&mut p1, &mut m1, &mut v1, &gs, k);
+        update_elements(&mut p2, &mut m2, &mut v2, &gs, k);
+        assert!(p1 == p2 && m1 == m2 && v1 == v2, "blocked update differs");
+        assert_ne!(p1, start(0.3), "the update changed nothing");
+
+        let g = Tensor::from_vec(gs.clone(), n, &Device::Cpu).unwrap();
+        let exact: f64 = gs.iter().map(|&x| f64::from(x).powi(2)).sum();
+        let got = sum_of_squares(&g).unwrap();
+        assert!(
+            (got - exact).abs() <= 1e-12 * exact,
+            "{got} against {exact}"
+        );
     }
 }
