@@ -23,6 +23,7 @@ use std::cell::RefCell;
 use rayon::prelude::*;
 
 use super::buffers::Buffer;
+use super::cpu_f32::share_out;
 
 /// Below this many tiles in a batch the direct im2col path is used (measured at 96×128 and
 /// 480×640, docs/performance-policy.md).
@@ -212,13 +213,14 @@ pub(super) fn transpose_images(src: &[f32], rows: usize, cols: usize, dst: &mut 
     if size == 0 {
         return;
     }
-    let images = src.chunks_exact(size).zip(dst.chunks_exact_mut(size));
-    if src.len() >= 2 * size && candle_core::utils::get_num_threads() > 1 {
+    if src.len() >= 2 * size && share_out(src.len()) {
         src.par_chunks_exact(size)
             .zip(dst.par_chunks_exact_mut(size))
             .for_each(|(img, out)| transpose_image(img, rows, cols, out));
     } else {
-        images.for_each(|(img, out)| transpose_image(img, rows, cols, out));
+        src.chunks_exact(size)
+            .zip(dst.chunks_exact_mut(size))
+            .for_each(|(img, out)| transpose_image(img, rows, cols, out));
     }
 }
 
