@@ -15,6 +15,7 @@ use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use super::config::Activation;
+use super::cpu_f32::share_out;
 use super::thin_gemm::{FrozenLinear, PackedLinear};
 use super::train_attention;
 use super::train_linear::train_linear;
@@ -85,7 +86,7 @@ impl Ctx {
             }
         };
         let mut mask = vec![0f32; n];
-        if n >= 2 * MASK_BLOCK && candle_core::utils::get_num_threads() > 1 {
+        if n >= 2 * MASK_BLOCK && share_out(n) {
             let start = self.rng.clone();
             mask.par_chunks_mut(MASK_BLOCK)
                 .enumerate()

@@ -13,9 +13,10 @@
 //! ways of half of L1's sets and was evicted by the input rows (`26 × 512 · 512 × 3200` ran
 //! slower than gemm on a Zen 3). Both start the accumulators from the bias, add the products
 //! in the same order with the same fused multiply-adds (so their results are bit-identical)
-//! and apply the ReLU before the store, so there is no second pass over the output. Without AVX2 + FMA [`PackedLinear::new`] returns `None`. [`FrozenLinear`],
-//! the graph node of a frozen layer, takes larger inputs (and every input on such CPUs)
-//! through gemm onto the bias.
+//! and apply the ReLU before the store, so there is no second pass over the output. Without
+//! AVX2 + FMA [`PackedLinear::new`] returns `None`. [`FrozenLinear`], the graph node of a
+//! frozen layer, takes larger inputs (and every input on such CPUs) through gemm onto the
+//! bias.
 
 use std::sync::Arc;
 

@@ -9,7 +9,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
 use rayon::prelude::*;
 
-use crate::policy::act::cpu_f32::{with_tensor, with_tensor_mut};
+use crate::policy::act::cpu_f32::{share_out, with_tensor, with_tensor_mut};
 use crate::policy::act::simd;
 
 /// Elements per block of the update and of the gradient norm's partial sums. The blocks are
@@ -17,9 +17,10 @@ use crate::policy::act::simd;
 /// run, do not depend on it.
 const BLOCK: usize = 1 << 15;
 
-/// True when the blocks of `n` elements are worth sharing out over the threads.
+/// True when the blocks of `n` elements are worth sharing out over the threads: at least
+/// two of them, and [`share_out`]'s conditions.
 fn in_parallel(n: usize) -> bool {
-    n >= 2 * BLOCK && candle_core::utils::get_num_threads() > 1
+    n >= 2 * BLOCK && share_out(n)
 }
 
 /// The scalars of one update, as f32 (what candle's tensor-scalar ops compute with).
