@@ -243,6 +243,7 @@ criterion_group!(
 );
 fn main() {
     pact::alloc::tune();
+    pact::threads::tune();
     benches();
     Criterion::default().configure_from_args().final_summary();
 }

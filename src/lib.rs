@@ -12,4 +12,5 @@ pub mod policy;
 pub mod report;
 pub mod robot;
 pub mod session;
+pub mod threads;
 pub mod ui;

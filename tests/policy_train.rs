@@ -133,6 +133,43 @@ fn training_is_deterministic_for_a_seed() {
     assert_ne!(run(3), run(4));
 }
 
+#[test]
+fn micro_batches_take_the_whole_batch_step() {
+    let eps = episodes(4, 12);
+    let opts = TrainOptions {
+        dropout: 0.1,
+        batch: 5,
+        ..tiny(true)
+    };
+    let mut whole = Trainer::new(&eps, opts.clone()).unwrap();
+    whole.set_micro_batches(1).unwrap();
+    let mut split = Trainer::new(&eps, opts).unwrap();
+    split.set_micro_batches(3).unwrap(); // samples 2 + 2 + 1
+                                         // The same numbers up to the order of the gradient's additions. (Parameters are not
+                                         // compared: those whose exact gradient is zero, such as attention's key biases, get
+                                         // rounding noise, which AdamW's normalised step turns into differences of ~lr/1000.)
+    let close = |a: f32, b: f32, what: &str| {
+        assert!(
+            (a - b).abs() <= 2e-5 * a.abs().max(b.abs()) + 1e-8,
+            "{what}: whole batch {a}, micro-batches {b}"
+        )
+    };
+    let (gw, gs) = (
+        whole.gradient_norms().unwrap(),
+        split.gradient_norms().unwrap(),
+    );
+    assert_eq!(gw.len(), gs.len());
+    for ((name, a), (_, b)) in gw.iter().zip(&gs) {
+        close(*a, *b, name);
+    }
+    for _ in 0..3 {
+        let (a, b) = (whole.step().unwrap(), split.step().unwrap());
+        close(a.loss, b.loss, "loss");
+        close(a.kl, b.kl, "kl");
+        close(a.grad_norm as f32, b.grad_norm as f32, "gradient norm");
+    }
+}
+
 fn input(eps: &[EpisodeData], phase: f32) -> PolicyInput {
     PolicyInput {
         state: eps[0].states[3].clone(),

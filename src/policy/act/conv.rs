@@ -511,9 +511,9 @@ impl FrozenConv {
     }
 }
 
-/// gemm's parallelism for candle's thread setting (as candle's own matmul chooses it).
+/// gemm's parallelism for the threads this code may use ([`super::cpu_f32::threads`]).
 pub(super) fn parallelism() -> gemm::Parallelism {
-    match candle_core::utils::get_num_threads() {
+    match super::cpu_f32::threads() {
         n if n > 1 => gemm::Parallelism::Rayon(n),
         _ => gemm::Parallelism::None,
     }

@@ -13,7 +13,14 @@ const SHARE_FROM: usize = 1 << 16;
 /// (more than one thread configured, and enough work). Every kernel that does computes each
 /// output element exactly as on one thread, so the bits do not depend on the thread count.
 pub(crate) fn share_out(n: usize) -> bool {
-    n >= SHARE_FROM && candle_core::utils::get_num_threads() > 1
+    n >= SHARE_FROM && threads() > 1
+}
+
+/// The threads the kernels may use: those of the rayon pool this code runs in, the global
+/// pool (`RAYON_NUM_THREADS`) or a training micro-batch's own pool
+/// ([`crate::policy::train`]).
+pub(crate) fn threads() -> usize {
+    rayon::current_num_threads()
 }
 
 /// The contiguous f32 slice of a CPU storage as a custom op receives it.

@@ -22,6 +22,11 @@ use super::train_linear::train_linear;
 
 /// Forward-pass context: training flag, dropout probability and the seeded RNG that draws
 /// dropout masks and VAE noise (candle's CPU RNG cannot be seeded).
+///
+/// Every random draw is of a batch-major tensor, the same count per sample. A micro-batch's
+/// context ([`Ctx::training_part`]) draws exactly its samples' share of what the whole batch
+/// would draw, and leaves the generator where the whole batch's draw would: a batch split
+/// into micro-batches gets the same masks and noise as in one piece.
 pub struct Ctx {
     pub train: bool,
     pub dropout: f32,
@@ -29,6 +34,16 @@ pub struct Ctx {
     /// Training: sample the VAE latent `mu + σ·ε` (false: ε = 0, the latent is `mu` — how the
     /// LeRobot training fixtures were made, for a deterministic comparison).
     pub sample_latent: bool,
+    /// The samples this forward pass holds, when it is part of a larger batch.
+    part: Option<Part>,
+}
+
+/// A micro-batch's place in its batch: samples `first..first + count` of `batch`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Part {
+    pub first: usize,
+    pub count: usize,
+    pub batch: usize,
 }
 
 /// Factors per block of a dropout mask made in parallel (an even count: each draw gives two).
@@ -41,6 +56,7 @@ impl Ctx {
             dropout: 0.0,
             rng: Pcg64Mcg::new(0),
             sample_latent: false,
+            part: None,
         }
     }
 
@@ -50,6 +66,37 @@ impl Ctx {
             dropout,
             rng: Pcg64Mcg::new(seed as u128 | 1),
             sample_latent: true,
+            part: None,
+        }
+    }
+
+    /// [`Ctx::training`] for the samples `part` of a batch, drawing what those samples would
+    /// draw in the whole batch's pass with the same seed.
+    pub fn training_part(dropout: f32, seed: u64, part: Part) -> Ctx {
+        assert!(
+            part.count > 0 && part.first + part.count <= part.batch,
+            "micro-batch {part:?} outside its batch"
+        );
+        Ctx {
+            part: Some(part),
+            ..Ctx::training(dropout, seed)
+        }
+    }
+
+    /// For a draw of `n` values by this pass: the offset of its first value in the whole
+    /// batch's draw, and that draw's length.
+    fn place(&self, n: usize) -> (usize, usize) {
+        match self.part {
+            None => (0, n),
+            Some(p) => {
+                assert!(
+                    n.is_multiple_of(p.count),
+                    "a random draw of {n} values is not batch-major over {} samples",
+                    p.count
+                );
+                let per = n / p.count;
+                (p.first * per, per * p.batch)
+            }
         }
     }
 
@@ -72,12 +119,24 @@ impl Ctx {
         let keep = 1.0 - self.dropout;
         let scale = 1.0 / keep;
         // `random::<f32>()` is (u32 >> 8)·2⁻²⁴, below `keep` exactly when (u32 >> 8) is below
-        // ⌈keep·2²⁴⌉. Each 64-bit draw gives two such words, the low half first; an odd last
-        // factor takes the low half of one more draw.
+        // ⌈keep·2²⁴⌉. Each 64-bit draw gives two such words, the low half first, so factor e
+        // of the whole draw comes from draw e / 2; an odd last factor takes the low half of
+        // one more draw.
         let below = (f64::from(keep) * 16_777_216.0).ceil() as u32;
         let factor = |u: u32| if (u >> 8) < below { scale } else { 0.0 };
-        let fill = |rng: &mut Pcg64Mcg, part: &mut [f32]| {
-            for pair in part.chunks_mut(2) {
+        let (offset, whole) = self.place(n);
+        let start = self.rng.clone();
+        // Factors `first..first + part.len()` of the whole draw.
+        let fill = |first: usize, part: &mut [f32]| {
+            let mut rng = start.clone();
+            rng.advance((first / 2) as u128);
+            let skip = if !first.is_multiple_of(2) && !part.is_empty() {
+                part[0] = factor((rng.next_u64() >> 32) as u32);
+                1
+            } else {
+                0
+            };
+            for pair in part[skip..].chunks_mut(2) {
                 let v = rng.next_u64();
                 pair[0] = factor(v as u32);
                 if let Some(second) = pair.get_mut(1) {
@@ -87,25 +146,24 @@ impl Ctx {
         };
         let mut mask = vec![0f32; n];
         if n >= 2 * MASK_BLOCK && share_out(n) {
-            let start = self.rng.clone();
             mask.par_chunks_mut(MASK_BLOCK)
                 .enumerate()
-                .for_each(|(i, part)| {
-                    let mut rng = start.clone();
-                    rng.advance((i * MASK_BLOCK / 2) as u128);
-                    fill(&mut rng, part);
-                });
-            self.rng.advance(n.div_ceil(2) as u128);
+                .for_each(|(i, part)| fill(offset + i * MASK_BLOCK, part));
         } else {
-            fill(&mut self.rng, &mut mask);
+            fill(offset, &mut mask);
         }
+        self.rng.advance(whole.div_ceil(2) as u128);
         Some(mask)
     }
 
-    /// Standard normal samples of `shape` from the seeded RNG.
+    /// Standard normal samples of `shape` from the seeded RNG (two draws each).
     pub fn randn(&mut self, shape: &[usize], dev: &candle_core::Device) -> Result<Tensor> {
         let n: usize = shape.iter().product();
-        let v: Vec<f32> = (0..n).map(|_| gaussian(&mut self.rng)).collect();
+        let (offset, whole) = self.place(n);
+        let mut rng = self.rng.clone();
+        rng.advance(2 * offset as u128);
+        let v: Vec<f32> = (0..n).map(|_| gaussian(&mut rng)).collect();
+        self.rng.advance(2 * whole as u128);
         Tensor::from_vec(v, shape, dev)
     }
 }
@@ -443,5 +501,42 @@ mod tests {
         }
         assert!(Ctx::training(0.0, 1).dropout_mask(5).is_none());
         assert!(Ctx::inference().dropout_mask(5).is_none());
+    }
+
+    #[test]
+    fn micro_batches_draw_their_share_of_the_whole_batch() {
+        let dev = candle_core::Device::Cpu;
+        // Per-sample counts: odd (parts start on either half of a draw), even, and one over
+        // a parallel block per sample (the blocks then start mid-draw too).
+        for per in [3usize, 8, 2 * MASK_BLOCK + 1] {
+            let batch = 5;
+            let mut whole = Ctx::training(0.3, 11);
+            let masks: Vec<Vec<f32>> = (0..2)
+                .map(|_| whole.dropout_mask(per * batch).unwrap())
+                .collect();
+            let noise = whole.randn(&[batch, 3], &dev).unwrap();
+            let noise = noise.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let after = whole.rng.next_u64();
+            for (first, count) in [(0, 2), (2, 2), (4, 1), (1, 3)] {
+                let part = Part {
+                    first,
+                    count,
+                    batch,
+                };
+                let mut ctx = Ctx::training_part(0.3, 11, part);
+                for mask in &masks {
+                    let got = ctx.dropout_mask(per * count).unwrap();
+                    assert_eq!(
+                        got,
+                        mask[first * per..(first + count) * per],
+                        "{part:?}, {per}"
+                    );
+                }
+                let got = ctx.randn(&[count, 3], &dev).unwrap();
+                let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                assert_eq!(got, noise[first * 3..(first + count) * 3], "{part:?} noise");
+                assert_eq!(ctx.rng.next_u64(), after, "{part:?}: generator left behind");
+            }
+        }
     }
 }

@@ -122,7 +122,7 @@ impl PackedLinear {
                 dst.0
             )
         };
-        if candle_core::utils::get_num_threads() > 1 && m * self.k * self.n >= PARALLEL_FROM {
+        if super::cpu_f32::threads() > 1 && m * self.k * self.n >= PARALLEL_FROM {
             (0..np).into_par_iter().for_each(panel);
         } else {
             (0..np).for_each(panel);

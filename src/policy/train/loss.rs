@@ -1,21 +1,43 @@
 //! ACT's training loss: padding-aware L1 with LeRobot ≥ 0.6's denominator
 //! `Σ(|a − â|·valid) / max(1, Σvalid)` (valid counted per element) and the KL divergence of
-//! the VAE posterior from N(0, I), averaged over the batch.
+//! the VAE posterior from N(0, I), averaged over the batch. A micro-batch's share of either
+//! term takes the whole batch's denominator ([`masked_l1_part`], [`kl_divergence_part`]): the
+//! shares then add up to the whole batch's loss, and their gradients to its gradient.
 
 use candle_core::{Result, Tensor};
 
 /// `pred`, `target`, `valid`: (B, C, A); `valid` is 1 for real actions, 0 for padding.
 pub fn masked_l1(pred: &Tensor, target: &Tensor, valid: &Tensor) -> Result<Tensor> {
+    masked_l1_part(pred, target, valid, valid_count(valid)?)
+}
+
+/// `Σvalid` of a batch (or of a micro-batch, to add up over the batch).
+pub fn valid_count(valid: &Tensor) -> Result<f32> {
+    valid.sum_all()?.to_scalar::<f32>()
+}
+
+/// A micro-batch's share of the batch's masked L1: `Σ(|a − â|·valid) / max(1, valid_total)`,
+/// `valid_total` counted over the whole batch.
+pub fn masked_l1_part(
+    pred: &Tensor,
+    target: &Tensor,
+    valid: &Tensor,
+    valid_total: f32,
+) -> Result<Tensor> {
     let num = (pred - target)?.abs()?.mul(valid)?.sum_all()?;
-    let den = valid.sum_all()?.to_scalar::<f32>()?.max(1.0);
-    num / den as f64
+    num / valid_total.max(1.0) as f64
 }
 
 /// `mean_b Σ_j −½(1 + logvar − μ² − exp(logvar))`.
 pub fn kl_divergence(mu: &Tensor, logvar: &Tensor) -> Result<Tensor> {
-    let b = mu.dim(0)?;
+    kl_divergence_part(mu, logvar, mu.dim(0)?)
+}
+
+/// A micro-batch's share of the batch's KL term: its samples' sum over `batch`, the whole
+/// batch's size.
+pub fn kl_divergence_part(mu: &Tensor, logvar: &Tensor, batch: usize) -> Result<Tensor> {
     let inner = ((logvar + 1.0)? - mu.sqr()?)?.sub(&logvar.exp()?)?;
-    inner.sum_all()? * (-0.5 / b as f64)
+    inner.sum_all()? * (-0.5 / batch as f64)
 }
 
 #[cfg(test)]

@@ -2,24 +2,34 @@
 //! seed, and runs masked-L1 + KL training steps with AdamW and gradient clipping. Everything
 //! random (init, batches, dropout, VAE noise) comes from per-step seeded RNGs, so a run is
 //! deterministic for a seed and resumes exactly.
+//!
+//! With several threads a step's batch is split into micro-batches, one per thread (each on
+//! a one-thread pool of its own), whose losses take the whole batch's denominators: their
+//! gradients add up to the batch's, and their dropout masks and VAE noise are the batch's
+//! ([`Ctx::training_part`]). Only the order of the gradient's additions depends on the
+//! thread count. Every kernel then runs on one thread, with no handing out of work per op.
 
 use std::collections::HashMap;
 use std::path::Path;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 
-use super::data::{compute_stats, draw, samples_of, split_episodes, Batcher, SampleRef, Split};
-use super::loss::{kl_divergence, masked_l1};
+use super::data::{
+    compute_stats, draw, samples_of, split_episodes, Batch, Batcher, SampleRef, Split,
+};
+use super::loss::{kl_divergence_part, masked_l1, masked_l1_part, valid_count};
+use super::micro::{micro_batches, micro_pools, sum_gradients};
 use super::optim::AdamW;
 use crate::dataset::EpisodeData;
 use crate::policy::act::config::{
     ActConfig, Activation, BackboneKind, Feature, FeatureType, NormMode,
 };
 use crate::policy::act::grads_aside::backward_with_grads_aside;
-use crate::policy::act::layers::{gaussian, Ctx};
+use crate::policy::act::layers::{gaussian, Ctx, Part};
 use crate::policy::act::model::{ActModel, ModelInput, VaeTargets};
 use crate::policy::act::normalize::{Normalizer, Stats};
 use crate::policy::act::position::sinusoid_1d;
@@ -120,6 +130,8 @@ pub struct Trainer<'a> {
     pub last_val: Option<f32>,
     pub last_train: Option<f32>,
     pub task: String,
+    /// One pool per micro-batch of a step (none: the batch runs in one piece).
+    micro_pools: Vec<rayon::ThreadPool>,
 }
 
 fn t_err(e: candle_core::Error) -> PolicyError {
@@ -342,6 +354,7 @@ impl<'a> Trainer<'a> {
             opts.grad_clip,
         );
         let task = episodes.first().map(|e| e.task.clone()).unwrap_or_default();
+        let opts_batch = opts.batch;
         Ok(Trainer {
             batcher: Batcher {
                 episodes,
@@ -363,20 +376,21 @@ impl<'a> Trainer<'a> {
             last_val: None,
             last_train: None,
             task,
+            micro_pools: micro_pools(rayon::current_num_threads(), opts_batch)?,
         })
+    }
+
+    /// Split each step's batch into `n` micro-batches (at most one per sample), each run on a
+    /// one-thread pool of its own; 1 runs the batch in one piece on the global pool. A new
+    /// trainer uses one per thread of the global pool. For tests and benchmarks: the result
+    /// is the same step, up to the order of the gradient's additions.
+    pub fn set_micro_batches(&mut self, n: usize) -> Result<(), PolicyError> {
+        self.micro_pools = micro_pools(n, self.opts.batch)?;
+        Ok(())
     }
 
     pub fn step_count(&self) -> usize {
         self.optim.step
-    }
-
-    fn input(&self, b: &super::data::Batch) -> ModelInput {
-        ModelInput {
-            state: Some(b.state.clone()),
-            env: None,
-            images: b.images.clone(),
-            phase: b.phase.clone(),
-        }
     }
 
     /// One optimisation step.
@@ -420,40 +434,66 @@ impl<'a> Trainer<'a> {
     }
 
     /// Loss (total, L1, KL) and gradients for the batch of the current step.
-    fn loss_and_grads(
-        &mut self,
-    ) -> Result<(f32, f32, f32, candle_core::backprop::GradStore), PolicyError> {
+    fn loss_and_grads(&mut self) -> Result<(f32, f32, f32, GradStore), PolicyError> {
         let s = self.optim.step;
         let mut rng = step_rng(self.opts.seed, s, 1);
         let refs = draw(&self.train_samples, self.opts.batch, &mut rng);
-        let batch = self.batcher.batch(&refs, &self.device)?;
-        let mut ctx = Ctx::training(self.opts.dropout, rng.random::<u64>());
-        let (pred, ml) = self
-            .model
-            .forward(
-                &self.input(&batch),
-                Some(VaeTargets {
-                    actions: &batch.actions,
-                    pad: &batch.pad,
-                }),
-                &mut ctx,
-            )
-            .map_err(t_err)?;
-        let l1 = masked_l1(&pred, &batch.actions, &batch.valid).map_err(t_err)?;
-        let (loss, kl) = match ml {
-            Some((mu, logvar)) => {
-                let kl = kl_divergence(&mu, &logvar).map_err(t_err)?;
-                (
-                    (&l1 + (&kl * self.cfg.kl_weight as f64).map_err(t_err)?).map_err(t_err)?,
-                    Some(kl),
-                )
-            }
-            None => (l1.clone(), None),
+        let seed = rng.random::<u64>();
+        let parts = micro_batches(refs.len(), self.micro_pools.len());
+        let batches = parts
+            .iter()
+            .map(|p| {
+                self.batcher
+                    .batch(&refs[p.first..p.first + p.count], &self.device)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut valid = 0f32;
+        for b in &batches {
+            // Counts below 2²⁴: exact in f32, whatever the split.
+            valid += valid_count(&b.valid).map_err(t_err)?;
+        }
+        let step = PartStep {
+            model: &self.model,
+            kl_weight: self.cfg.kl_weight,
+            dropout: self.opts.dropout,
+            seed,
+            valid,
         };
-        let grads = backward_with_grads_aside(&loss).map_err(t_err)?;
-        let scalar = |t: &Tensor| t.to_scalar::<f32>().map_err(t_err);
-        let kl = kl.as_ref().map(scalar).transpose()?.unwrap_or(0.0);
-        Ok((scalar(&loss)?, scalar(&l1)?, kl, grads))
+        let outs = if parts.len() == 1 {
+            vec![step.run(&batches[0], parts[0])]
+        } else {
+            std::thread::scope(|scope| {
+                let step = &step;
+                let running: Vec<_> = parts
+                    .iter()
+                    .zip(&batches)
+                    .zip(&self.micro_pools)
+                    .map(|((&part, batch), pool)| {
+                        scope.spawn(move || pool.install(|| step.run(batch, part)))
+                    })
+                    .collect();
+                running
+                    .into_iter()
+                    .map(|r| {
+                        r.join().unwrap_or_else(|_| {
+                            Err(PolicyError::Tensor(
+                                "a training micro-batch panicked".into(),
+                            ))
+                        })
+                    })
+                    .collect()
+            })
+        };
+        let outs = outs.into_iter().collect::<Result<Vec<_>, _>>()?;
+        let (mut loss, mut l1, mut kl) = (0f32, 0f32, 0f32);
+        for o in &outs {
+            loss += o.loss;
+            l1 += o.l1;
+            kl += o.kl;
+        }
+        let stores = outs.into_iter().map(|o| o.grads).collect();
+        let grads = sum_gradients(stores, &self.optim.vars)?;
+        Ok((loss, l1, kl, grads))
     }
 
     /// Validation loss: masked L1 of the deployed prediction (latent 0, no dropout) on the
@@ -473,7 +513,7 @@ impl<'a> Trainer<'a> {
             let batch = self.batcher.batch(chunk, &self.device)?;
             let (pred, _) = self
                 .model
-                .forward(&self.input(&batch), None, &mut Ctx::inference())
+                .forward(&model_input(&batch), None, &mut Ctx::inference())
                 .map_err(t_err)?;
             let l1 = masked_l1(&pred.detach(), &batch.actions, &batch.valid).map_err(t_err)?;
             total += l1.to_scalar::<f32>().map_err(t_err)? as f64 * chunk.len() as f64;
@@ -581,6 +621,75 @@ impl<'a> Trainer<'a> {
 
 /// File next to a checkpoint that holds the optimizer state.
 pub const TRAINING_STATE: &str = "training_state.safetensors";
+
+fn model_input(b: &Batch) -> ModelInput {
+    ModelInput {
+        state: Some(b.state.clone()),
+        env: None,
+        images: b.images.clone(),
+        phase: b.phase.clone(),
+    }
+}
+
+/// What one micro-batch's forward and backward pass needs, shared by the micro-batches.
+struct PartStep<'m> {
+    model: &'m ActModel,
+    kl_weight: f32,
+    dropout: f32,
+    /// The step's dropout and noise seed (the whole batch's).
+    seed: u64,
+    /// Valid action values in the whole batch (the L1 term's denominator).
+    valid: f32,
+}
+
+/// A micro-batch's share of the loss, and the gradients of that share.
+struct PartOut {
+    loss: f32,
+    l1: f32,
+    kl: f32,
+    grads: GradStore,
+}
+
+impl PartStep<'_> {
+    fn run(&self, batch: &Batch, part: Part) -> Result<PartOut, PolicyError> {
+        let mut ctx = if part.count == part.batch {
+            Ctx::training(self.dropout, self.seed)
+        } else {
+            Ctx::training_part(self.dropout, self.seed, part)
+        };
+        let (pred, ml) = self
+            .model
+            .forward(
+                &model_input(batch),
+                Some(VaeTargets {
+                    actions: &batch.actions,
+                    pad: &batch.pad,
+                }),
+                &mut ctx,
+            )
+            .map_err(t_err)?;
+        let l1 = masked_l1_part(&pred, &batch.actions, &batch.valid, self.valid).map_err(t_err)?;
+        let (loss, kl) = match ml {
+            Some((mu, logvar)) => {
+                let kl = kl_divergence_part(&mu, &logvar, part.batch).map_err(t_err)?;
+                (
+                    (&l1 + (&kl * self.kl_weight as f64).map_err(t_err)?).map_err(t_err)?,
+                    Some(kl),
+                )
+            }
+            None => (l1.clone(), None),
+        };
+        let grads = backward_with_grads_aside(&loss).map_err(t_err)?;
+        let scalar = |t: &Tensor| t.to_scalar::<f32>().map_err(t_err);
+        let kl = kl.as_ref().map(scalar).transpose()?.unwrap_or(0.0);
+        Ok(PartOut {
+            loss: scalar(&loss)?,
+            l1: scalar(&l1)?,
+            kl,
+            grads,
+        })
+    }
+}
 
 fn trainable_vars(varmap: &VarMap) -> Result<Vec<(String, Var)>, PolicyError> {
     let data = varmap
