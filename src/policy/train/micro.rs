@@ -12,6 +12,11 @@ use crate::policy::PolicyError;
 /// Elements per block of a gradient sum shared out over the threads.
 const BLOCK: usize = 1 << 15;
 
+/// The most micro-batches a step is split into. Each holds a gradient of every parameter
+/// (208 MB at dim 512), so on a machine with many threads the pools get several threads each
+/// instead of more micro-batches.
+const MAX_MICRO_BATCHES: usize = 8;
+
 fn t_err(e: candle_core::Error) -> PolicyError {
     PolicyError::Tensor(e.to_string())
 }
@@ -36,12 +41,12 @@ pub(super) fn micro_batches(batch: usize, pools: usize) -> Vec<Part> {
 }
 
 /// One pool per micro-batch for `threads` threads and batches of `batch`: min(threads,
-/// batch) pools sharing the threads out (none below two).
+/// batch, [`MAX_MICRO_BATCHES`]) pools sharing the threads out (none below two).
 pub(super) fn micro_pools(
     threads: usize,
     batch: usize,
 ) -> Result<Vec<rayon::ThreadPool>, PolicyError> {
-    let m = threads.min(batch);
+    let m = threads.min(batch).min(MAX_MICRO_BATCHES);
     if m < 2 {
         return Ok(Vec::new());
     }
@@ -136,9 +141,15 @@ mod tests {
         }
         assert!(micro_pools(1, 8).unwrap().is_empty());
         assert!(micro_pools(4, 1).unwrap().is_empty());
-        let pools = micro_pools(5, 2).unwrap();
-        let threads: Vec<usize> = pools.iter().map(|p| p.current_num_threads()).collect();
-        assert_eq!(threads, [3, 2]);
+        let threads = |pools: Vec<rayon::ThreadPool>| -> Vec<usize> {
+            pools.iter().map(|p| p.current_num_threads()).collect()
+        };
+        assert_eq!(threads(micro_pools(5, 2).unwrap()), [3, 2]);
+        assert_eq!(threads(micro_pools(3, 8).unwrap()), [1, 1, 1]);
+        assert_eq!(
+            threads(micro_pools(20, 16).unwrap()),
+            [3, 3, 3, 3, 2, 2, 2, 2]
+        );
     }
 
     #[test]

@@ -3,11 +3,12 @@
 //! random (init, batches, dropout, VAE noise) comes from per-step seeded RNGs, so a run is
 //! deterministic for a seed and resumes exactly.
 //!
-//! With several threads a step's batch is split into micro-batches, one per thread (each on
-//! a one-thread pool of its own), whose losses take the whole batch's denominators: their
-//! gradients add up to the batch's, and their dropout masks and VAE noise are the batch's
-//! ([`Ctx::training_part`]). Only the order of the gradient's additions depends on the
-//! thread count. Every kernel then runs on one thread, with no handing out of work per op.
+//! With several threads a step's batch is split into micro-batches, one per thread, each on a
+//! one-thread pool of its own (at most eight; beyond that the pools share the threads out).
+//! Their losses take the whole batch's denominators, so their gradients add up to the
+//! batch's, and their dropout masks and VAE noise are the batch's ([`Ctx::training_part`]).
+//! Only the order of the gradient's additions depends on the thread count. Every kernel then
+//! runs on its micro-batch's thread, with no handing out of work per op.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -380,10 +381,10 @@ impl<'a> Trainer<'a> {
         })
     }
 
-    /// Split each step's batch into `n` micro-batches (at most one per sample), each run on a
-    /// one-thread pool of its own; 1 runs the batch in one piece on the global pool. A new
-    /// trainer uses one per thread of the global pool. For tests and benchmarks: the result
-    /// is the same step, up to the order of the gradient's additions.
+    /// Split each step's batch into `n` micro-batches (at most one per sample, and at most
+    /// eight), each run on a pool of its own; 1 runs the batch in one piece on the global
+    /// pool. A new trainer uses one per thread of the global pool. For tests and benchmarks:
+    /// the result is the same step, up to the order of the gradient's additions.
     pub fn set_micro_batches(&mut self, n: usize) -> Result<(), PolicyError> {
         self.micro_pools = micro_pools(n, self.opts.batch)?;
         Ok(())
