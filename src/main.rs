@@ -59,10 +59,6 @@ enum Cmd {
 fn main() -> ExitCode {
     pact::alloc::tune();
     pact::threads::tune();
-    // One candle barrier-pool worker: gemm still uses both cores, with far less contention.
-    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
-        std::env::set_var("CANDLE_NUM_THREADS", "1");
-    }
     let args = Cli::parse();
     let result = match args.command {
         None => cli::console::run(args.session),

@@ -17,6 +17,9 @@ const CANDLE_NUM_THREADS: &str = "CANDLE_NUM_THREADS";
 /// two threads took 0.85–0.92× the time with the pool off (docs/performance-policy.md,
 /// session 14). pact's own kernels share their work out over rayon's threads instead.
 ///
+/// `pact` has set this since its first version; the policy benchmarks call this too, so that
+/// they measure what `pact` runs.
+///
 /// Call first thing in `main`, before any thread is started: candle reads the variable when
 /// its first large elementwise op creates the pool.
 pub fn tune() {
