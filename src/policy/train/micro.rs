@@ -5,6 +5,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Tensor, Var};
 use rayon::prelude::*;
 
+use super::t_err;
 use crate::policy::act::cpu_f32::{share_out, with_tensor};
 use crate::policy::act::layers::Part;
 use crate::policy::PolicyError;
@@ -16,10 +17,6 @@ const BLOCK: usize = 1 << 15;
 /// (208 MB at dim 512), so on a machine with many threads the pools get several threads each
 /// instead of more micro-batches.
 const MAX_MICRO_BATCHES: usize = 8;
-
-fn t_err(e: candle_core::Error) -> PolicyError {
-    PolicyError::Tensor(e.to_string())
-}
 
 /// The micro-batches of a batch of `batch` samples over `pools` pools: contiguous runs of
 /// samples, sizes differing by at most one; one run when there are fewer than two pools.

@@ -25,6 +25,7 @@ use super::data::{
 use super::loss::{kl_divergence_part, masked_l1, masked_l1_part, valid_count};
 use super::micro::{micro_batches, micro_pools, sum_gradients};
 use super::optim::AdamW;
+use super::t_err;
 use crate::dataset::EpisodeData;
 use crate::policy::act::config::{
     ActConfig, Activation, BackboneKind, Feature, FeatureType, NormMode,
@@ -133,10 +134,6 @@ pub struct Trainer<'a> {
     pub task: String,
     /// One pool per micro-batch of a step (none: the batch runs in one piece).
     micro_pools: Vec<rayon::ThreadPool>,
-}
-
-fn t_err(e: candle_core::Error) -> PolicyError {
-    PolicyError::Tensor(e.to_string())
 }
 
 /// Build the config for episodes and options.
@@ -355,7 +352,7 @@ impl<'a> Trainer<'a> {
             opts.grad_clip,
         );
         let task = episodes.first().map(|e| e.task.clone()).unwrap_or_default();
-        let opts_batch = opts.batch;
+        let micro_pools = micro_pools(rayon::current_num_threads(), opts.batch)?;
         Ok(Trainer {
             batcher: Batcher {
                 episodes,
@@ -377,7 +374,7 @@ impl<'a> Trainer<'a> {
             last_val: None,
             last_train: None,
             task,
-            micro_pools: micro_pools(rayon::current_num_threads(), opts_batch)?,
+            micro_pools,
         })
     }
 
