@@ -14,15 +14,19 @@
 //!   one `gemm` call per block that accumulates onto the bias (and residual) already written
 //!   into the NCHW output. 3×3 / stride 1 / padding 1 kernels on maps with enough 2×2 tiles
 //!   run as Winograd F(2×2, 3×3) instead ([`super::winograd`]: 2.25× fewer multiplications).
+//!   Batches of at most [`thin_gemm::MAX_ROWS`] output pixels (ResNet18's last stages at
+//!   96×128) run instead as one product of the pixels' receptive fields, gathered channels
+//!   last, with the weight packed for the few-row kernel ([`super::thin_gemm`]).
 //!   On other devices it falls back to candle's `conv2d`.
 
 use std::cell::RefCell;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use candle_core::{CpuStorage, CustomOp1, Device, Error, Layout, Result, Shape, Tensor};
 
 use super::cpu_f32::{storage_slice, with_tensor};
-use super::winograd::Winograd;
+use super::thin_gemm::{self, PackedLinear};
+use super::winograd::{transpose_images, Winograd};
 
 /// Kernel size, stride and zero padding of a square convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -282,6 +286,28 @@ struct Packed {
     bias: Vec<f32>,
     /// The kernel in the Winograd domain, for 3×3 / stride 1 / padding 1.
     winograd: Option<Winograd>,
+    /// The weight as a (k·k·C, O) matrix, tap-major rows ((ky·k + kx)·C + c), packed for the
+    /// few-row kernel on the first small batch; `None` on CPUs without that kernel.
+    rows: OnceLock<Option<PackedLinear>>,
+}
+
+impl Packed {
+    fn rows(&self, c: usize, k: usize) -> Option<&PackedLinear> {
+        self.rows
+            .get_or_init(|| {
+                let (o, taps) = (self.bias.len(), k * k);
+                let mut w_t = vec![0f32; taps * c * o];
+                for (oi, filter) in self.weight.chunks_exact(c * taps).enumerate() {
+                    for (ci, channel) in filter.chunks_exact(taps).enumerate() {
+                        for (t, &v) in channel.iter().enumerate() {
+                            w_t[(t * c + ci) * o + oi] = v;
+                        }
+                    }
+                }
+                PackedLinear::new(&w_t, taps * c, o, &vec![0f32; o])
+            })
+            .as_ref()
+    }
 }
 
 /// A convolution with constant weights and bias, with the epilogue fused on the CPU.
@@ -319,6 +345,7 @@ impl FrozenConv {
                 weight: flat,
                 bias: bias.to_vec1()?,
                 winograd,
+                rows: OnceLock::new(),
             }))
         } else {
             None
@@ -401,9 +428,15 @@ impl FrozenConv {
             }
         };
         let par = parallelism();
+        let few_rows = n * npix <= thin_gemm::MAX_ROWS;
         if let Some(wg) = p.winograd.as_ref().filter(|_| Winograd::pays(n, h, w)) {
             with_tensor(&x, "conv", |src| {
                 wg.accumulate(src, (n, h, w), &mut out, par);
+                Ok(())
+            })?;
+        } else if let Some(rows) = few_rows.then(|| p.rows(c, g.kernel)).flatten() {
+            with_tensor(&x, "conv", |src| {
+                self.few_pixels(rows, src, (n, c, h, w), (ho, wo), &mut out);
                 Ok(())
             })?;
         } else if n > 1 && npix < MERGE_BELOW && !g.is_pointwise() {
@@ -421,6 +454,58 @@ impl FrozenConv {
             out.iter_mut().for_each(|v| *v = v.max(0.0));
         }
         Tensor::from_vec(out, (n, o, ho, wo), &Device::Cpu)
+    }
+
+    /// A batch of at most [`thin_gemm::MAX_ROWS`] output pixels: the input channels last,
+    /// each pixel's receptive field gathered into one row (tap-major, zero in the padding, so
+    /// every tap is one copy of C contiguous channels), one few-row product with the packed
+    /// weight, and the (pixels, O) result added into the NCHW output.
+    fn few_pixels(
+        &self,
+        packed: &PackedLinear,
+        src: &[f32],
+        (n, c, h, w): (usize, usize, usize, usize),
+        (ho, wo): (usize, usize),
+        out: &mut [f32],
+    ) {
+        let ConvGeometry {
+            kernel: k,
+            stride: s,
+            padding: pad,
+        } = self.geometry;
+        let (kdim, o) = packed.dims();
+        let (npix, image) = (ho * wo, c * h * w);
+        let rows = n * npix;
+        COLS.with_borrow_mut(|buf| {
+            let need = n * image + rows * (kdim + o);
+            if buf.len() < need {
+                buf.resize(need, 0.0);
+            }
+            let (xt, rest) = buf.split_at_mut(n * image);
+            let (fields, rest) = rest.split_at_mut(rows * kdim);
+            let prod = &mut rest[..rows * o];
+            transpose_images(src, c, h * w, xt);
+            for (r, field) in fields.chunks_exact_mut(kdim).enumerate() {
+                let (b, i, j) = (r / npix, r % npix / wo, r % wo);
+                for (t, tap) in field.chunks_exact_mut(c).enumerate() {
+                    let iy = (i * s + t / k).wrapping_sub(pad);
+                    let ix = (j * s + t % k).wrapping_sub(pad);
+                    if iy < h && ix < w {
+                        tap.copy_from_slice(&xt[b * image + (iy * w + ix) * c..][..c]);
+                    } else {
+                        tap.fill(0.0);
+                    }
+                }
+            }
+            packed.forward_into(fields, rows, prod, false, packed.worth_sharing(rows));
+            for (b, dst) in out.chunks_exact_mut(o * npix).enumerate() {
+                for (pix, row) in prod[b * npix * o..][..npix * o].chunks_exact(o).enumerate() {
+                    for (plane, &v) in dst.chunks_exact_mut(npix).zip(row) {
+                        plane[pix] += v;
+                    }
+                }
+            }
+        });
     }
 
     /// Small output maps of several images (ResNet18's last stages): one gemm over the columns
@@ -732,6 +817,39 @@ mod tests {
                     "{k}/{s}/{p} {b}×{h}×{w}"
                 );
             }
+        }
+    }
+
+    /// Batches of few output pixels with receptive fields deeper than one depth slice of the
+    /// few-row kernel (256) and an output width that ends in a partial panel, for every
+    /// ResNet18 kind: the gathered rows and the packed product against candle's conv2d, with
+    /// the bias, the residual and the ReLU.
+    #[test]
+    fn few_pixel_batches_equal_candle_conv2d() {
+        use crate::policy::act::simd::{detected, Level};
+        use crate::policy::act::test_util::assert_close_relative;
+        let dev = Device::Cpu;
+        for (k, s, p) in KINDS {
+            let g = ConvGeometry::new(k, s, p);
+            // Stride 1 on 3×4 (8 tiles: below the Winograd path), stride 2 on 6×8 → 3×4.
+            let (h, w) = if s == 1 { (3, 4) } else { (6, 8) };
+            let x = Tensor::randn(0f32, 1.0, (2, 40, h, w), &dev).unwrap();
+            let wt = Tensor::randn(0f32, 1.0, (21, 40, k, k), &dev).unwrap();
+            let bias = Tensor::randn(0f32, 1.0, 21, &dev).unwrap();
+            let want = x
+                .conv2d(&wt, p, s, 1, 1)
+                .unwrap()
+                .broadcast_add(&bias.reshape((1, 21, 1, 1)).unwrap())
+                .unwrap();
+            let res = Tensor::randn(0f32, 1.0, want.dims(), &dev).unwrap();
+            let fc = FrozenConv::new(&wt, &bias, g).unwrap();
+            let label = format!("{k}/{s}/{p}");
+            assert_close_relative(&fc.forward(&x, None, false).unwrap(), &want, 1e-5, &label);
+            let want_f = (want + &res).unwrap().relu().unwrap();
+            let fused = fc.forward(&x, Some(&res), true).unwrap();
+            assert_close_relative(&fused, &want_f, 1e-5, &label);
+            let packed = fc.packed.as_ref().unwrap().rows.get().is_some();
+            assert_eq!(packed, detected() >= Level::Avx2, "{label}: few-row path");
         }
     }
 

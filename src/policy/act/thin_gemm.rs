@@ -104,8 +104,21 @@ impl PackedLinear {
 
     /// `relu?(x · W + b)` for `x` `(m, k)` row-major → `(m, n)` row-major.
     pub fn forward(&self, x: &[f32], m: usize, relu: bool) -> Vec<f32> {
-        assert_eq!(x.len(), m * self.k, "packed linear: input is not (m, k)");
         let mut out = vec![0f32; m * self.n];
+        self.forward_into(x, m, &mut out, relu, self.worth_sharing(m));
+        out
+    }
+
+    /// Whether a product with `m` rows is worth sharing out over this pool's threads.
+    pub fn worth_sharing(&self, m: usize) -> bool {
+        super::cpu_f32::threads() > 1 && m * self.k * self.n >= PARALLEL_FROM
+    }
+
+    /// `out = relu?(x · W + b)`, `x` `(m, k)` and `out` `(m, n)` row-major; with `shared` the
+    /// panels are shared out over the rayon pool, otherwise this thread computes them all.
+    pub fn forward_into(&self, x: &[f32], m: usize, out: &mut [f32], relu: bool, shared: bool) {
+        assert_eq!(x.len(), m * self.k, "packed linear: input is not (m, k)");
+        assert_eq!(out.len(), m * self.n, "packed linear: output is not (m, n)");
         let np = self.n.div_ceil(Self::width(self.level));
         let dst = OutPtr(out.as_mut_ptr());
         let panel = |j: usize| {
@@ -122,12 +135,16 @@ impl PackedLinear {
                 dst.0
             )
         };
-        if super::cpu_f32::threads() > 1 && m * self.k * self.n >= PARALLEL_FROM {
+        if shared {
             (0..np).into_par_iter().for_each(panel);
         } else {
             (0..np).for_each(panel);
         }
-        out
+    }
+
+    /// The depth `k` and width `n` of the packed matrix.
+    pub fn dims(&self) -> (usize, usize) {
+        (self.k, self.n)
     }
 
     /// Panel `j`: every depth slice against the input's rows, in the row blocks of the

@@ -17,16 +17,23 @@
 //! The transformed kernel is 16/9 the size of the direct one, so on small maps (few tiles per
 //! product, ResNet18's last stage) the products are bound by reading the weights, and the
 //! direct path stays ([`Winograd::pays`]).
+//!
+//! At inference, products of at most [`thin_gemm::MAX_ROWS`] tiles (ResNet18's middle stages
+//! at 96×128) run through the packed few-row kernel ([`super::thin_gemm`]) instead of gemm:
+//! the 16 matrices are packed for it on the first such call, and kept.
 
 use std::cell::RefCell;
+use std::sync::OnceLock;
 
 use rayon::prelude::*;
 
 use super::buffers::Buffer;
 use super::cpu_f32::share_out;
+use super::thin_gemm::{self, PackedLinear};
 
-/// Below this many tiles in a batch the direct im2col path is used (measured at 96×128 and
-/// 480×640, docs/performance-policy.md).
+/// Below this many tiles in a batch the direct path is used (measured at 96×128 and 480×640,
+/// docs/performance-policy.md; at 2×512×3×4, 8 tiles, the packed products of the transform
+/// were no faster than the direct few-pixel product in session 15, and read 16/9 the weights).
 const MIN_TILES: usize = 16;
 
 /// Scratch budget per block of tile rows, in f32 elements (transformed input + products):
@@ -49,6 +56,9 @@ pub(super) struct Winograd {
     u: Buffer,
     o: usize,
     c: usize,
+    /// The 16 matrices packed for the few-row kernel (each `U_ξ` as a `(C, O)` weight),
+    /// packed on the first inference call with few enough tiles; `None` on CPUs without it.
+    packed: OnceLock<Option<Vec<PackedLinear>>>,
 }
 
 impl Winograd {
@@ -82,7 +92,25 @@ impl Winograd {
                 }
             }
         }
-        Winograd { u, o, c }
+        Winograd {
+            u,
+            o,
+            c,
+            packed: OnceLock::new(),
+        }
+    }
+
+    /// The 16 matrices packed for the few-row kernel, packed on first use.
+    fn packed(&self) -> Option<&[PackedLinear]> {
+        let (o, c) = (self.o, self.c);
+        self.packed
+            .get_or_init(|| {
+                let zero = vec![0f32; o];
+                (0..16)
+                    .map(|xi| PackedLinear::new(&self.u[xi * o * c..][..o * c], c, o, &zero))
+                    .collect()
+            })
+            .as_deref()
     }
 
     /// Whether a batch of `n` maps of `h × w` has enough tiles for the transform to pay.
@@ -126,7 +154,18 @@ impl Winograd {
                 let nb = (r1 - r0) * tw;
                 let (v, m) = rest[..16 * (c + o) * nb].split_at_mut(16 * c * nb);
                 transform_input_channels_last(xt, c, (h, w), (r0, r1), v);
-                self.products(v, nb, m, par);
+                let thin = if nb <= thin_gemm::MAX_ROWS {
+                    self.packed()
+                } else {
+                    None
+                };
+                match thin {
+                    Some(packed) => each_of_16(m, par, |xi, mm| {
+                        let vv = &v[xi * c * nb..][..c * nb];
+                        packed[xi].forward_into(vv, nb, mm, false, false);
+                    }),
+                    None => self.products(v, nb, m, par),
+                }
                 transform_output(m, o, (h, w), (r0, r1), out);
             }
         });
@@ -531,6 +570,29 @@ mod tests {
             // Sums of c·9 unit-variance products: rounding grows like √(c·9)·ε·|terms|.
             let scale = (c * 9) as f32;
             assert!(worst < 2e-6 * scale, "{n}×{c}→{o} {h}×{w}: max |Δ| {worst}");
+        }
+    }
+
+    /// Few tiles (30, with 300 channels: two depth slices of the packed kernel, and 260
+    /// outputs: a partial last panel) take the packed few-row products; a batch with more
+    /// tiles than that kernel takes keeps gemm and packs nothing. Both give the direct result.
+    #[test]
+    fn few_tiles_take_the_packed_products_and_many_do_not() {
+        use crate::policy::act::simd::{detected, Level};
+        let dev = Device::Cpu;
+        for (n, c, o, h, w, packs) in [(1, 300, 260, 9, 11, true), (2, 8, 20, 24, 32, false)] {
+            let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
+            let k = Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev).unwrap();
+            let want = x.conv2d(&k, 1, 1, 1, 1).unwrap();
+            let wg = Winograd::new(&k.flatten_all().unwrap().to_vec1().unwrap(), o, c);
+            let src = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let mut out = vec![0f32; n * o * h * w];
+            wg.accumulate(&src, (n, h, w), &mut out, gemm::Parallelism::None);
+            let got = Tensor::from_vec(out, want.dims(), &dev).unwrap();
+            let worst = max_abs_diff(&got, &want);
+            assert!(worst < 2e-6 * (c * 9) as f32, "{c}→{o}: max |Δ| {worst}");
+            let packed = wg.packed.get().is_some_and(|p| p.is_some());
+            assert_eq!(packed, packs && detected() >= Level::Avx2, "{c}→{o}");
         }
     }
 
