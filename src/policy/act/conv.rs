@@ -20,7 +20,10 @@
 //!   On other devices it falls back to candle's `conv2d`.
 
 use std::cell::RefCell;
+use std::mem::MaybeUninit;
 use std::sync::{Arc, OnceLock};
+
+use rayon::prelude::*;
 
 use candle_core::{CpuStorage, CustomOp1, Device, Error, Layout, Result, Shape, Tensor};
 
@@ -403,57 +406,74 @@ impl FrozenConv {
     ) -> Result<Tensor> {
         let g = self.geometry;
         let x = x.contiguous()?;
+        let residual = residual.map(Tensor::contiguous).transpose()?;
         let (n, c, h, w) = x.dims4()?;
         let (o, ho, wo) = (p.bias.len(), g.out_size(h)?, g.out_size(w)?);
-        let npix = ho * wo;
-        // Epilogue part 1: the output starts as bias (+ residual); gemm accumulates onto it.
-        let mut out = match residual {
-            Some(r) => {
-                let r = r.contiguous()?;
-                let mut v = with_tensor(&r, "conv", |s| Ok(s.to_vec()))?;
-                for plane in v.chunks_exact_mut(npix).enumerate() {
-                    let b = p.bias[plane.0 % o];
-                    plane.1.iter_mut().for_each(|e| *e += b);
-                }
-                v
-            }
-            None => {
-                let mut v = Vec::with_capacity(n * o * npix);
-                for _ in 0..n {
-                    for &b in &p.bias {
-                        v.extend(std::iter::repeat_n(b, npix));
-                    }
-                }
-                v
+        let (npix, len) = (ho * wo, n * o * ho * wo);
+        let threads = super::cpu_f32::threads();
+        // Several threads and a batch they divide (the two cameras): each image's whole
+        // convolution on one thread, transforms and epilogue included, rather than every
+        // kernel split over the threads with the serial parts in between.
+        let by_image = threads > 1 && n % threads == 0 && npix >= MERGE_BELOW;
+        let mut out: Vec<f32> = Vec::with_capacity(len);
+        let dst = &mut out.spare_capacity_mut()[..len];
+        let run = |src: &[f32], res: Option<&[f32]>, dst: &mut [MaybeUninit<f32>], images, par| {
+            // Epilogue part 1: the output starts as bias (+ residual); the products add onto it.
+            let dst = init_output(dst, &p.bias, npix, res);
+            self.convolve(p, src, (images, c, h, w), (ho, wo), dst, par);
+            if relu {
+                dst.iter_mut().for_each(|v| *v = v.max(0.0));
             }
         };
-        let par = parallelism();
+        with_tensor(&x, "conv", |src| {
+            let mut go = |res: Option<&[f32]>| {
+                if by_image {
+                    let (image_in, image_out) = (c * h * w, o * npix);
+                    dst.par_chunks_exact_mut(image_out)
+                        .zip(src.par_chunks_exact(image_in))
+                        .enumerate()
+                        .for_each(|(b, (d, img))| {
+                            let r = res.map(|r| &r[b * image_out..][..image_out]);
+                            run(img, r, d, 1, gemm::Parallelism::None)
+                        });
+                } else {
+                    run(src, res, dst, n, parallelism());
+                }
+                Ok(())
+            };
+            match &residual {
+                Some(r) => with_tensor(r, "conv", |res| go(Some(res))),
+                None => go(None),
+            }
+        })?;
+        // SAFETY: `init_output` wrote all `len` elements (every image's planes) above.
+        unsafe { out.set_len(len) };
+        Tensor::from_vec(out, (n, o, ho, wo), &Device::Cpu)
+    }
+
+    /// `out += conv(src)` for a batch of `n` images, by the fastest path for its shape.
+    fn convolve(
+        &self,
+        p: &Packed,
+        src: &[f32],
+        (n, c, h, w): (usize, usize, usize, usize),
+        (ho, wo): (usize, usize),
+        out: &mut [f32],
+        par: gemm::Parallelism,
+    ) {
+        let g = self.geometry;
+        let npix = ho * wo;
         let few_rows = n * npix <= thin_gemm::MAX_ROWS;
         if let Some(wg) = p.winograd.as_ref().filter(|_| Winograd::pays(n, h, w)) {
-            with_tensor(&x, "conv", |src| {
-                wg.accumulate(src, (n, h, w), &mut out, par);
-                Ok(())
-            })?;
+            wg.accumulate(src, (n, h, w), out, par);
         } else if let Some(rows) = few_rows.then(|| p.rows(c, g.kernel)).flatten() {
-            with_tensor(&x, "conv", |src| {
-                self.few_pixels(rows, src, (n, c, h, w), (ho, wo), &mut out);
-                Ok(())
-            })?;
+            let shared = matches!(par, gemm::Parallelism::Rayon(_));
+            self.few_pixels(rows, src, (n, c, h, w), (ho, wo), out, shared);
         } else if n > 1 && npix < MERGE_BELOW && !g.is_pointwise() {
-            with_tensor(&x, "conv", |src| {
-                self.merged_small_maps(p, src, (n, c, h, w), (ho, wo), &mut out, par);
-                Ok(())
-            })?;
+            self.merged_small_maps(p, src, (n, c, h, w), (ho, wo), out, par);
         } else {
-            with_tensor(&x, "conv", |src| {
-                self.per_image(p, src, (n, c, h, w), (ho, wo), &mut out, par);
-                Ok(())
-            })?;
+            self.per_image(p, src, (n, c, h, w), (ho, wo), out, par);
         }
-        if relu {
-            out.iter_mut().for_each(|v| *v = v.max(0.0));
-        }
-        Tensor::from_vec(out, (n, o, ho, wo), &Device::Cpu)
     }
 
     /// A batch of at most [`thin_gemm::MAX_ROWS`] output pixels: the input channels last,
@@ -467,6 +487,7 @@ impl FrozenConv {
         (n, c, h, w): (usize, usize, usize, usize),
         (ho, wo): (usize, usize),
         out: &mut [f32],
+        shared: bool,
     ) {
         let ConvGeometry {
             kernel: k,
@@ -497,7 +518,8 @@ impl FrozenConv {
                     }
                 }
             }
-            packed.forward_into(fields, rows, prod, false, packed.worth_sharing(rows));
+            let shared = shared && packed.worth_sharing(rows);
+            packed.forward_into(fields, rows, prod, false, shared);
             for (b, dst) in out.chunks_exact_mut(o * npix).enumerate() {
                 for (pix, row) in prod[b * npix * o..][..npix * o].chunks_exact(o).enumerate() {
                     for (plane, &v) in dst.chunks_exact_mut(npix).zip(row) {
@@ -594,6 +616,36 @@ impl FrozenConv {
             }
         }
     }
+}
+
+/// Writes `bias (+ residual)` into every `npix`-element output plane of `dst` (whole images
+/// of `bias.len()` planes) and returns it initialised.
+fn init_output<'a>(
+    dst: &'a mut [MaybeUninit<f32>],
+    bias: &[f32],
+    npix: usize,
+    residual: Option<&[f32]>,
+) -> &'a mut [f32] {
+    assert_eq!(
+        dst.len() % (bias.len() * npix).max(1),
+        0,
+        "conv: output is not whole images"
+    );
+    for (i, plane) in dst.chunks_exact_mut(npix).enumerate() {
+        let b = bias[i % bias.len()];
+        match residual {
+            Some(r) => {
+                for (d, &v) in plane.iter_mut().zip(&r[i * npix..][..npix]) {
+                    d.write(v + b);
+                }
+            }
+            None => plane.iter_mut().for_each(|d| {
+                d.write(b);
+            }),
+        }
+    }
+    // SAFETY: every element of `dst` was written above (it is a whole number of planes).
+    unsafe { &mut *(dst as *mut [MaybeUninit<f32>] as *mut [f32]) }
 }
 
 /// gemm's parallelism for the threads this code may use ([`super::cpu_f32::threads`]).
@@ -850,6 +902,37 @@ mod tests {
             assert_close_relative(&fused, &want_f, 1e-5, &label);
             let packed = fc.packed.as_ref().unwrap().rows.get().is_some();
             assert_eq!(packed, detected() >= Level::Avx2, "{label}: few-row path");
+        }
+    }
+
+    /// On two threads a two-image batch is split by image (each image's whole convolution,
+    /// epilogue included, on one thread): the same bits as one thread, on the Winograd and
+    /// the im2col paths, with the residual and the ReLU.
+    #[test]
+    fn two_threads_split_by_image_give_one_threads_bits() {
+        let dev = Device::Cpu;
+        let pool = |n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+        };
+        // 16 × 20 outputs (320 pixels per image) from either kind.
+        for (k, s, p, h, w) in [(3, 1, 1, 16, 20), (7, 2, 3, 32, 40)] {
+            let x = Tensor::randn(0f32, 1.0, (2, 6, h, w), &dev).unwrap();
+            let wt = Tensor::randn(0f32, 1.0, (10, 6, k, k), &dev).unwrap();
+            let bias = Tensor::randn(0f32, 1.0, 10, &dev).unwrap();
+            let res = Tensor::randn(0f32, 1.0, (2, 10, 16, 20), &dev).unwrap();
+            let fc = FrozenConv::new(&wt, &bias, ConvGeometry::new(k, s, p)).unwrap();
+            let run = |threads| {
+                pool(threads).install(|| {
+                    let y = fc.forward(&x, Some(&res), true).unwrap();
+                    y.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+                })
+            };
+            let one = run(1);
+            assert!(one.iter().any(|&v| v > 0.0) && one.contains(&0.0));
+            assert_eq!(one, run(2), "{k}/{s}/{p}");
         }
     }
 
