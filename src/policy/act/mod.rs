@@ -24,6 +24,7 @@ pub(crate) mod test_util;
 pub mod thin_gemm;
 pub mod train_attention;
 pub mod train_linear;
+mod transpose;
 pub mod vae;
 mod winograd;
 mod winograd_train;

@@ -28,8 +28,8 @@ use std::sync::OnceLock;
 use rayon::prelude::*;
 
 use super::buffers::Buffer;
-use super::cpu_f32::share_out;
 use super::thin_gemm::{self, PackedLinear};
+pub(super) use super::transpose::transpose_images;
 
 /// Below this many tiles in a batch the direct path is used (measured at 96×128 and 480×640,
 /// docs/performance-policy.md; at 2×512×3×4, 8 tiles, the packed products of the transform
@@ -241,43 +241,6 @@ pub(super) fn transform_output(
         }
     }
 }
-}
-
-/// `dst (N, cols, rows) = src (N, rows, cols)`: each of the N images transposed, in 16 × 16
-/// blocks (each read and written line by line), the images shared out over the threads when
-/// there are several. Channels last is `(rows, cols) = (C, H·W)`, back to channels first
-/// `(H·W, C)`.
-pub(super) fn transpose_images(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
-    let size = rows * cols;
-    if size == 0 {
-        return;
-    }
-    if src.len() >= 2 * size && share_out(src.len()) {
-        src.par_chunks_exact(size)
-            .zip(dst.par_chunks_exact_mut(size))
-            .for_each(|(img, out)| transpose_image(img, rows, cols, out));
-    } else {
-        src.chunks_exact(size)
-            .zip(dst.chunks_exact_mut(size))
-            .for_each(|(img, out)| transpose_image(img, rows, cols, out));
-    }
-}
-
-/// `out (cols, rows) = img (rows, cols)`, in 16 × 16 blocks.
-fn transpose_image(img: &[f32], rows: usize, cols: usize, out: &mut [f32]) {
-    const B: usize = 16;
-    for p0 in (0..cols).step_by(B) {
-        let p1 = (p0 + B).min(cols);
-        for r0 in (0..rows).step_by(B) {
-            let r1 = (r0 + B).min(rows);
-            for r in r0..r1 {
-                let line = &img[r * cols..][p0..p1];
-                for (p, &x) in (p0..p1).zip(line) {
-                    out[p * rows + r] = x;
-                }
-            }
-        }
-    }
 }
 
 crate::multiversioned! {
