@@ -16,8 +16,9 @@
 //!   run as Winograd F(2×2, 3×3) instead ([`super::winograd`]: 2.25× fewer multiplications).
 //!   Batches of at most [`thin_gemm::MAX_ROWS`] output pixels (ResNet18's last stages at
 //!   96×128) run instead as one product of the pixels' receptive fields, gathered channels
-//!   last, with the weight packed for the few-row kernel ([`super::thin_gemm`]).
-//!   On other devices it falls back to candle's `conv2d`.
+//!   last, with the weight packed for the few-row kernel ([`super::thin_gemm`]). With several
+//!   threads and a batch they divide (the two cameras), each image's whole convolution runs on
+//!   one thread. On other devices it falls back to candle's `conv2d`.
 
 use std::cell::RefCell;
 use std::mem::MaybeUninit;
