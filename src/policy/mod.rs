@@ -56,6 +56,12 @@ pub enum PolicyError {
     Tensor(String),
 }
 
+impl From<candle_core::Error> for PolicyError {
+    fn from(e: candle_core::Error) -> PolicyError {
+        PolicyError::Tensor(e.to_string())
+    }
+}
+
 /// A policy predicts a chunk of future actions (unnormalised, dataset units) from one input.
 pub trait Policy: Send {
     fn spec(&self) -> &PolicySpec;

@@ -120,7 +120,6 @@ impl ActPolicy {
         phase: f32,
     ) -> Result<Vec<Vec<f32>>, PolicyError> {
         let cfg = &self.model.cfg;
-        let t = |e: candle_core::Error| PolicyError::Tensor(e.to_string());
         let vec_input = |name: &str,
                          want: usize,
                          v: Option<&[f32]>,
@@ -143,7 +142,7 @@ impl ActPolicy {
                     }
                     Tensor::from_vec(a.normalize(v), (1, want), &self.device)
                         .map(Some)
-                        .map_err(t)
+                        .map_err(PolicyError::from)
                 }
             }
         };
@@ -163,7 +162,8 @@ impl ActPolicy {
         let mut img_t = Vec::new();
         for (cam, v) in cfg.cameras().iter().zip(images) {
             img_t.push(
-                Tensor::from_vec(v, (1, 3, cam.shape[1], cam.shape[2]), &self.device).map_err(t)?,
+                Tensor::from_vec(v, (1, 3, cam.shape[1], cam.shape[2]), &self.device)
+                    .map_err(PolicyError::from)?,
             );
         }
         let input = ModelInput {
@@ -175,11 +175,11 @@ impl ActPolicy {
         let (actions, _) = self
             .model
             .forward(&input, None, &mut Ctx::inference())
-            .map_err(t)?;
+            .map_err(PolicyError::from)?;
         let rows: Vec<Vec<f32>> = actions
             .squeeze(0)
             .and_then(|a| a.to_vec2::<f32>())
-            .map_err(t)?;
+            .map_err(PolicyError::from)?;
         Ok(rows
             .iter()
             .map(|r| self.norm.action.unnormalize(r))

@@ -89,10 +89,6 @@ pub struct SaliencyModel {
     device: Device,
 }
 
-fn tensor_err(e: candle_core::Error) -> PolicyError {
-    PolicyError::Tensor(e.to_string())
-}
-
 /// Raw inputs of one observation: state, per camera CHW values in [0, 1], phase.
 struct Raw {
     state: Option<Vec<f32>>,
@@ -285,10 +281,12 @@ impl SaliencyModel {
     /// S for an input, without gradients (finite-difference checks, summaries).
     pub fn value(&self, input: &PolicyInput, target: Target) -> Result<f32, PolicyError> {
         let raw = self.raw(input)?;
-        let (_, s, _, _) = self.forward(&[raw], target, false).map_err(tensor_err)?;
+        let (_, s, _, _) = self
+            .forward(&[raw], target, false)
+            .map_err(PolicyError::from)?;
         s.sum_all()
             .and_then(|v| v.to_scalar::<f32>())
-            .map_err(tensor_err)
+            .map_err(PolicyError::from)
     }
 
     /// S with raw image data given directly (CHW in [0, 1] per camera, model order): lets
@@ -301,10 +299,12 @@ impl SaliencyModel {
         target: Target,
     ) -> Result<f32, PolicyError> {
         let raw = self.raw_from_parts(state, images, phase)?;
-        let (_, s, _, _) = self.forward(&[raw], target, false).map_err(tensor_err)?;
+        let (_, s, _, _) = self
+            .forward(&[raw], target, false)
+            .map_err(PolicyError::from)?;
         s.sum_all()
             .and_then(|v| v.to_scalar::<f32>())
-            .map_err(tensor_err)
+            .map_err(PolicyError::from)
     }
 
     /// [`gradients`](Self::gradients) with raw image data (see [`value_raw`](Self::value_raw)).
@@ -357,8 +357,10 @@ impl SaliencyModel {
     }
 
     fn gradients_of(&self, raw: Raw, target: Target) -> Result<Saliency, PolicyError> {
-        let (un, s, vars, phase) = self.forward(&[raw], target, true).map_err(tensor_err)?;
-        let grads = s.backward().map_err(tensor_err)?;
+        let (un, s, vars, phase) = self
+            .forward(&[raw], target, true)
+            .map_err(PolicyError::from)?;
+        let grads = s.backward().map_err(PolicyError::from)?;
         let value = s.sum_all().and_then(|v| v.to_scalar::<f32>());
         let chunk = un.squeeze(0).and_then(|c| c.to_vec2::<f32>());
         let mut cameras = Vec::new();
@@ -366,17 +368,17 @@ impl SaliencyModel {
             let (h, w) = (cam.shape[1], cam.shape[2]);
             let (grad, map) = match grads.get(var.as_tensor()) {
                 Some(g) => {
-                    let g = g.squeeze(0).map_err(tensor_err)?;
+                    let g = g.squeeze(0).map_err(PolicyError::from)?;
                     let map = g
                         .abs()
                         .and_then(|a| a.max(0))
                         .and_then(|m| m.flatten_all())
                         .and_then(|m| m.to_vec1::<f32>())
-                        .map_err(tensor_err)?;
+                        .map_err(PolicyError::from)?;
                     let grad = g
                         .flatten_all()
                         .and_then(|g| g.to_vec1::<f32>())
-                        .map_err(tensor_err)?;
+                        .map_err(PolicyError::from)?;
                     (grad, map)
                 }
                 // No path from this camera to the output: the gradient is zero.
@@ -397,8 +399,8 @@ impl SaliencyModel {
         }
         let phase_grad = phase_gradient(&grads, &phase, 1)?;
         Ok(Saliency {
-            value: value.map_err(tensor_err)?,
-            chunk: chunk.map_err(tensor_err)?,
+            value: value.map_err(PolicyError::from)?,
+            chunk: chunk.map_err(PolicyError::from)?,
             cameras,
             phase: phase_grad[0],
         })
@@ -417,9 +419,11 @@ impl SaliencyModel {
                 .iter()
                 .map(|i| self.raw(i))
                 .collect::<Result<Vec<_>, _>>()?;
-            let (_, s, _, phase) = self.forward(&raws, target, false).map_err(tensor_err)?;
-            let total = s.sum_all().map_err(tensor_err)?;
-            let grads = total.backward().map_err(tensor_err)?;
+            let (_, s, _, phase) = self
+                .forward(&raws, target, false)
+                .map_err(PolicyError::from)?;
+            let total = s.sum_all().map_err(PolicyError::from)?;
+            let grads = total.backward().map_err(PolicyError::from)?;
             out.extend(phase_gradient(&grads, &phase, batch.len())?);
         }
         Ok(out)
@@ -433,7 +437,7 @@ fn phase_gradient(
     n: usize,
 ) -> Result<Vec<f32>, PolicyError> {
     match grads.get(phase.as_tensor()) {
-        Some(g) => g.to_vec1::<f32>().map_err(tensor_err),
+        Some(g) => g.to_vec1::<f32>().map_err(PolicyError::from),
         None => Ok(vec![0.0; n]),
     }
 }

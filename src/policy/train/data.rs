@@ -161,7 +161,6 @@ fn norm_or_ident(a: Option<&Affine>, v: &[f32]) -> Vec<f32> {
 
 impl<'a> Batcher<'a> {
     pub fn batch(&self, refs: &[SampleRef], dev: &Device) -> Result<Batch, PolicyError> {
-        let t = |e: candle_core::Error| PolicyError::Tensor(e.to_string());
         let b = refs.len();
         let mut state = Vec::new();
         let mut actions = Vec::new();
@@ -218,13 +217,14 @@ impl<'a> Batcher<'a> {
         let images = images
             .into_iter()
             .zip(&shapes)
-            .map(|(v, (h, w))| Tensor::from_vec(v, (b, 3, *h, *w), dev).map_err(t))
+            .map(|(v, (h, w))| Tensor::from_vec(v, (b, 3, *h, *w), dev).map_err(PolicyError::from))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Batch {
-            state: Tensor::from_vec(state, (b, sd), dev).map_err(t)?,
+            state: Tensor::from_vec(state, (b, sd), dev).map_err(PolicyError::from)?,
             images,
-            actions: Tensor::from_vec(actions, (b, self.chunk, ad), dev).map_err(t)?,
-            valid: Tensor::from_vec(valid, (b, self.chunk, ad), dev).map_err(t)?,
+            actions: Tensor::from_vec(actions, (b, self.chunk, ad), dev)
+                .map_err(PolicyError::from)?,
+            valid: Tensor::from_vec(valid, (b, self.chunk, ad), dev).map_err(PolicyError::from)?,
             pad,
             phase,
         })

@@ -5,7 +5,6 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Tensor, Var};
 use rayon::prelude::*;
 
-use super::t_err;
 use crate::policy::act::cpu_f32::{share_out, with_tensor};
 use crate::policy::act::layers::Part;
 use crate::policy::PolicyError;
@@ -88,7 +87,7 @@ fn add(a: &Tensor, b: &Tensor) -> Result<Tensor, PolicyError> {
             .iter()
             .all(|t| t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous());
     if !fast {
-        return (a + b).map_err(t_err);
+        return (a + b).map_err(PolicyError::from);
     }
     let out = with_tensor(a, "gradient sum", |xs| {
         with_tensor(b, "gradient sum", |ys| {
@@ -112,8 +111,8 @@ fn add(a: &Tensor, b: &Tensor) -> Result<Tensor, PolicyError> {
             Ok(out)
         })
     })
-    .map_err(t_err)?;
-    Tensor::from_vec(out, a.shape(), a.device()).map_err(t_err)
+    .map_err(PolicyError::from)?;
+    Tensor::from_vec(out, a.shape(), a.device()).map_err(PolicyError::from)
 }
 
 #[cfg(test)]

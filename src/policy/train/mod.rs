@@ -9,8 +9,3 @@ pub mod optim;
 pub mod trainer;
 
 pub use trainer::{StepReport, TrainOptions, Trainer};
-
-/// A candle error as the policy error the training code returns.
-fn t_err(e: candle_core::Error) -> crate::policy::PolicyError {
-    crate::policy::PolicyError::Tensor(e.to_string())
-}

@@ -25,7 +25,6 @@ use super::data::{
 use super::loss::{kl_divergence_part, masked_l1, masked_l1_part, valid_count};
 use super::micro::{micro_batches, micro_pools, sum_gradients};
 use super::optim::AdamW;
-use super::t_err;
 use crate::dataset::EpisodeData;
 use crate::policy::act::config::{
     ActConfig, Activation, BackboneKind, Feature, FeatureType, NormMode,
@@ -271,8 +270,9 @@ fn init_vars(varmap: &VarMap, seed: u64) -> Result<(), PolicyError> {
             let a = (6.0 / (fi + fo) as f32).sqrt();
             (0..n).map(|_| rng.random_range(-a..a)).collect()
         };
-        let t = Tensor::from_vec(vals, shape.as_slice(), var.device()).map_err(t_err)?;
-        var.set(&t).map_err(t_err)?;
+        let t =
+            Tensor::from_vec(vals, shape.as_slice(), var.device()).map_err(PolicyError::from)?;
+        var.set(&t).map_err(PolicyError::from)?;
     }
     Ok(())
 }
@@ -325,7 +325,7 @@ impl<'a> Trainer<'a> {
         let device = Device::Cpu;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
-        let model = ActModel::new(vb, &cfg, true).map_err(t_err)?;
+        let model = ActModel::new(vb, &cfg, true).map_err(PolicyError::from)?;
         init_vars(&varmap, opts.seed)?;
         let split = split_episodes(episodes.len(), opts.val_frac, opts.seed);
         let cameras: Vec<String> = cfg
@@ -394,7 +394,7 @@ impl<'a> Trainer<'a> {
     /// One optimisation step.
     pub fn step(&mut self) -> Result<StepReport, PolicyError> {
         let (loss, l1, kl, grads) = self.loss_and_grads()?;
-        let grad_norm = self.optim.step(&grads).map_err(t_err)?;
+        let grad_norm = self.optim.step(&grads).map_err(PolicyError::from)?;
         let report = StepReport {
             step: self.optim.step,
             loss,
@@ -422,7 +422,7 @@ impl<'a> Trainer<'a> {
                     .sqr()
                     .and_then(|g| g.sum_all())
                     .and_then(|g| g.to_scalar::<f32>())
-                    .map_err(t_err)?
+                    .map_err(PolicyError::from)?
                     .sqrt(),
                 None => 0.0,
             };
@@ -448,7 +448,7 @@ impl<'a> Trainer<'a> {
         let mut valid = 0f32;
         for b in &batches {
             // Counts below 2²⁴: exact in f32, whatever the split.
-            valid += valid_count(&b.valid).map_err(t_err)?;
+            valid += valid_count(&b.valid).map_err(PolicyError::from)?;
         }
         let step = PartStep {
             model: &self.model,
@@ -512,9 +512,10 @@ impl<'a> Trainer<'a> {
             let (pred, _) = self
                 .model
                 .forward(&model_input(&batch), None, &mut Ctx::inference())
-                .map_err(t_err)?;
-            let l1 = masked_l1(&pred.detach(), &batch.actions, &batch.valid).map_err(t_err)?;
-            total += l1.to_scalar::<f32>().map_err(t_err)? as f64 * chunk.len() as f64;
+                .map_err(PolicyError::from)?;
+            let l1 = masked_l1(&pred.detach(), &batch.actions, &batch.valid)
+                .map_err(PolicyError::from)?;
+            total += l1.to_scalar::<f32>().map_err(PolicyError::from)? as f64 * chunk.len() as f64;
             n += chunk.len();
         }
         let v = (total / n.max(1) as f64) as f32;
@@ -568,7 +569,7 @@ impl<'a> Trainer<'a> {
         }
         st.insert(
             "step".into(),
-            Tensor::new(&[self.optim.step as u32], &Device::Cpu).map_err(t_err)?,
+            Tensor::new(&[self.optim.step as u32], &Device::Cpu).map_err(PolicyError::from)?,
         );
         let p = dir.join(TRAINING_STATE);
         candle_core::safetensors::save(&st, &p)
@@ -594,7 +595,7 @@ impl<'a> Trainer<'a> {
                 let t = ck.tensors.get(k).ok_or_else(|| {
                     PolicyError::Checkpoint(format!("{}: missing tensor {k}", dir.display()))
                 })?;
-                var.set(t).map_err(t_err)?;
+                var.set(t).map_err(PolicyError::from)?;
             }
         }
         let p = dir.join(TRAINING_STATE);
@@ -608,7 +609,7 @@ impl<'a> Trainer<'a> {
             } else if let Some(n) = k.strip_prefix("v.") {
                 self.optim.v.insert(n.to_string(), v);
             } else if k == "step" {
-                let s = v.to_vec1::<u32>().map_err(t_err)?;
+                let s = v.to_vec1::<u32>().map_err(PolicyError::from)?;
                 self.optim.step = s.first().copied().unwrap_or(0) as usize;
             }
         }
@@ -665,20 +666,22 @@ impl PartStep<'_> {
                 }),
                 &mut ctx,
             )
-            .map_err(t_err)?;
-        let l1 = masked_l1_part(&pred, &batch.actions, &batch.valid, self.valid).map_err(t_err)?;
+            .map_err(PolicyError::from)?;
+        let l1 = masked_l1_part(&pred, &batch.actions, &batch.valid, self.valid)
+            .map_err(PolicyError::from)?;
         let (loss, kl) = match ml {
             Some((mu, logvar)) => {
-                let kl = kl_divergence_part(&mu, &logvar, part.batch).map_err(t_err)?;
+                let kl = kl_divergence_part(&mu, &logvar, part.batch).map_err(PolicyError::from)?;
                 (
-                    (&l1 + (&kl * self.kl_weight as f64).map_err(t_err)?).map_err(t_err)?,
+                    (&l1 + (&kl * self.kl_weight as f64).map_err(PolicyError::from)?)
+                        .map_err(PolicyError::from)?,
                     Some(kl),
                 )
             }
             None => (l1.clone(), None),
         };
-        let grads = backward_with_grads_aside(&loss).map_err(t_err)?;
-        let scalar = |t: &Tensor| t.to_scalar::<f32>().map_err(t_err);
+        let grads = backward_with_grads_aside(&loss).map_err(PolicyError::from)?;
+        let scalar = |t: &Tensor| t.to_scalar::<f32>().map_err(PolicyError::from);
         let kl = kl.as_ref().map(scalar).transpose()?.unwrap_or(0.0);
         Ok(PartOut {
             loss: scalar(&loss)?,
