@@ -30,7 +30,8 @@ use candle_core::{CpuStorage, CustomOp1, Device, Error, Layout, Result, Shape, T
 
 use super::cpu_f32::{storage_slice, with_tensor};
 use super::thin_gemm::{self, PackedLinear};
-use super::winograd::{transpose_images, Winograd};
+use super::transpose::transpose_images;
+use super::winograd::Winograd;
 
 /// Kernel size, stride and zero padding of a square convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -29,7 +29,7 @@ use rayon::prelude::*;
 
 use super::buffers::Buffer;
 use super::thin_gemm::{self, PackedLinear};
-pub(super) use super::transpose::transpose_images;
+use super::transpose::transpose_images;
 
 /// Below this many tiles in a batch the direct path is used (measured at 96×128 and 480×640,
 /// docs/performance-policy.md; at 2×512×3×4, 8 tiles, the packed products of the transform

@@ -22,9 +22,9 @@
 use super::buffers::Buffer;
 use super::conv::parallelism;
 use super::fused_conv::gemm_strided;
+use super::transpose::transpose_images;
 use super::winograd::{
-    each_of_16, transform_input_channels_last, transform_output, transpose_images, zip3_map,
-    zip_map, Winograd,
+    each_of_16, transform_input_channels_last, transform_output, zip3_map, zip_map, Winograd,
 };
 
 /// Sizes of one call: `n` images of `c` channels, `h × w`, into `o` channels.
