@@ -144,13 +144,16 @@ fn train_step_sim(c: &mut Criterion) {
 /// LeRobot's ResNet18 backbone, two 96×128 cameras, batch 8, chunk 100, 8 heads,
 /// dim_feedforward 6.25·dim, 4 encoder / 1 decoder / 4 VAE-encoder layers.
 fn train_step_resnet18(c: &mut Criterion) {
-    let eps = episodes(2, 120, 96, 128);
+    // 250 frames: a chunk of 100 from a uniformly drawn frame is padded by 49.5 / 250 = 19.8 %
+    // on average, as the Python side's batches are (their last 20 of 100 actions). The VAE
+    // encoder leaves padded actions out (`RowPack`), so the share matters.
+    let eps = episodes(2, 250, 96, 128);
     let mut g = c.benchmark_group("train_step/sim_2x96x128_resnet18_batch8");
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(10));
     g.throughput(Throughput::Elements(8));
-    for dim in [32, 512] {
+    for dim in [32, 128, 512] {
         let opts = TrainOptions {
             small_backbone: false,
             chunk: 100,

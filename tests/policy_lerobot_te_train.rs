@@ -84,7 +84,10 @@ fn temporal_ensembling_matches_lerobot_select_action_step_by_step() {
 
 /// Our training forward on the fixture's batch: (normalised actions, actions_hat, mu, logvar,
 /// l1, kl).
-fn training_forward(name: &str) -> (HashMap<String, Tensor>, [Tensor; 4], f32, f32) {
+fn training_forward(
+    name: &str,
+    skip_padded: bool,
+) -> (HashMap<String, Tensor>, [Tensor; 5], f32, f32) {
     let dir = case(name);
     let ck = read_checkpoint(&dir).unwrap();
     let dev = Device::Cpu;
@@ -143,6 +146,7 @@ fn training_forward(name: &str) -> (HashMap<String, Tensor>, [Tensor; 4], f32, f
             Some(VaeTargets {
                 actions: &actions,
                 pad: &pad,
+                skip_padded,
             }),
             &mut ctx,
         )
@@ -156,11 +160,11 @@ fn training_forward(name: &str) -> (HashMap<String, Tensor>, [Tensor; 4], f32, f
         .unwrap()
         .to_scalar::<f32>()
         .unwrap();
-    (batch, [actions, pred, mu, logvar], l1, kl)
+    (batch, [actions, pred, mu, logvar, valid], l1, kl)
 }
 
 fn check_training_case(name: &str) {
-    let (fx, [actions, pred, mu, logvar], l1, kl) = training_forward(name);
+    let (fx, [actions, pred, mu, logvar, _], l1, kl) = training_forward(name, false);
     let close = |what: &str, ours: &Tensor, key: &str| {
         let d = max_abs_diff(&flat(ours), &flat(&fx[key]));
         assert!(d <= 1e-4, "{name}: {what} max |Δ| {d}");
@@ -202,6 +206,26 @@ fn check_training_case(name: &str) {
     );
     eprintln!(
         "{name}: actions_hat |Δ| {d_hat:e}, mu |Δ| {d_mu:e}, l1 {l1} / {l1_v06}, kl {kl} / {kld}"
+    );
+    // The trainer's forward leaves the padded queries out of the decoder's last parts: its
+    // kept predictions and its loss are still LeRobot's.
+    let (_, [_, pred_kept, _, _, valid], l1_kept, kl_kept) = training_forward(name, true);
+    let kept = |t: &Tensor| (t.to_dtype(DType::F32).unwrap() * &valid).unwrap();
+    let d_kept = max_abs_diff(
+        &flat(&kept(&pred_kept)),
+        &flat(&kept(&fx["expected.actions_hat"])),
+    );
+    assert!(
+        d_kept <= 1e-4,
+        "{name}, padded queries skipped: kept actions_hat max |Δ| {d_kept}"
+    );
+    assert!(
+        (l1_kept - l1_v06).abs() <= 1e-5 * (1.0 + l1_v06),
+        "{name}, padded queries skipped: l1 {l1_kept} vs {l1_v06}"
+    );
+    assert!(
+        (kl_kept - kld).abs() <= 1e-4 * (1.0 + kld),
+        "{name}, padded queries skipped: kl {kl_kept} vs {kld}"
     );
 }
 

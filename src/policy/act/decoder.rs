@@ -13,6 +13,7 @@ use candle_nn::VarBuilder;
 use super::config::ActConfig;
 use super::fused::broadcast_add;
 use super::layers::{Ctx, FeedForward, LayerNorm, Mha};
+use super::row_pack::RowPack;
 
 #[derive(Debug, Clone)]
 pub struct DecoderLayer {
@@ -68,12 +69,16 @@ impl DecoderLayer {
         }
     }
 
+    /// Cross-attention and feed-forward. With `kept` (training), every part after
+    /// attention's core runs on the kept query rows only and the output is packed `(R, D)`
+    /// ([`RowPack`]), with the unpacked pass's dropout masks.
     fn cross_block(
         &self,
         y: &Tensor,
         qh: &Tensor,
         mem_k: &Tensor,
         mem: &Tensor,
+        kept: Option<&RowPack>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
         let t = ctx.train;
@@ -83,16 +88,26 @@ impl DecoderLayer {
         } else {
             y.clone()
         };
-        let a = self.multihead_attn.attend(qh, mem_k, mem, None, ctx)?;
+        let y = match kept {
+            Some(p) => p.pack(&y)?,
+            None => y,
+        };
+        let dropout = |x: &Tensor, ctx: &mut Ctx| match kept {
+            Some(p) => p.dropout(x, ctx),
+            None => ctx.dropout(x),
+        };
+        let a = self
+            .multihead_attn
+            .attend_kept(qh, mem_k, mem, None, kept, ctx)?;
         if self.pre_norm {
-            let y = (&y + ctx.dropout(&a)?)?;
+            let y = (&y + dropout(&a, ctx)?)?;
             let n = self.norm3.forward(&y, t)?;
-            let f = self.ff.forward(&n, ctx)?;
-            y + ctx.dropout(&f)?
+            let f = self.ff.forward_packed(&n, kept, ctx)?;
+            y + dropout(&f, ctx)?
         } else {
-            let y = self.norm2.forward(&(&y + ctx.dropout(&a)?)?, t)?;
-            let f = self.ff.forward(&y, ctx)?;
-            self.norm3.forward(&(&y + ctx.dropout(&f)?)?, t)
+            let y = self.norm2.forward(&(&y + dropout(&a, ctx)?)?, t)?;
+            let f = self.ff.forward_packed(&y, kept, ctx)?;
+            self.norm3.forward(&(&y + dropout(&f, ctx)?)?, t)
         }
     }
 }
@@ -133,6 +148,23 @@ impl Decoder {
         qpos: &Tensor,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
+        self.forward_kept(mem, mem_pos, qpos, None, ctx)
+    }
+
+    /// [`Decoder::forward`]; in training with `kept`, the last layer's cross-attention
+    /// output projection, feed-forward block and norms, and the final norm, run on the kept
+    /// query rows only (each query's output depends on the others only through the
+    /// self-attention before them). The rows left out come back as zeros: the loss masks
+    /// them (padded actions).
+    pub fn forward_kept(
+        &self,
+        mem: &Tensor,
+        mem_pos: &Tensor,
+        qpos: &Tensor,
+        kept: Option<&RowPack>,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
+        let kept = kept.filter(|p| ctx.train && p.drops_any());
         let b = mem.dim(0)?;
         let mem_k = broadcast_add(mem, mem_pos)?;
         let mut y: Option<Tensor> = None;
@@ -151,9 +183,86 @@ impl Decoder {
                     layer.self_block(&input, qpos, ctx)?
                 }
             };
-            y = Some(layer.cross_block(&sy, &qh, &mem_k, mem, ctx)?);
+            let last = i + 1 == self.layers.len();
+            let rows = kept.filter(|_| last);
+            y = Some(layer.cross_block(&sy, &qh, &mem_k, mem, rows, ctx)?);
         }
         let y = y.ok_or_else(|| candle_core::Error::Msg("decoder has no layers".into()))?;
-        self.norm.forward(&y, ctx.train)
+        let y = self.norm.forward(&y, ctx.train)?;
+        match kept {
+            Some(p) => p.unpack(&y),
+            None => Ok(y),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::act::test_util::assert_close_relative;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    fn config(pre_norm: bool, layers: usize) -> ActConfig {
+        let json = format!(
+            r#"{{"input_features":{{"observation.environment_state":{{"type":"ENV","shape":[2]}}}},
+            "output_features":{{"action":{{"type":"ACTION","shape":[2]}}}},
+            "dim_model":16,"n_heads":4,"dim_feedforward":24,"pre_norm":{pre_norm},
+            "chunk_size":5,"n_action_steps":1,"n_decoder_layers":{layers},"dropout":0.3}}"#
+        );
+        ActConfig::from_json(&json, "test").unwrap()
+    }
+
+    /// With the padded queries left out of the last layer's row-wise parts, the kept rows'
+    /// outputs and the parameters' gradients of a loss on the kept rows are the unpacked
+    /// pass's, dropout on; the rows left out are zeros.
+    #[test]
+    fn kept_rows_equal_the_unpacked_pass_with_dropout() {
+        let dev = Device::Cpu;
+        for (pre_norm, layers) in [(false, 1), (true, 2)] {
+            let cfg = config(pre_norm, layers);
+            let varmap = VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+            let dec = Decoder::new(vb.pp("decoder"), &cfg).unwrap();
+            for v in varmap.data().lock().unwrap().values() {
+                v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
+                    .unwrap();
+            }
+            let mem = Tensor::randn(0f32, 1.0, (3, 4, 16), &dev).unwrap();
+            let mem_pos = Tensor::randn(0f32, 1.0, (1, 4, 16), &dev).unwrap();
+            let qpos = Tensor::randn(0f32, 1.0, (1, 5, 16), &dev).unwrap();
+            let pad: Vec<Vec<bool>> = [0, 2, 4]
+                .iter()
+                .map(|&n| (0..5).map(|c| c >= 5 - n).collect())
+                .collect();
+            let keep: Vec<f32> = pad
+                .iter()
+                .flat_map(|r| r.iter().flat_map(|&p| [if p { 0.0 } else { 1.0 }; 16]))
+                .collect();
+            let keep = Tensor::from_vec(keep, (3, 5, 16), &dev).unwrap();
+            let pack = RowPack::new(&pad, 0, &dev).unwrap();
+            let run = |kept: Option<&RowPack>| {
+                let mut ctx = Ctx::training(0.3, 9);
+                let y = dec
+                    .forward_kept(&mem, &mem_pos, &qpos, kept, &mut ctx)
+                    .unwrap();
+                let loss = (&y * &keep).unwrap().sin().unwrap().sum_all().unwrap();
+                (y, loss.backward().unwrap())
+            };
+            let (y_k, g_k) = run(Some(&pack));
+            let (y_u, g_u) = run(None);
+            let label = format!("pre-norm {pre_norm}, {layers} layers");
+            let y_u_kept = (&y_u * &keep).unwrap();
+            assert_close_relative(&y_k, &y_u_kept, 1e-5, &label);
+            for (name, v) in varmap.data().lock().unwrap().iter() {
+                match (g_k.get(v.as_tensor()), g_u.get(v.as_tensor())) {
+                    (Some(a), Some(e)) => {
+                        assert_close_relative(a, e, 1e-5, &format!("d{name}, {label}"))
+                    }
+                    (None, None) => {}
+                    _ => panic!("d{name}: a gradient on one side only, {label}"),
+                }
+            }
+        }
     }
 }

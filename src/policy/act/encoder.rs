@@ -8,6 +8,7 @@ use candle_nn::VarBuilder;
 use super::config::ActConfig;
 use super::fused::broadcast_add;
 use super::layers::{Ctx, FeedForward, LayerNorm, Mha};
+use super::row_pack::RowPack;
 
 /// One encoder layer (`layers.{i}`).
 #[derive(Debug, Clone)]
@@ -77,6 +78,50 @@ impl EncoderLayer {
             self.norm2.forward(&(&x + ctx.dropout(&f)?)?, t)
         }
     }
+
+    /// Training: the layer on a packed batch ([`RowPack`]): `x`, `pos` are the kept rows
+    /// `(R, D)`. Returns the kept rows' outputs `(R, D)`, or with `lead = Some(n)` the first
+    /// `n` tokens' of each sample `(B·n, D)`; the same values, and the same random draws, as
+    /// [`EncoderLayer::forward_leading`] on the unpacked batch with the pack's key mask
+    /// ([`RowPack::key_mask`]) hiding the rows left out.
+    pub fn forward_packed(
+        &self,
+        x: &Tensor,
+        pos: &Tensor,
+        pack: &RowPack,
+        ctx: &mut Ctx,
+        lead: Option<usize>,
+    ) -> Result<Tensor> {
+        let t = ctx.train;
+        let rows = |t: &Tensor| match lead {
+            Some(n) => pack.leading(t, n),
+            None => Ok(t.clone()),
+        };
+        // The rows after attention are the lead rows (all kept, in order) or the packed ones.
+        let row_pack = if lead.is_some() { None } else { Some(pack) };
+        let dropout = |x: &Tensor, ctx: &mut Ctx| match row_pack {
+            Some(p) => p.dropout(x, ctx),
+            None => ctx.dropout(x),
+        };
+        let attn = |q: &Tensor, k: &Tensor, v: &Tensor, ctx: &mut Ctx| {
+            self.self_attn.attend_packed(q, k, v, pack, lead, ctx)
+        };
+        if self.pre_norm {
+            let n = self.norm1.forward(x, t)?;
+            let qk = (&n + pos)?;
+            let a = attn(&rows(&qk)?, &qk, &n, ctx)?;
+            let x = (rows(x)? + dropout(&a, ctx)?)?;
+            let n = self.norm2.forward(&x, t)?;
+            let f = self.ff.forward_packed(&n, row_pack, ctx)?;
+            x + dropout(&f, ctx)?
+        } else {
+            let qk = (x + pos)?;
+            let a = attn(&rows(&qk)?, &qk, x, ctx)?;
+            let x = self.norm1.forward(&(rows(x)? + dropout(&a, ctx)?)?, t)?;
+            let f = self.ff.forward_packed(&x, row_pack, ctx)?;
+            self.norm2.forward(&(&x + dropout(&f, ctx)?)?, t)
+        }
+    }
 }
 
 /// A stack of encoder layers plus the pre-norm final norm.
@@ -129,6 +174,33 @@ impl Encoder {
         if self.layers.is_empty() && rows < s {
             x = x.narrow(1, 0, rows)?;
         }
+        match &self.norm {
+            Some(n) => n.forward(&x, ctx.train),
+            None => Ok(x),
+        }
+    }
+
+    /// Training: [`Encoder::forward_leading`] on a packed batch ([`RowPack`]; `x`, `pos`
+    /// the kept rows `(R, D)`; the rows left out are masked as keys): the first `rows`
+    /// tokens' outputs `(B, rows, D)`. Every row-wise part runs on the kept rows only.
+    pub fn forward_packed(
+        &self,
+        x: &Tensor,
+        pos: &Tensor,
+        pack: &RowPack,
+        ctx: &mut Ctx,
+        rows: usize,
+    ) -> Result<Tensor> {
+        let mut x = x.clone();
+        let n = self.layers.len();
+        for (i, layer) in self.layers.iter().enumerate() {
+            let lead = (i + 1 == n).then_some(rows);
+            x = layer.forward_packed(&x, pos, pack, ctx, lead)?;
+        }
+        if n == 0 {
+            x = pack.leading(&x, rows)?;
+        }
+        let x = x.reshape((pack.batch(), rows, x.dim(1)?))?;
         match &self.norm {
             Some(n) => n.forward(&x, ctx.train),
             None => Ok(x),

@@ -16,6 +16,7 @@ use rayon::prelude::*;
 
 use super::config::Activation;
 use super::cpu_f32::share_out;
+use super::row_pack::RowPack;
 use super::thin_gemm::{FrozenLinear, PackedLinear};
 use super::train_attention;
 use super::train_linear::train_linear;
@@ -369,12 +370,35 @@ impl Mha {
         mask: Option<&Tensor>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
+        self.attend_kept(qh, k, v, mask, None, ctx)
+    }
+
+    /// [`Mha::attend`]; in training with `kept`, the output projection runs on the kept
+    /// query rows only and their outputs come packed, `(R, D)` ([`RowPack::pack`]).
+    pub fn attend_kept(
+        &self,
+        qh: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        mask: Option<&Tensor>,
+        kept: Option<&RowPack>,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
         if ctx.train {
             let (k, v) = (self.proj(k, 1)?, self.proj(v, 2)?);
             let (b, lq, lk) = (qh.dim(0)?, qh.dim(1)?, k.dim(1)?);
             let drop = ctx.dropout_mask(b * self.heads * lq * lk);
             let out = train_attention::attention(qh, &k, &v, self.heads, mask, drop)?;
+            let out = match kept {
+                Some(p) => p.pack(&out)?,
+                None => out,
+            };
             return self.out_proj.forward(&out);
+        }
+        if kept.is_some() {
+            return Err(candle_core::Error::Msg(
+                "attention: rows are left out only in training".into(),
+            ));
         }
         let kh = self.split(&self.proj(k, 1)?)?;
         let vh = self.split(&self.proj(v, 2)?)?;
@@ -407,6 +431,40 @@ impl Mha {
         let qh = self.queries(q, ctx.train)?;
         self.attend(&qh, k, v, mask, ctx)
     }
+
+    /// Training attention over a packed batch ([`RowPack`]). `k`, `v`: the kept rows' key
+    /// and value inputs `(R, D)`; `q`: the query inputs, the same kept rows, or with
+    /// `lead = Some(n)` the first `n` tokens of each sample `(B·n, D)`. The projections run
+    /// on those rows only; attention's core sees the batch spread back to `(B, S, D)`, with
+    /// the pack's key mask hiding the rows left out. Returns the query rows' outputs, the
+    /// same rows as `q`, and draws the dropout mask the unpacked pass would.
+    pub fn attend_packed(
+        &self,
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        pack: &RowPack,
+        lead: Option<usize>,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
+        let mask = pack.key_mask();
+        let q = self.proj(q, 0)?;
+        let k = pack.unpack(&self.proj(k, 1)?)?;
+        let v = pack.unpack(&self.proj(v, 2)?)?;
+        let (b, lk) = (k.dim(0)?, k.dim(1)?);
+        let q = match lead {
+            Some(n) => q.reshape((b, n, self.dim))?,
+            None => pack.unpack(&q)?,
+        };
+        let lq = q.dim(1)?;
+        let drop = ctx.dropout_mask(b * self.heads * lq * lk);
+        let out = train_attention::attention(&q, &k, &v, self.heads, Some(mask), drop)?;
+        let out = match lead {
+            Some(n) => out.reshape((b * n, self.dim))?,
+            None => pack.pack(&out)?,
+        };
+        self.out_proj.forward(&out)
+    }
 }
 
 /// Key-padding mask `(B, L)` of booleans (true = ignore) → additive `(B, 1, 1, L)`.
@@ -438,11 +496,25 @@ impl FeedForward {
     }
 
     pub fn forward(&self, x: &Tensor, ctx: &mut Ctx) -> Result<Tensor> {
+        self.forward_packed(x, None, ctx)
+    }
+
+    /// [`FeedForward::forward`] of `x`; with `pack`, `x` is a packed `(R, D)` and its dropout
+    /// mask the unpacked batch's ([`RowPack::dropout`]).
+    pub fn forward_packed(
+        &self,
+        x: &Tensor,
+        pack: Option<&RowPack>,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
         let h = match self.act {
             Activation::Relu => self.linear1.forward_act(x, true)?,
             act => activate(&self.linear1.forward(x)?, act)?,
         };
-        let h = ctx.dropout(&h)?;
+        let h = match pack {
+            Some(p) => p.dropout(&h, ctx)?,
+            None => ctx.dropout(&h)?,
+        };
         self.linear2.forward(&h)
     }
 }

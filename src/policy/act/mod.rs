@@ -17,6 +17,7 @@ pub mod model;
 pub mod normalize;
 pub mod pool;
 pub mod position;
+pub mod row_pack;
 pub mod simd;
 pub mod small_backbone;
 #[cfg(test)]

@@ -11,6 +11,7 @@ use super::decoder::Decoder;
 use super::encoder::Encoder;
 use super::layers::{Ctx, Linear};
 use super::position::sine_2d;
+use super::row_pack::RowPack;
 use super::small_backbone::{small_out, SmallBackbone};
 use super::vae::VaeEncoder;
 use crate::policy::pact::{fourier_features, fourier_features_tensor};
@@ -34,6 +35,10 @@ pub struct VaeTargets<'a> {
     pub actions: &'a Tensor,
     /// `pad[b][c]`: the action is padding.
     pub pad: &'a [Vec<bool>],
+    /// Leave the padded actions' queries out of the decoder's last row-wise parts: their
+    /// predictions then come back as the action head's bias, which a loss that masks them
+    /// (training's) never reads. False: every prediction computed (a forward to compare).
+    pub skip_padded: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -233,6 +238,7 @@ impl ActModel {
             .transpose()?
             .unwrap_or(1);
         let d = cfg.dim_model;
+        let pad = vae.as_ref().filter(|t| t.skip_padded).map(|t| t.pad);
         let (latent, mu_logvar) = match (&self.vae, vae, ctx.train) {
             (Some(enc), Some(t), true) => {
                 let (mu, logvar) = enc.forward(input.state.as_ref(), t.actions, t.pad, ctx)?;
@@ -318,9 +324,19 @@ impl ActModel {
             _ => Tensor::cat(&[&self.pos_1d, &self.pos_img], 0)?.unsqueeze(0)?,
         };
         let mem = self.encoder.forward(&x, &pos, None, ctx)?;
-        let y = self
-            .decoder
-            .forward(&mem, &pos, &self.decoder_pos.unsqueeze(0)?, ctx)?;
+        // Training with `skip_padded`: the padded actions' queries skip the decoder's last
+        // row-wise parts.
+        let kept = match pad {
+            Some(pad) if ctx.train => Some(RowPack::new(pad, 0, &dev)?),
+            _ => None,
+        };
+        let y = self.decoder.forward_kept(
+            &mem,
+            &pos,
+            &self.decoder_pos.unsqueeze(0)?,
+            kept.as_ref(),
+            ctx,
+        )?;
         let actions = self.action_head.forward(&y)?;
         Ok((actions, mu_logvar))
     }

@@ -7,8 +7,9 @@ use candle_nn::VarBuilder;
 
 use super::config::ActConfig;
 use super::encoder::Encoder;
-use super::layers::{additive_mask, Ctx, Linear};
+use super::layers::{Ctx, Linear};
 use super::position::sinusoid_1d;
+use super::row_pack::RowPack;
 
 #[derive(Debug, Clone)]
 pub struct VaeEncoder {
@@ -56,12 +57,29 @@ impl VaeEncoder {
 
     /// `state`: (B, Sd) normalised; `actions`: (B, C, A) normalised; `pad[b][c]` true where the
     /// action is padding. Returns (mu, logvar), each (B, latent).
+    ///
+    /// In training the padded actions' rows are left out of every row-wise part of the
+    /// encoder ([`RowPack`]): they are masked as keys and only the cls output is read, so
+    /// nothing kept depends on them. The result, and the random draws, are the unpacked
+    /// pass's.
     pub fn forward(
         &self,
         state: Option<&Tensor>,
         actions: &Tensor,
         pad: &[Vec<bool>],
         ctx: &mut Ctx,
+    ) -> Result<(Tensor, Tensor)> {
+        let packed = ctx.train;
+        self.forward_packed_or_not(state, actions, pad, ctx, packed)
+    }
+
+    fn forward_packed_or_not(
+        &self,
+        state: Option<&Tensor>,
+        actions: &Tensor,
+        pad: &[Vec<bool>],
+        ctx: &mut Ctx,
+        packed: bool,
     ) -> Result<(Tensor, Tensor)> {
         let b = actions.dim(0)?;
         let d = self.cls_embed.dim(1)?;
@@ -81,16 +99,90 @@ impl VaeEncoder {
             .iter()
             .map(|r| lead.iter().copied().chain(r.iter().copied()).collect())
             .collect();
-        let mask = additive_mask(&mask_rows, x.device())?;
         // Only the cls token's output is used, so the last layer computes only its row.
-        let cls = self
-            .encoder
-            .forward_leading(&x, &self.pos_const, Some(&mask), ctx, 1)?
-            .squeeze(1)?;
+        let pack = RowPack::new(&mask_rows, lead.len(), x.device())?;
+        let cls = if packed && pack.drops_any() {
+            let pos = pack.pack_constant(&self.pos_const)?;
+            self.encoder
+                .forward_packed(&pack.pack(&x)?, &pos, &pack, ctx, 1)?
+        } else {
+            let mask = pack.key_mask();
+            self.encoder
+                .forward_leading(&x, &self.pos_const, Some(mask), ctx, 1)?
+        }
+        .squeeze(1)?;
         let lat = self.latent_out.forward(&cls)?;
         Ok((
             lat.narrow(1, 0, self.latent_dim)?,
             lat.narrow(1, self.latent_dim, self.latent_dim)?,
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::act::test_util::assert_close_relative;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    fn config(pre_norm: bool, act: &str) -> ActConfig {
+        let json = format!(
+            r#"{{"input_features":{{"observation.state":{{"type":"STATE","shape":[3]}},
+            "observation.environment_state":{{"type":"ENV","shape":[2]}}}},
+            "output_features":{{"action":{{"type":"ACTION","shape":[2]}}}},
+            "dim_model":16,"n_heads":4,"dim_feedforward":24,"pre_norm":{pre_norm},
+            "feedforward_activation":"{act}","chunk_size":6,"n_action_steps":1,
+            "n_vae_encoder_layers":3,"dropout":0.3}}"#
+        );
+        ActConfig::from_json(&json, "test").unwrap()
+    }
+
+    /// Leaving the padded actions out (training's packed pass) gives the unpacked pass's mean
+    /// and log-variance and parameter gradients, with dropout on: the same masks are drawn.
+    #[test]
+    fn the_packed_pass_equals_the_unpacked_one_with_dropout() {
+        let dev = Device::Cpu;
+        for (pre_norm, act) in [(false, "relu"), (true, "gelu")] {
+            let cfg = config(pre_norm, act);
+            let varmap = VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+            let vae = VaeEncoder::new(&vb.pp("model"), &cfg).unwrap();
+            for v in varmap.data().lock().unwrap().values() {
+                v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
+                    .unwrap();
+            }
+            let state = Tensor::randn(0f32, 1.0, (3, 3), &dev).unwrap();
+            let actions = Tensor::randn(0f32, 1.0, (3, 6, 2), &dev).unwrap();
+            let pad: Vec<Vec<bool>> = [0, 2, 5]
+                .iter()
+                .map(|&n| (0..6).map(|c| c >= 6 - n).collect())
+                .collect();
+            let run = |packed: bool| {
+                let mut ctx = Ctx::training(cfg.dropout, 5);
+                let (mu, logvar) = vae
+                    .forward_packed_or_not(Some(&state), &actions, &pad, &mut ctx, packed)
+                    .unwrap();
+                let loss = (mu.sqr().unwrap().sum_all().unwrap()
+                    + logvar.sin().unwrap().sum_all().unwrap())
+                .unwrap();
+                (mu, logvar, loss.backward().unwrap())
+            };
+            let (mu_p, lv_p, g_p) = run(true);
+            let (mu_u, lv_u, g_u) = run(false);
+            let label = format!("pre-norm {pre_norm}, {act}");
+            assert_close_relative(&mu_p, &mu_u, 1e-5, &format!("mu, {label}"));
+            assert_close_relative(&lv_p, &lv_u, 1e-5, &format!("logvar, {label}"));
+            for (name, v) in varmap.data().lock().unwrap().iter() {
+                let (a, e) = (g_p.get(v.as_tensor()), g_u.get(v.as_tensor()));
+                match (a, e) {
+                    (Some(a), Some(e)) => {
+                        assert_close_relative(a, e, 1e-5, &format!("d{name}, {label}"))
+                    }
+                    (None, None) => {}
+                    _ => panic!("d{name}: a gradient on one side only, {label}"),
+                }
+            }
+        }
     }
 }

@@ -663,6 +663,8 @@ impl PartStep<'_> {
                 Some(VaeTargets {
                     actions: &batch.actions,
                     pad: &batch.pad,
+                    // The masked L1 never reads the padded predictions.
+                    skip_padded: true,
                 }),
                 &mut ctx,
             )
