@@ -186,14 +186,17 @@ fn check_training_case(name: &str) {
         scalar("expected.l1_loss_v044"),
         scalar("expected.kld_loss"),
     );
-    assert!(
-        (l1 - l1_v06).abs() <= 1e-5 * (1.0 + l1_v06),
-        "{name}: l1 {l1} vs {l1_v06}"
-    );
-    assert!(
-        (kl - kld).abs() <= 1e-4 * (1.0 + kld),
-        "{name}: kl {kl} vs {kld}"
-    );
+    let check_losses = |label: &str, l1: f32, kl: f32| {
+        assert!(
+            (l1 - l1_v06).abs() <= 1e-5 * (1.0 + l1_v06),
+            "{label}: l1 {l1} vs {l1_v06}"
+        );
+        assert!(
+            (kl - kld).abs() <= 1e-4 * (1.0 + kld),
+            "{label}: kl {kl} vs {kld}"
+        );
+    };
+    check_losses(name, l1, kl);
     // The two denominators differ once there is padding: the fixture pads, so they must.
     assert!(
         (l1_v06 - l1_v044).abs() > 1e-6,
@@ -219,14 +222,7 @@ fn check_training_case(name: &str) {
         d_kept <= 1e-4,
         "{name}, padded queries skipped: kept actions_hat max |Δ| {d_kept}"
     );
-    assert!(
-        (l1_kept - l1_v06).abs() <= 1e-5 * (1.0 + l1_v06),
-        "{name}, padded queries skipped: l1 {l1_kept} vs {l1_v06}"
-    );
-    assert!(
-        (kl_kept - kld).abs() <= 1e-4 * (1.0 + kld),
-        "{name}, padded queries skipped: kl {kl_kept} vs {kld}"
-    );
+    check_losses(&format!("{name}, padded queries skipped"), l1_kept, kl_kept);
 }
 
 #[test]

@@ -92,22 +92,18 @@ impl DecoderLayer {
             Some(p) => p.pack(&y)?,
             None => y,
         };
-        let dropout = |x: &Tensor, ctx: &mut Ctx| match kept {
-            Some(p) => p.dropout(x, ctx),
-            None => ctx.dropout(x),
-        };
         let a = self
             .multihead_attn
             .attend_kept(qh, mem_k, mem, None, kept, ctx)?;
         if self.pre_norm {
-            let y = (&y + dropout(&a, ctx)?)?;
+            let y = (&y + ctx.dropout_in(&a, kept)?)?;
             let n = self.norm3.forward(&y, t)?;
             let f = self.ff.forward_packed(&n, kept, ctx)?;
-            y + dropout(&f, ctx)?
+            y + ctx.dropout_in(&f, kept)?
         } else {
-            let y = self.norm2.forward(&(&y + dropout(&a, ctx)?)?, t)?;
+            let y = self.norm2.forward(&(&y + ctx.dropout_in(&a, kept)?)?, t)?;
             let f = self.ff.forward_packed(&y, kept, ctx)?;
-            self.norm3.forward(&(&y + dropout(&f, ctx)?)?, t)
+            self.norm3.forward(&(&y + ctx.dropout_in(&f, kept)?)?, t)
         }
     }
 }

@@ -54,7 +54,6 @@ impl EncoderLayer {
         ctx: &mut Ctx,
         rows: usize,
     ) -> Result<Tensor> {
-        let t = ctx.train;
         let leading = |t: &Tensor| -> Result<Tensor> {
             if rows == t.dim(1)? {
                 Ok(t.clone())
@@ -62,21 +61,10 @@ impl EncoderLayer {
                 t.narrow(1, 0, rows)
             }
         };
-        if self.pre_norm {
-            let n = self.norm1.forward(x, t)?;
-            let qk = broadcast_add(&n, pos)?;
-            let a = self.self_attn.forward(&leading(&qk)?, &qk, &n, mask, ctx)?;
-            let x = (leading(x)? + ctx.dropout(&a)?)?;
-            let n = self.norm2.forward(&x, t)?;
-            let f = self.ff.forward(&n, ctx)?;
-            x + ctx.dropout(&f)?
-        } else {
-            let qk = broadcast_add(x, pos)?;
-            let a = self.self_attn.forward(&leading(&qk)?, &qk, x, mask, ctx)?;
-            let x = self.norm1.forward(&(leading(x)? + ctx.dropout(&a)?)?, t)?;
-            let f = self.ff.forward(&x, ctx)?;
-            self.norm2.forward(&(&x + ctx.dropout(&f)?)?, t)
-        }
+        let attn = |q: &Tensor, k: &Tensor, v: &Tensor, ctx: &mut Ctx| {
+            self.self_attn.forward(q, k, v, mask, ctx)
+        };
+        self.block(x, pos, &leading, &attn, None, ctx)
     }
 
     /// Training: the layer on a packed batch ([`RowPack`]): `x`, `pos` are the kept rows
@@ -92,34 +80,49 @@ impl EncoderLayer {
         ctx: &mut Ctx,
         lead: Option<usize>,
     ) -> Result<Tensor> {
-        let t = ctx.train;
         let rows = |t: &Tensor| match lead {
             Some(n) => pack.leading(t, n),
             None => Ok(t.clone()),
         };
-        // The rows after attention are the lead rows (all kept, in order) or the packed ones.
-        let row_pack = if lead.is_some() { None } else { Some(pack) };
-        let dropout = |x: &Tensor, ctx: &mut Ctx| match row_pack {
-            Some(p) => p.dropout(x, ctx),
-            None => ctx.dropout(x),
-        };
         let attn = |q: &Tensor, k: &Tensor, v: &Tensor, ctx: &mut Ctx| {
             self.self_attn.attend_packed(q, k, v, pack, lead, ctx)
         };
+        // The rows after attention are the lead rows (all kept, in order) or the packed ones.
+        let row_pack = if lead.is_some() { None } else { Some(pack) };
+        self.block(x, pos, &rows, &attn, row_pack, ctx)
+    }
+
+    /// The layer itself, post-norm or pre-norm: self-attention of the `rows` of `x` (their
+    /// queries) over all of `x`, then the feed-forward block, both residual with dropout.
+    /// `row_pack`: the rows after attention are that pack's kept rows, whose dropout masks
+    /// are the unpacked batch's ([`RowPack::dropout`]).
+    fn block(
+        &self,
+        x: &Tensor,
+        pos: &Tensor,
+        rows: &dyn Fn(&Tensor) -> Result<Tensor>,
+        attn: &dyn Fn(&Tensor, &Tensor, &Tensor, &mut Ctx) -> Result<Tensor>,
+        row_pack: Option<&RowPack>,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
+        let t = ctx.train;
         if self.pre_norm {
             let n = self.norm1.forward(x, t)?;
-            let qk = (&n + pos)?;
+            let qk = broadcast_add(&n, pos)?;
             let a = attn(&rows(&qk)?, &qk, &n, ctx)?;
-            let x = (rows(x)? + dropout(&a, ctx)?)?;
+            let x = (rows(x)? + ctx.dropout_in(&a, row_pack)?)?;
             let n = self.norm2.forward(&x, t)?;
             let f = self.ff.forward_packed(&n, row_pack, ctx)?;
-            x + dropout(&f, ctx)?
+            x + ctx.dropout_in(&f, row_pack)?
         } else {
-            let qk = (x + pos)?;
+            let qk = broadcast_add(x, pos)?;
             let a = attn(&rows(&qk)?, &qk, x, ctx)?;
-            let x = self.norm1.forward(&(rows(x)? + dropout(&a, ctx)?)?, t)?;
+            let x = self
+                .norm1
+                .forward(&(rows(x)? + ctx.dropout_in(&a, row_pack)?)?, t)?;
             let f = self.ff.forward_packed(&x, row_pack, ctx)?;
-            self.norm2.forward(&(&x + dropout(&f, ctx)?)?, t)
+            self.norm2
+                .forward(&(&x + ctx.dropout_in(&f, row_pack)?)?, t)
         }
     }
 }

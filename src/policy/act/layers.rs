@@ -109,6 +109,15 @@ impl Ctx {
         }
     }
 
+    /// [`Ctx::dropout`] of `x`; with `pack`, `x` is that pack's kept rows `(R, W)` and gets
+    /// the unpacked batch's mask ([`RowPack::dropout`]).
+    pub fn dropout_in(&mut self, x: &Tensor, pack: Option<&RowPack>) -> Result<Tensor> {
+        match pack {
+            Some(p) => p.dropout(x, self),
+            None => self.dropout(x),
+        }
+    }
+
     /// `n` inverted-dropout factors (0, or 1 / keep with probability keep), or `None` when
     /// nothing is dropped (outside training, or p = 0). Large masks are made in blocks shared
     /// out over the threads, each block's generator jumped ahead to its first draw: the same
@@ -511,10 +520,7 @@ impl FeedForward {
             Activation::Relu => self.linear1.forward_act(x, true)?,
             act => activate(&self.linear1.forward(x)?, act)?,
         };
-        let h = match pack {
-            Some(p) => p.dropout(&h, ctx)?,
-            None => ctx.dropout(&h)?,
-        };
+        let h = ctx.dropout_in(&h, pack)?;
         self.linear2.forward(&h)
     }
 }

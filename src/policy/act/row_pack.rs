@@ -160,6 +160,16 @@ mod tests {
         RowPack::new(&drop, 2, &Device::Cpu).unwrap()
     }
 
+    /// The first value of every row of a 2-D tensor.
+    fn first_column(t: &Tensor) -> Vec<f32> {
+        t.narrow(1, 0, 1)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap()
+    }
+
     #[test]
     fn pack_unpack_and_leading_move_the_right_rows() {
         let p = pack();
@@ -170,13 +180,7 @@ mod tests {
             .reshape((3, 4, 2))
             .unwrap();
         let packed = p.pack(&x).unwrap();
-        let firsts: Vec<f32> = packed
-            .narrow(1, 0, 1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let firsts = first_column(&packed);
         assert_eq!(firsts, [0., 2., 4., 8., 10., 16., 18., 20., 22.]);
         let back = p.unpack(&packed).unwrap();
         let expect: Vec<f32> = (0..24)
@@ -193,26 +197,14 @@ mod tests {
             expect
         );
         let lead = p.leading(&packed, 2).unwrap();
-        let lead: Vec<f32> = lead
-            .narrow(1, 0, 1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let lead = first_column(&lead);
         assert_eq!(lead, [0., 2., 8., 10., 16., 18.]);
         let table = Tensor::arange(0f32, 8.0, &Device::Cpu)
             .unwrap()
             .reshape((1, 4, 2))
             .unwrap();
         let pos = p.pack_constant(&table).unwrap();
-        let pos: Vec<f32> = pos
-            .narrow(1, 0, 1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let pos = first_column(&pos);
         assert_eq!(pos, [0., 2., 4., 0., 2., 0., 2., 4., 6.]);
     }
 
