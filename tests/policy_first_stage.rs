@@ -1,8 +1,14 @@
-//! Issue D's end-to-end check: a tiny policy trained here on sim demonstrations drives the sim
-//! arm through the task's first stage. Two fetching demonstrations are recorded through the
-//! control loop (scripted demonstrator as the leader), a small PACT is trained on them, and a
-//! scored trial on the first demonstration's scene must reach the `reach` stage — which an
-//! untrained model of the same shape does not.
+//! Issue D's end-to-end check: a tiny policy trained here on a sim demonstration drives the sim
+//! arm through the task's first stage. A fetching demonstration is recorded through the control
+//! loop (scripted demonstrator as the leader), a small PACT is trained on it, and a scored trial
+//! on the demonstration's scene must reach the `reach` stage — which an untrained model of the
+//! same shape does not.
+//!
+//! One demonstration, not several: with two, the tiny model sometimes confuses the scenes (from
+//! 32×24 images) and heads for the other bottle. Whether it does flipped with rounding-level
+//! changes to training (7 of 48 seed × step-count runs), so the check would have said more
+//! about floating-point noise than about training. With one demonstration, 24 of 24 such runs
+//! reach the bottle (docs/performance-policy.md § Session 17).
 
 mod common;
 
@@ -16,12 +22,15 @@ use pact::session::TaskKind;
 const SEED: u64 = 40;
 const SECONDS: f64 = 4.0;
 
-fn record(root: &Path, n: usize) {
-    let s = sim_demos::session("first-stage", "fetching", SEED, SECONDS, n);
+fn record(root: &Path) {
+    let s = sim_demos::session("first-stage", "fetching", SEED, SECONDS, 1);
     sim_demos::record(&s, root);
 }
 
-fn train(data: &Path, out: &Path, steps: usize) -> (f32, f32) {
+/// The training seed of the main test.
+const TRAIN_SEED: u64 = 3;
+
+fn train(data: &Path, out: &Path, seed: u64, steps: usize) -> (f32, f32) {
     let opts = TrainOptions {
         batch: 8,
         chunk: 10,
@@ -29,7 +38,7 @@ fn train(data: &Path, out: &Path, steps: usize) -> (f32, f32) {
         dropout: 0.0,
         kl_weight: 1.0,
         val_samples: 32,
-        ..sim_demos::tiny_options(true, 3)
+        ..sim_demos::tiny_options(true, seed)
     };
     sim_demos::train(data, out, opts, steps)
 }
@@ -59,10 +68,10 @@ fn stages_reached(model: &Path, out: &Path) -> Vec<String> {
 fn a_trained_policy_moves_the_sim_arm_through_the_first_stage() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");
-    record(&data, 2);
+    record(&data);
 
     let untrained = dir.path().join("untrained");
-    train(&data, &untrained, 0);
+    train(&data, &untrained, TRAIN_SEED, 0);
     let reached = stages_reached(&untrained, &dir.path().join("eval-untrained"));
     assert!(
         !reached.iter().any(|s| s == "reach"),
@@ -70,7 +79,7 @@ fn a_trained_policy_moves_the_sim_arm_through_the_first_stage() {
     );
 
     let trained = dir.path().join("trained");
-    let (before, after) = train(&data, &trained, 400);
+    let (before, after) = train(&data, &trained, TRAIN_SEED, 400);
     assert!(
         after < 0.5 * before,
         "training did not lower the loss enough: {before} → {after}"
@@ -79,5 +88,33 @@ fn a_trained_policy_moves_the_sim_arm_through_the_first_stage() {
     assert!(
         reached.first().map(String::as_str) == Some("reach"),
         "the trained policy did not complete the first stage: {reached:?}"
+    );
+}
+
+/// The main test's outcome is not an accident of one seed: every training seed 1–8 at 300, 400
+/// and 600 steps reaches the bottle. Slow (about three minutes):
+/// `cargo test --test policy_first_stage -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn the_first_stage_is_reached_for_every_training_seed_and_step_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("demos");
+    record(&data);
+    let mut misses = Vec::new();
+    for seed in 1..=8 {
+        for steps in [300, 400, 600] {
+            let name = format!("seed{seed}-steps{steps}");
+            let model = dir.path().join(&name);
+            let (before, after) = train(&data, &model, seed, steps);
+            let reached = stages_reached(&model, &dir.path().join(format!("eval-{name}")));
+            eprintln!("{name}: validation loss {before:.3} → {after:.4}, stages {reached:?}");
+            if reached.first().map(String::as_str) != Some("reach") {
+                misses.push(name);
+            }
+        }
+    }
+    assert!(
+        misses.is_empty(),
+        "the first stage was missed by {misses:?}"
     );
 }

@@ -69,6 +69,34 @@ impl DecoderLayer {
         }
     }
 
+    /// [`DecoderLayer::self_block`] of a zero input `(B, C, D)` (the first layer's): its
+    /// norms and projections are the same for every sample, so they run once on `(1, C, D)`
+    /// and are broadcast to the batch before attention's core, whose dropout (in training)
+    /// then differs per sample. The same values and random draws as on the zero batch.
+    fn self_block_from_zeros(
+        &self,
+        qpos: &Tensor,
+        b: usize,
+        ctx: &mut Ctx,
+    ) -> Result<(Tensor, Tensor)> {
+        let t = ctx.train;
+        let zeros = qpos.zeros_like()?;
+        if self.pre_norm {
+            let n = self.norm1.forward(&zeros, t)?;
+            let q = broadcast_add(&n, qpos)?;
+            let a = self.self_attn.forward_shared(&q, &q, &n, b, ctx)?;
+            let y = ctx.dropout(&a)?;
+            let n = self.norm2.forward(&y, t)?;
+            let qh = self.multihead_attn.queries(&broadcast_add(&n, qpos)?, t)?;
+            Ok((y, qh))
+        } else {
+            let a = self.self_attn.forward_shared(qpos, qpos, &zeros, b, ctx)?;
+            let y = self.norm1.forward(&ctx.dropout(&a)?, t)?;
+            let qh = self.multihead_attn.queries(&broadcast_add(&y, qpos)?, t)?;
+            Ok((y, qh))
+        }
+    }
+
     /// Cross-attention and feed-forward. With `kept` (training), every part after
     /// attention's core runs on the kept query rows only and the output is packed `(R, D)`
     /// ([`RowPack`]), with the unpacked pass's dropout masks.
@@ -167,6 +195,7 @@ impl Decoder {
         for (i, layer) in self.layers.iter().enumerate() {
             let (sy, qh) = match (&self.cache, i, ctx.train) {
                 (Some(c), 0, false) => (c.y.clone(), c.cross_q.clone()),
+                (_, 0, true) => layer.self_block_from_zeros(qpos, b, ctx)?,
                 _ => {
                     let input = match &y {
                         Some(y) => y.clone(),
@@ -252,6 +281,55 @@ mod tests {
             assert_close_relative(&y_k, &y_u_kept, 1e-5, &label);
             for (name, v) in varmap.data().lock().unwrap().iter() {
                 match (g_k.get(v.as_tensor()), g_u.get(v.as_tensor())) {
+                    (Some(a), Some(e)) => {
+                        assert_close_relative(a, e, 1e-5, &format!("d{name}, {label}"))
+                    }
+                    (None, None) => {}
+                    _ => panic!("d{name}: a gradient on one side only, {label}"),
+                }
+            }
+        }
+    }
+
+    /// The first layer's self-attention block with its projections computed once for the
+    /// batch gives what it gives on a batch of zeros: outputs, and gradients (the trained
+    /// query positions' included) with dropout on.
+    #[test]
+    fn shared_first_block_equals_the_zero_batch() {
+        let dev = Device::Cpu;
+        for pre_norm in [false, true] {
+            let cfg = config(pre_norm, 1);
+            let varmap = VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+            let layer = DecoderLayer::new(vb.pp("layer"), &cfg).unwrap();
+            for v in varmap.data().lock().unwrap().values() {
+                v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
+                    .unwrap();
+            }
+            let qpos = candle_core::Var::randn(0f32, 1.0, (1, 5, 16), &dev).unwrap();
+            let qpos = qpos.as_tensor();
+            let run = |shared: bool| {
+                let mut ctx = Ctx::training(0.3, 4);
+                let (y, qh) = if shared {
+                    layer.self_block_from_zeros(qpos, 3, &mut ctx).unwrap()
+                } else {
+                    let zeros = Tensor::zeros((3, 5, 16), DType::F32, &dev).unwrap();
+                    layer.self_block(&zeros, qpos, &mut ctx).unwrap()
+                };
+                let loss = (y.sin().unwrap().sum_all().unwrap()
+                    + qh.sqr().unwrap().sum_all().unwrap())
+                .unwrap();
+                (y, qh, loss.backward().unwrap())
+            };
+            let (y_s, q_s, g_s) = run(true);
+            let (y_z, q_z, g_z) = run(false);
+            let label = format!("pre-norm {pre_norm}");
+            assert_close_relative(&y_s, &y_z, 1e-5, &format!("y, {label}"));
+            assert_close_relative(&q_s, &q_z, 1e-5, &format!("queries, {label}"));
+            let (a, e) = (g_s.get(qpos).unwrap(), g_z.get(qpos).unwrap());
+            assert_close_relative(a, e, 1e-5, &format!("dqpos, {label}"));
+            for (name, v) in varmap.data().lock().unwrap().iter() {
+                match (g_s.get(v.as_tensor()), g_z.get(v.as_tensor())) {
                     (Some(a), Some(e)) => {
                         assert_close_relative(a, e, 1e-5, &format!("d{name}, {label}"))
                     }

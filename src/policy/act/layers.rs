@@ -441,6 +441,34 @@ impl Mha {
         self.attend(&qh, k, v, mask, ctx)
     }
 
+    /// Attention of inputs shared by all `b` samples, `(1, L, D)`: the projections run once
+    /// and are broadcast to `(b, L, D)` before the core (in training each sample draws its
+    /// own dropout mask, as for a batch of `b` copies). → `(b, Lq, D)`.
+    pub fn forward_shared(
+        &self,
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        b: usize,
+        ctx: &mut Ctx,
+    ) -> Result<Tensor> {
+        let batch = |x: Tensor| -> Result<Tensor> {
+            let (_, l, d) = x.dims3()?;
+            x.broadcast_as((b, l, d))?.contiguous()
+        };
+        if !ctx.train {
+            let (q, k, v) = (batch(q.clone())?, batch(k.clone())?, batch(v.clone())?);
+            return self.forward(&q, &k, &v, None, ctx);
+        }
+        let q = batch(self.proj(q, 0)?)?;
+        let k = batch(self.proj(k, 1)?)?;
+        let v = batch(self.proj(v, 2)?)?;
+        let (lq, lk) = (q.dim(1)?, k.dim(1)?);
+        let drop = ctx.dropout_mask(b * self.heads * lq * lk);
+        let out = train_attention::attention(&q, &k, &v, self.heads, None, drop)?;
+        self.out_proj.forward(&out)
+    }
+
     /// Training attention over a packed batch ([`RowPack`]). `k`, `v`: the kept rows' key
     /// and value inputs `(R, D)`; `q`: the query inputs, the same kept rows, or with
     /// `lead = Some(n)` the first `n` tokens of each sample `(B·n, D)`. The projections run
