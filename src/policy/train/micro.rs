@@ -1,16 +1,17 @@
 //! Micro-batches: how a step's batch is split over the threads, the one-thread pools they run
-//! on, and the sum of their gradients. The trainer ([`super::trainer`]) runs them.
+//! on, and the sum of their gradients (with each sum's Σ g² for the clipping norm). The
+//! trainer ([`super::trainer`]) runs them.
 
 use candle_core::backprop::GradStore;
+use std::mem::MaybeUninit;
+
 use candle_core::{DType, Tensor, Var};
 use rayon::prelude::*;
 
+use super::optim::{block_sum_of_squares, BLOCK};
 use crate::policy::act::cpu_f32::{share_out, with_tensor};
 use crate::policy::act::layers::Part;
 use crate::policy::PolicyError;
-
-/// Elements per block of a gradient sum shared out over the threads.
-const BLOCK: usize = 1 << 15;
 
 /// The most micro-batches a step is split into. Each holds a gradient of every parameter
 /// (208 MB at dim 512), so on a machine with many threads the pools get several threads each
@@ -57,62 +58,97 @@ pub(super) fn micro_pools(
         .collect()
 }
 
+/// The micro-batches' gradients summed, with the Σ g² of each sum that was made here.
+pub(super) struct SummedGradients {
+    pub grads: GradStore,
+    /// Per variable, in the order of the `vars` summed: Σ g² of its summed gradient, computed
+    /// as the optimizer's clipping norm computes it (the same bits), so that the norm does
+    /// not read the gradient again; `None` where no sum was made.
+    pub squares: Vec<Option<f64>>,
+}
+
 /// The gradients of the micro-batches' losses summed for each of `vars`, in micro-batch
 /// order (the first store, with the sums in place of its gradients).
 pub(super) fn sum_gradients(
     mut stores: Vec<GradStore>,
     vars: &[(String, Var)],
-) -> Result<GradStore, PolicyError> {
+) -> Result<SummedGradients, PolicyError> {
     if stores.is_empty() {
         return Err(PolicyError::Tensor("no micro-batch gradients".into()));
     }
     let mut sum = stores.remove(0);
-    for (_, var) in vars {
+    let mut squares = vec![None; vars.len()];
+    for ((_, var), square) in vars.iter().zip(&mut squares) {
         for other in stores.iter().filter_map(|s| s.get(var)) {
-            let total = match sum.remove(var) {
+            let (total, sq) = match sum.remove(var) {
                 Some(g) => add(&g, other)?,
-                None => other.clone(),
+                None => (other.clone(), None),
             };
+            *square = sq;
             sum.insert(var, total);
         }
     }
-    Ok(sum)
+    Ok(SummedGradients {
+        grads: sum,
+        squares,
+    })
 }
 
-/// `a + b`: for contiguous f32 CPU tensors in blocks shared out over the threads (each
-/// element the same sum whatever the thread count), otherwise candle's add.
-fn add(a: &Tensor, b: &Tensor) -> Result<Tensor, PolicyError> {
+/// `a + b` and, for contiguous f32 CPU tensors, its Σ x²: in [`BLOCK`]-element blocks shared
+/// out over the threads, each block's Σ x² taken while it is in cache, added in block order
+/// (each element and the total the same whatever the thread count). Otherwise candle's add
+/// and no Σ x².
+fn add(a: &Tensor, b: &Tensor) -> Result<(Tensor, Option<f64>), PolicyError> {
     let fast = a.dims() == b.dims()
         && [a, b]
             .iter()
             .all(|t| t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous());
     if !fast {
-        return (a + b).map_err(PolicyError::from);
+        return Ok(((a + b).map_err(PolicyError::from)?, None));
     }
-    let out = with_tensor(a, "gradient sum", |xs| {
+    let (out, square) = with_tensor(a, "gradient sum", |xs| {
         with_tensor(b, "gradient sum", |ys| {
-            let mut out = vec![0f32; xs.len()];
-            let block = |((o, x), y): ((&mut [f32], &[f32]), &[f32])| {
-                o.iter_mut()
-                    .zip(x.iter().zip(y))
-                    .for_each(|(o, (x, y))| *o = x + y)
-            };
-            if share_out(out.len()) {
-                out.par_chunks_mut(BLOCK)
+            let n = xs.len();
+            let mut out: Vec<f32> = Vec::with_capacity(n);
+            let spare = &mut out.spare_capacity_mut()[..n];
+            let partials: Vec<f64> = if share_out(n) {
+                spare
+                    .par_chunks_mut(BLOCK)
                     .zip(xs.par_chunks(BLOCK))
                     .zip(ys.par_chunks(BLOCK))
-                    .for_each(block);
+                    .map(|((o, x), y)| add_block(o, x, y))
+                    .collect()
             } else {
-                out.chunks_mut(BLOCK)
+                spare
+                    .chunks_mut(BLOCK)
                     .zip(xs.chunks(BLOCK))
                     .zip(ys.chunks(BLOCK))
-                    .for_each(block);
-            }
-            Ok(out)
+                    .map(|((o, x), y)| add_block(o, x, y))
+                    .collect()
+            };
+            // SAFETY: the blocks cover the first `n` elements, and each was written.
+            unsafe { out.set_len(n) };
+            Ok((out, partials.iter().sum::<f64>()))
         })
     })
     .map_err(PolicyError::from)?;
-    Tensor::from_vec(out, a.shape(), a.device()).map_err(PolicyError::from)
+    let t = Tensor::from_vec(out, a.shape(), a.device()).map_err(PolicyError::from)?;
+    Ok((t, Some(square)))
+}
+
+/// `o = x + y` over one block; returns the block's Σ o² ([`block_sum_of_squares`]).
+fn add_block(o: &mut [MaybeUninit<f32>], x: &[f32], y: &[f32]) -> f64 {
+    assert!(
+        o.len() == x.len() && x.len() == y.len(),
+        "gradient sum blocks"
+    );
+    o.iter_mut().zip(x.iter().zip(y)).for_each(|(o, (x, y))| {
+        o.write(x + y);
+    });
+    // SAFETY: every element of `o` was written just above; `MaybeUninit<f32>` has `f32`'s
+    // layout.
+    let done = unsafe { &*(o as *const [MaybeUninit<f32>] as *const [f32]) };
+    block_sum_of_squares(done)
 }
 
 #[cfg(test)]
@@ -171,10 +207,45 @@ mod tests {
             };
             stores.push(loss.backward().unwrap());
         }
-        let sum = sum_gradients(stores, &vars).unwrap();
+        let summed = sum_gradients(stores, &vars).unwrap();
+        let sum = &summed.grads;
         let got = sum.get(&p).unwrap().to_vec1::<f32>().unwrap();
         assert!(got.iter().enumerate().all(|(i, &g)| g == 7.0 * i as f32));
         let got = sum.get(&q).unwrap().to_vec1::<f32>().unwrap();
         assert!(got.iter().all(|&g| g == 1.0));
+        assert_eq!(
+            summed.squares[1], None,
+            "`q` had one gradient: no sum was made"
+        );
+    }
+
+    /// The Σ g² made with a sum has the bits of the optimizer's own ([`sum_of_squares`]) on
+    /// the summed gradient, on values whose squares do not add up exactly in any order.
+    #[test]
+    fn the_sums_squares_are_the_optimizers() {
+        let dev = Device::Cpu;
+        let n = 5 * BLOCK + 123;
+        let p = Var::from_tensor(&Tensor::zeros(n, DType::F32, &dev).unwrap()).unwrap();
+        let vars = vec![("p".to_string(), p.clone())];
+        let wave = |f: f64| {
+            let xs: Vec<f32> = (0..n)
+                .map(|i| ((i as f64 * f).sin() * 0.3) as f32)
+                .collect();
+            Tensor::from_vec(xs, n, &dev).unwrap()
+        };
+        let (wa, wb) = (wave(0.37), wave(1.13));
+        let grad_of = |w: &Tensor| {
+            let loss = (p.as_tensor() * w).unwrap().sum_all().unwrap();
+            loss.backward().unwrap()
+        };
+        let summed = sum_gradients(vec![grad_of(&wa), grad_of(&wb)], &vars).unwrap();
+        let g = summed.grads.get(&p).unwrap();
+        let expect = (&wa + &wb).unwrap();
+        assert_eq!(
+            g.to_vec1::<f32>().unwrap(),
+            expect.to_vec1::<f32>().unwrap()
+        );
+        let own = super::super::optim::sum_of_squares(g).unwrap();
+        assert_eq!(summed.squares, vec![Some(own)]);
     }
 }

@@ -15,7 +15,7 @@ use crate::policy::act::simd;
 /// Elements per block of the update and of the gradient norm's partial sums. The blocks are
 /// fixed, whatever the thread count, so the norm's additions, and so every bit of a training
 /// run, do not depend on it.
-const BLOCK: usize = 1 << 15;
+pub(super) const BLOCK: usize = 1 << 15;
 
 /// True when the blocks of `n` elements are worth sharing out over the threads: at least
 /// two of them, and [`share_out`]'s conditions.
@@ -97,7 +97,7 @@ fn update_elements(ps: &mut [f32], ms: &mut [f32], vs: &mut [f32], gs: &[f32], k
 
 /// Σ g² over the elements of one gradient, in f64: the partial sums of the [`BLOCK`]-element
 /// blocks (shared out over the threads when there are several), added in block order.
-fn sum_of_squares(g: &Tensor) -> Result<f64> {
+pub(super) fn sum_of_squares(g: &Tensor) -> Result<f64> {
     if fusable(g.elem_count(), &[g]) {
         with_tensor(g, "adamw", |gs| {
             let sums: Vec<f64> = if in_parallel(gs.len()) {
@@ -113,7 +113,7 @@ fn sum_of_squares(g: &Tensor) -> Result<f64> {
 }
 
 /// Σ x² of one block, in f64, in 16 partial sums so that the loop runs across vector lanes.
-fn block_sum_of_squares(xs: &[f32]) -> f64 {
+pub(super) fn block_sum_of_squares(xs: &[f32]) -> f64 {
     let mut acc = [0f64; 16];
     let chunks = xs.chunks_exact(16);
     let tail: f64 = chunks
@@ -163,10 +163,19 @@ impl AdamW {
 
     /// Global L2 norm of the gradients of the optimised variables.
     pub fn grad_norm(&self, grads: &GradStore) -> Result<f64> {
+        self.grad_norm_with(grads, &[])
+    }
+
+    /// [`AdamW::grad_norm`], taking each variable's Σ g² from `squares` (in `vars`' order)
+    /// where it has one: the same bits when those were computed as [`sum_of_squares`] does.
+    fn grad_norm_with(&self, grads: &GradStore, squares: &[Option<f64>]) -> Result<f64> {
         let mut total = 0f64;
-        for (_, var) in &self.vars {
+        for (i, (_, var)) in self.vars.iter().enumerate() {
             if let Some(g) = grads.get(var.as_tensor()) {
-                total += sum_of_squares(g)?;
+                total += match squares.get(i).copied().flatten() {
+                    Some(s) => s,
+                    None => sum_of_squares(g)?,
+                };
             }
         }
         Ok(total.sqrt())
@@ -174,7 +183,13 @@ impl AdamW {
 
     /// Clip, then apply one AdamW update. Returns the gradient norm before clipping.
     pub fn step(&mut self, grads: &GradStore) -> Result<f64> {
-        let norm = self.grad_norm(grads)?;
+        self.step_with_squares(grads, &[])
+    }
+
+    /// [`AdamW::step`] with the Σ g² of some gradients already known (`squares`, in `vars`'
+    /// order; `None` where not), so that the clipping norm does not read them again.
+    pub fn step_with_squares(&mut self, grads: &GradStore, squares: &[Option<f64>]) -> Result<f64> {
+        let norm = self.grad_norm_with(grads, squares)?;
         let clip = if self.clip_norm > 0.0 && norm > self.clip_norm {
             self.clip_norm / (norm + 1e-6)
         } else {

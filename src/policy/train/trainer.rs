@@ -23,7 +23,7 @@ use super::data::{
     compute_stats, draw, samples_of, split_episodes, Batch, Batcher, SampleRef, Split,
 };
 use super::loss::{kl_divergence_part, masked_l1, masked_l1_part, valid_count};
-use super::micro::{micro_batches, micro_pools, sum_gradients};
+use super::micro::{micro_batches, micro_pools, sum_gradients, SummedGradients};
 use super::optim::AdamW;
 use crate::dataset::EpisodeData;
 use crate::policy::act::config::{
@@ -394,7 +394,10 @@ impl<'a> Trainer<'a> {
     /// One optimisation step.
     pub fn step(&mut self) -> Result<StepReport, PolicyError> {
         let (loss, l1, kl, grads) = self.loss_and_grads()?;
-        let grad_norm = self.optim.step(&grads).map_err(PolicyError::from)?;
+        let grad_norm = self
+            .optim
+            .step_with_squares(&grads.grads, &grads.squares)
+            .map_err(PolicyError::from)?;
         let report = StepReport {
             step: self.optim.step,
             loss,
@@ -414,7 +417,7 @@ impl<'a> Trainer<'a> {
 
     /// L2 norm of the gradient of every trainable variable for the next batch (no update).
     pub fn gradient_norms(&mut self) -> Result<Vec<(String, f32)>, PolicyError> {
-        let (_, _, _, grads) = self.loss_and_grads()?;
+        let (_, _, _, SummedGradients { grads, .. }) = self.loss_and_grads()?;
         let mut out = Vec::new();
         for (name, var) in &self.optim.vars {
             let n = match grads.get(var.as_tensor()) {
@@ -432,7 +435,7 @@ impl<'a> Trainer<'a> {
     }
 
     /// Loss (total, L1, KL) and gradients for the batch of the current step.
-    fn loss_and_grads(&mut self) -> Result<(f32, f32, f32, GradStore), PolicyError> {
+    fn loss_and_grads(&mut self) -> Result<(f32, f32, f32, SummedGradients), PolicyError> {
         let s = self.optim.step;
         let mut rng = step_rng(self.opts.seed, s, 1);
         let refs = draw(&self.train_samples, self.opts.batch, &mut rng);
