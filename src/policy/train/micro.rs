@@ -2,9 +2,9 @@
 //! on, and the sum of their gradients (with each sum's Σ g² for the clipping norm). The
 //! trainer ([`super::trainer`]) runs them.
 
-use candle_core::backprop::GradStore;
 use std::mem::MaybeUninit;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Tensor, Var};
 use rayon::prelude::*;
 
