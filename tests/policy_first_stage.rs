@@ -5,10 +5,11 @@
 //! same shape does not.
 //!
 //! One demonstration, not several: with two, the tiny model sometimes confuses the scenes (from
-//! 32×24 images) and heads for the other bottle. Whether it does flipped with rounding-level
-//! changes to training (7 of 48 seed × step-count runs), so the check would have said more
-//! about floating-point noise than about training. With one demonstration, 24 of 24 such runs
-//! reach the bottle (docs/performance-policy.md § Session 17).
+//! 32×24 images) and leaves the demonstrated path, or stops above the bottle. Which runs miss
+//! changed with rounding-level changes to training (7 of 48 seed × step-count runs missed), so
+//! the check said more about floating-point noise than about training. With one
+//! demonstration, 24 of 24 such runs reach the bottle (docs/performance-policy.md § Session
+//! 17; the ignored test below runs them).
 
 mod common;
 
@@ -92,7 +93,7 @@ fn a_trained_policy_moves_the_sim_arm_through_the_first_stage() {
 }
 
 /// The main test's outcome is not an accident of one seed: every training seed 1–8 at 300, 400
-/// and 600 steps reaches the bottle. Slow (about three minutes):
+/// and 600 steps reaches the bottle. Slow (two to three minutes):
 /// `cargo test --test policy_first_stage -- --ignored --nocapture`.
 #[test]
 #[ignore]
