@@ -69,10 +69,11 @@ impl DecoderLayer {
         }
     }
 
-    /// [`DecoderLayer::self_block`] of a zero input `(B, C, D)` (the first layer's): its
-    /// norms and projections are the same for every sample, so they run once on `(1, C, D)`
-    /// and are broadcast to the batch before attention's core, whose dropout (in training)
-    /// then differs per sample. The same values and random draws as on the zero batch.
+    /// Training: [`DecoderLayer::self_block`] of a zero input `(B, C, D)` (the first
+    /// layer's; inference reads it from the cache): its norms and projections are the same
+    /// for every sample, so they run once on `(1, C, D)` and are broadcast to the batch
+    /// before attention's core, whose dropout then differs per sample. The same values and
+    /// random draws as on the zero batch.
     fn self_block_from_zeros(
         &self,
         qpos: &Tensor,
@@ -224,7 +225,7 @@ impl Decoder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::assert_close_relative;
+    use crate::policy::act::test_util::{assert_close_relative, assert_gradients_close};
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
@@ -279,15 +280,7 @@ mod tests {
             let label = format!("pre-norm {pre_norm}, {layers} layers");
             let y_u_kept = (&y_u * &keep).unwrap();
             assert_close_relative(&y_k, &y_u_kept, 1e-5, &label);
-            for (name, v) in varmap.data().lock().unwrap().iter() {
-                match (g_k.get(v.as_tensor()), g_u.get(v.as_tensor())) {
-                    (Some(a), Some(e)) => {
-                        assert_close_relative(a, e, 1e-5, &format!("d{name}, {label}"))
-                    }
-                    (None, None) => {}
-                    _ => panic!("d{name}: a gradient on one side only, {label}"),
-                }
-            }
+            assert_gradients_close(&varmap, &g_k, &g_u, 1e-5, &label);
         }
     }
 
@@ -328,15 +321,7 @@ mod tests {
             assert_close_relative(&q_s, &q_z, 1e-5, &format!("queries, {label}"));
             let (a, e) = (g_s.get(qpos).unwrap(), g_z.get(qpos).unwrap());
             assert_close_relative(a, e, 1e-5, &format!("dqpos, {label}"));
-            for (name, v) in varmap.data().lock().unwrap().iter() {
-                match (g_s.get(v.as_tensor()), g_z.get(v.as_tensor())) {
-                    (Some(a), Some(e)) => {
-                        assert_close_relative(a, e, 1e-5, &format!("d{name}, {label}"))
-                    }
-                    (None, None) => {}
-                    _ => panic!("d{name}: a gradient on one side only, {label}"),
-                }
-            }
+            assert_gradients_close(&varmap, &g_s, &g_z, 1e-5, &label);
         }
     }
 }

@@ -441,9 +441,9 @@ impl Mha {
         self.attend(&qh, k, v, mask, ctx)
     }
 
-    /// Attention of inputs shared by all `b` samples, `(1, L, D)`: the projections run once
-    /// and are broadcast to `(b, L, D)` before the core (in training each sample draws its
-    /// own dropout mask, as for a batch of `b` copies). → `(b, Lq, D)`.
+    /// Training attention of inputs shared by all `b` samples, `(1, L, D)`: the projections
+    /// run once and are broadcast to `(b, L, D)` before the core, where each sample draws
+    /// its own dropout mask, as for a batch of `b` copies. → `(b, Lq, D)`.
     pub fn forward_shared(
         &self,
         q: &Tensor,
@@ -456,10 +456,6 @@ impl Mha {
             let (_, l, d) = x.dims3()?;
             x.broadcast_as((b, l, d))?.contiguous()
         };
-        if !ctx.train {
-            let (q, k, v) = (batch(q.clone())?, batch(k.clone())?, batch(v.clone())?);
-            return self.forward(&q, &k, &v, None, ctx);
-        }
         let q = batch(self.proj(q, 0)?)?;
         let k = batch(self.proj(k, 1)?)?;
         let v = batch(self.proj(v, 2)?)?;

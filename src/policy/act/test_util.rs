@@ -1,8 +1,11 @@
 //! Checks shared by the unit tests of the policy kernels: the largest element-wise difference
-//! of two tensors, closeness relative to the expected values' scale, and analytic gradients
-//! against central finite differences.
+//! of two tensors, closeness relative to the expected values' scale (of tensors, and of every
+//! parameter's gradient in two passes), and analytic gradients against central finite
+//! differences.
 
+use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor, Var};
+use candle_nn::VarMap;
 
 /// max |a − b| over all elements.
 pub(crate) fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
@@ -36,6 +39,24 @@ pub(crate) fn assert_close_relative(a: &Tensor, e: &Tensor, tol: f32, label: &st
         d <= tol * scale.max(1.0),
         "{label}: diff {d}, scale {scale}"
     );
+}
+
+/// Every variable of `varmap` has a gradient in both stores or in neither, and where both have
+/// one they agree ([`assert_close_relative`] with `tol`).
+pub(crate) fn assert_gradients_close(
+    varmap: &VarMap,
+    got: &GradStore,
+    expected: &GradStore,
+    tol: f32,
+    label: &str,
+) {
+    for (name, v) in varmap.data().lock().unwrap().iter() {
+        match (got.get(v.as_tensor()), expected.get(v.as_tensor())) {
+            (Some(a), Some(e)) => assert_close_relative(a, e, tol, &format!("d{name}, {label}")),
+            (None, None) => {}
+            _ => panic!("d{name}: a gradient on one side only, {label}"),
+        }
+    }
 }
 
 /// Backpropagates the scalar `loss(x, w)` once, then checks the gradient of each input at the

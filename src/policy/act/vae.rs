@@ -122,7 +122,7 @@ impl VaeEncoder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::test_util::assert_close_relative;
+    use crate::policy::act::test_util::{assert_close_relative, assert_gradients_close};
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
@@ -173,16 +173,7 @@ mod tests {
             let label = format!("pre-norm {pre_norm}, {act}");
             assert_close_relative(&mu_p, &mu_u, 1e-5, &format!("mu, {label}"));
             assert_close_relative(&lv_p, &lv_u, 1e-5, &format!("logvar, {label}"));
-            for (name, v) in varmap.data().lock().unwrap().iter() {
-                let (a, e) = (g_p.get(v.as_tensor()), g_u.get(v.as_tensor()));
-                match (a, e) {
-                    (Some(a), Some(e)) => {
-                        assert_close_relative(a, e, 1e-5, &format!("d{name}, {label}"))
-                    }
-                    (None, None) => {}
-                    _ => panic!("d{name}: a gradient on one side only, {label}"),
-                }
-            }
+            assert_gradients_close(&varmap, &g_p, &g_u, 1e-5, &label);
         }
     }
 }
