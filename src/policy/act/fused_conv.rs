@@ -22,6 +22,7 @@
 //! they follow PyTorch (`y > 0`), not candle (`x ≥ 0`). On other devices or dtypes they fall
 //! back to the composed ops.
 
+use std::mem::MaybeUninit;
 use std::sync::Mutex;
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
@@ -553,32 +554,15 @@ impl CustomOp2 for AddRelu {
 /// Panics, before gemm reads anything, when a slice is shorter than the matrix its strides
 /// describe.
 pub(super) fn gemm_strided(
-    (m, n, k): (usize, usize, usize),
+    dims: (usize, usize, usize),
     (dst, dst_rs): (&mut [f32], usize),
-    (lhs, lhs_rs, lhs_cs): (&[f32], usize, usize),
-    (rhs, rhs_rs, rhs_cs): (&[f32], usize, usize),
+    lhs: (&[f32], usize, usize),
+    rhs: (&[f32], usize, usize),
     accumulate: bool,
     par: gemm::Parallelism,
 ) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    let need = |rows: usize, cols: usize, rs: usize, cs: usize| {
-        if rows == 0 || cols == 0 {
-            0
-        } else {
-            (rows - 1) * rs + (cols - 1) * cs + 1
-        }
-    };
-    assert!(dst.len() >= need(m, n, dst_rs, 1), "gemm: dst too short");
-    assert!(
-        lhs.len() >= need(m, k, lhs_rs, lhs_cs),
-        "gemm: lhs too short"
-    );
-    assert!(
-        rhs.len() >= need(k, n, rhs_rs, rhs_cs),
-        "gemm: rhs too short"
-    );
+    let (m, n, k) = dims;
+    check_gemm(dims, (dst.len(), dst_rs), lhs, rhs);
     if k == 0 {
         if !accumulate {
             for i in 0..m {
@@ -587,14 +571,91 @@ pub(super) fn gemm_strided(
         }
         return;
     }
-    // SAFETY: the asserts above: every matrix lies inside its slice, and dst (unit column
-    // stride, row stride ≥ n) does not alias the inputs (a &mut borrow).
+    // SAFETY: `check_gemm`: every matrix lies inside its slice, and dst (unit column stride,
+    // row stride ≥ n) does not alias the inputs (a &mut borrow); dst is initialised.
+    unsafe { gemm_unchecked(dims, (dst.as_mut_ptr(), dst_rs), lhs, rhs, accumulate, par) }
+}
+
+/// [`gemm_strided`] without accumulating, into memory not yet written: gemm stores every
+/// element of the (m, n) block and reads none of `dst`, so the block is initialised after.
+pub(super) fn gemm_strided_into_uninit(
+    dims: (usize, usize, usize),
+    (dst, dst_rs): (&mut [MaybeUninit<f32>], usize),
+    lhs: (&[f32], usize, usize),
+    rhs: (&[f32], usize, usize),
+    par: gemm::Parallelism,
+) {
+    let (m, n, k) = dims;
+    check_gemm(dims, (dst.len(), dst_rs), lhs, rhs);
+    if k == 0 {
+        for i in 0..m {
+            dst[i * dst_rs..][..n].fill(MaybeUninit::new(0.0));
+        }
+        return;
+    }
+    // SAFETY: as in `gemm_strided`; with `accumulate` false gemm never reads dst, so its
+    // being uninitialised is never observed (`MaybeUninit<f32>` has `f32`'s layout).
+    unsafe {
+        gemm_unchecked(
+            dims,
+            (dst.as_mut_ptr().cast::<f32>(), dst_rs),
+            lhs,
+            rhs,
+            false,
+            par,
+        )
+    }
+}
+
+/// Panics unless each matrix of a [`gemm_strided`] call lies inside its slice (dst given by
+/// its length and row stride).
+fn check_gemm(
+    (m, n, k): (usize, usize, usize),
+    (dst_len, dst_rs): (usize, usize),
+    (lhs, lhs_rs, lhs_cs): (&[f32], usize, usize),
+    (rhs, rhs_rs, rhs_cs): (&[f32], usize, usize),
+) {
+    let need = |rows: usize, cols: usize, rs: usize, cs: usize| {
+        if rows == 0 || cols == 0 {
+            0
+        } else {
+            (rows - 1) * rs + (cols - 1) * cs + 1
+        }
+    };
+    assert!(dst_len >= need(m, n, dst_rs, 1), "gemm: dst too short");
+    assert!(
+        lhs.len() >= need(m, k, lhs_rs, lhs_cs),
+        "gemm: lhs too short"
+    );
+    assert!(
+        rhs.len() >= need(k, n, rhs_rs, rhs_cs),
+        "gemm: rhs too short"
+    );
+}
+
+/// gemm's call for [`gemm_strided`].
+///
+/// # Safety
+/// [`check_gemm`] passed for these arguments, `dst` points at that many elements that
+/// nothing else borrows, and with `accumulate` they are initialised.
+unsafe fn gemm_unchecked(
+    (m, n, k): (usize, usize, usize),
+    (dst, dst_rs): (*mut f32, usize),
+    (lhs, lhs_rs, lhs_cs): (&[f32], usize, usize),
+    (rhs, rhs_rs, rhs_cs): (&[f32], usize, usize),
+    accumulate: bool,
+    par: gemm::Parallelism,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: the caller's promise.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr(),
+            dst,
             1,
             dst_rs as isize,
             accumulate,
@@ -619,7 +680,7 @@ mod tests {
     use super::*;
     use crate::policy::act::test_util::{
         assert_close_relative as assert_close, assert_gradients_match_finite_differences,
-        max_abs_diff, sum_of_squares,
+        max_abs_diff, seeded_var, sum_of_squares,
     };
     use candle_core::{Device, Var};
 
@@ -729,8 +790,8 @@ mod tests {
         let dev = Device::Cpu;
         for (k, s, p) in KINDS {
             let g = ConvGeometry::new(k, s, p);
-            let x = var(&[2, 2, 7, 5], 1.0);
-            let w = var(&[3, 2, k, k], 0.5);
+            let x = seeded_var(&[2, 2, 7, 5], 1.0, 1);
+            let w = seeded_var(&[3, 2, k, k], 0.5, 2);
             let scale = Tensor::new(&[0.5f32, 1.0, 2.0], &dev).unwrap();
             let shift = Tensor::new(&[0.1f32, -0.2, 0.3], &dev).unwrap();
             // relu(·)² has a continuous derivative, so the central differences are exact
@@ -840,9 +901,9 @@ mod tests {
     #[test]
     fn add_relu_matches_the_composed_ops_and_finite_differences() {
         let dev = Device::Cpu;
-        for shape in [[1usize, 3, 5, 7], [2, 4, 6, 6]] {
-            let a = var(&shape, 1.0);
-            let b = var(&shape, 1.0);
+        for (i, shape) in [[1usize, 3, 5, 7], [2, 4, 6, 6]].into_iter().enumerate() {
+            let a = seeded_var(&shape, 1.0, 10 + 2 * i as u64);
+            let b = seeded_var(&shape, 1.0, 11 + 2 * i as u64);
             let ours = add_relu(&a, &b).unwrap();
             let theirs = (a.as_tensor() + b.as_tensor()).unwrap().relu().unwrap();
             assert_eq!(max_abs_diff(&ours, &theirs), 0.0);

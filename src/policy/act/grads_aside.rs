@@ -12,6 +12,7 @@
 
 use std::cell::RefCell;
 use std::collections::HashMap;
+use std::mem::MaybeUninit;
 
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, TensorId};
@@ -59,6 +60,39 @@ pub(super) fn accumulate(var: &Tensor, add: impl FnOnce(&mut [f32])) -> bool {
             .entry(var.id())
             .or_insert_with(|| (var.clone(), vec![0f32; var.elem_count()]));
         add(sum);
+        true
+    })
+}
+
+/// [`accumulate`] for a use that contributes to every element of `var`: its first
+/// contribution is written by `write` into fresh, unwritten memory (no zeroing pass), later
+/// ones are added by `add`.
+///
+/// # Safety
+/// `write` must initialise every element of the slice it is given.
+pub(super) unsafe fn accumulate_or_write(
+    var: &Tensor,
+    write: impl FnOnce(&mut [MaybeUninit<f32>]),
+    add: impl FnOnce(&mut [f32]),
+) -> bool {
+    if !var.is_variable() {
+        return false;
+    }
+    ASIDE.with_borrow_mut(|aside| {
+        let Some(store) = aside else {
+            return false;
+        };
+        match store.get_mut(&var.id()) {
+            Some((_, sum)) => add(sum),
+            None => {
+                let n = var.elem_count();
+                let mut sum = Vec::with_capacity(n);
+                write(&mut sum.spare_capacity_mut()[..n]);
+                // SAFETY: the caller's promise: `write` initialised all `n` elements.
+                unsafe { sum.set_len(n) };
+                store.insert(var.id(), (var.clone(), sum));
+            }
+        }
         true
     })
 }

@@ -10,12 +10,13 @@ use std::sync::Arc;
 
 use candle_core::{DType, Result, Tensor};
 use candle_nn::VarBuilder;
-use rand::{Rng, RngCore};
+use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use super::config::Activation;
 use super::cpu_f32::share_out;
+use super::dropout_mask::{self, Factor};
 use super::row_pack::RowPack;
 use super::thin_gemm::{FrozenLinear, PackedLinear};
 use super::train_attention;
@@ -127,41 +128,28 @@ impl Ctx {
             return None;
         }
         let keep = 1.0 - self.dropout;
-        let scale = 1.0 / keep;
         // `random::<f32>()` is (u32 >> 8)·2⁻²⁴, below `keep` exactly when (u32 >> 8) is below
         // ⌈keep·2²⁴⌉. Each 64-bit draw gives two such words, the low half first, so factor e
-        // of the whole draw comes from draw e / 2; an odd last factor takes the low half of
-        // one more draw.
-        let below = (f64::from(keep) * 16_777_216.0).ceil() as u32;
-        let factor = |u: u32| if (u >> 8) < below { scale } else { 0.0 };
-        let (offset, whole) = self.place(n);
-        let start = self.rng.clone();
-        // Factors `first..first + part.len()` of the whole draw.
-        let fill = |first: usize, part: &mut [f32]| {
-            let mut rng = start.clone();
-            rng.advance((first / 2) as u128);
-            let skip = if !first.is_multiple_of(2) && !part.is_empty() {
-                part[0] = factor((rng.next_u64() >> 32) as u32);
-                1
-            } else {
-                0
-            };
-            for pair in part[skip..].chunks_mut(2) {
-                let v = rng.next_u64();
-                pair[0] = factor(v as u32);
-                if let Some(second) = pair.get_mut(1) {
-                    *second = factor((v >> 32) as u32);
-                }
-            }
+        // of the whole draw comes from draw e / 2 ([`dropout_mask::fill`]).
+        let factor = Factor {
+            below: (f64::from(keep) * 16_777_216.0).ceil() as u32,
+            scale: 1.0 / keep,
         };
-        let mut mask = vec![0f32; n];
+        let (offset, whole) = self.place(n);
+        let start = &self.rng;
+        let mut mask: Vec<f32> = Vec::with_capacity(n);
+        let out = &mut mask.spare_capacity_mut()[..n];
         if n >= 2 * MASK_BLOCK && share_out(n) {
-            mask.par_chunks_mut(MASK_BLOCK)
+            out.par_chunks_mut(MASK_BLOCK)
                 .enumerate()
-                .for_each(|(i, part)| fill(offset + i * MASK_BLOCK, part));
+                .for_each(|(i, part)| {
+                    dropout_mask::fill(start, offset + i * MASK_BLOCK, part, factor)
+                });
         } else {
-            fill(offset, &mut mask);
+            dropout_mask::fill(start, offset, out, factor);
         }
+        // SAFETY: `fill` wrote every one of the first `n` elements.
+        unsafe { mask.set_len(n) };
         self.rng.advance(whole.div_ceil(2) as u128);
         Some(mask)
     }
@@ -422,7 +410,7 @@ impl Mha {
         if let Some(m) = mask {
             scores = scores.broadcast_add(m)?;
         }
-        let attn = candle_nn::ops::softmax_last_dim(&scores.contiguous()?)?;
+        let attn = super::softmax::softmax_last_dim(&scores)?;
         let out = attn.matmul(&vh)?; // (B, H, Lq, hd)
         let lq = out.dim(2)?;
         let out = out.transpose(1, 2)?.reshape((b, lq, self.dim))?;
@@ -552,6 +540,7 @@ impl FeedForward {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::RngCore;
 
     #[test]
     fn dropout_masks_keep_what_rands_f32_draws_keep_two_per_draw() {

@@ -8,6 +8,7 @@ pub mod config;
 pub mod conv;
 pub(crate) mod cpu_f32;
 pub mod decoder;
+mod dropout_mask;
 pub mod encoder;
 pub mod fused;
 pub mod fused_conv;
@@ -20,6 +21,7 @@ pub mod position;
 pub mod row_pack;
 pub mod simd;
 pub mod small_backbone;
+mod softmax;
 #[cfg(test)]
 pub(crate) mod test_util;
 pub mod thin_gemm;

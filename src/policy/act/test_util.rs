@@ -59,6 +59,17 @@ pub(crate) fn assert_gradients_close(
     }
 }
 
+/// A variable of normal samples (mean 0, standard deviation `std`) from a generator seeded
+/// with `seed`: the same values on every run. For the finite-difference checks through a
+/// ReLU, whose central difference is off when a pre-activation lies within a step of the
+/// kink: about 1 run in 300 of one such check failed on unseeded inputs.
+pub(crate) fn seeded_var(shape: &[usize], std: f32, seed: u64) -> Var {
+    let normal = super::layers::Ctx::training(0.0, seed)
+        .randn(shape, &Device::Cpu)
+        .unwrap();
+    Var::from_tensor(&normal.affine(f64::from(std), 0.0).unwrap()).unwrap()
+}
+
 /// Backpropagates the scalar `loss(x, w)` once, then checks the gradient of each input at the
 /// flat indices `at(len)` against the central difference `(L(v + ε) − L(v − ε)) / 2ε`,
 /// ε = 1e-2, within 2e-2 · (1 + |analytic|); also checks each gradient has its input's shape.

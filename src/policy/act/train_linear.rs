@@ -11,13 +11,14 @@
 //! weight that is not a variable, they go to candle as whole-parameter tensors. The ReLU
 //! gradient follows PyTorch (`y > 0`). Other devices or dtypes use the composed ops.
 
+use std::mem::MaybeUninit;
 use std::ops::Range;
 
 use candle_core::{CpuStorage, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
 
 use super::conv::parallelism;
 use super::cpu_f32::{storage_slice, with_tensor};
-use super::fused_conv::gemm_strided;
+use super::fused_conv::{gemm_strided, gemm_strided_into_uninit};
 use super::grads_aside;
 
 /// `relu?(x · W[rows]ᵀ + b[rows])` on the last dimension of `x` (…, in), for `w` (R, in), `b`
@@ -128,20 +129,21 @@ impl CustomOp3 for TrainLinear {
         };
         let grads = |g: &[f32]| -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
             let dx = if x.track_op() {
-                let mut dx = vec![0f32; m * k];
+                let mut dx: Vec<f32> = Vec::with_capacity(m * k);
                 with_tensor(w, name, |w| {
                     // dx (m, k) = g (m, n) · W[rows] (n, k), all row-major.
                     let wb = &w[r0 * k..][..n * k];
-                    gemm_strided(
+                    gemm_strided_into_uninit(
                         (m, k, n),
-                        (&mut dx, k),
+                        (&mut dx.spare_capacity_mut()[..m * k], k),
                         (g, n, 1),
                         (wb, k, 1),
-                        false,
                         parallelism(),
                     );
                     Ok(())
                 })?;
+                // SAFETY: the gemm wrote the whole (m, k) block.
+                unsafe { dx.set_len(m * k) };
                 Some(Tensor::from_vec(dx, x.shape(), x.device())?)
             } else {
                 None
@@ -161,6 +163,23 @@ impl CustomOp3 for TrainLinear {
                             parallelism(),
                         )
                     };
+                    if n * k == w.elem_count() {
+                        // These rows are the whole weight: its first contribution is
+                        // written without zeroing the buffer first.
+                        let write = |dw: &mut [MaybeUninit<f32>]| {
+                            gemm_strided_into_uninit(
+                                (n, k, m),
+                                (dw, k),
+                                (g, 1, n),
+                                (xs, k, 1),
+                                parallelism(),
+                            )
+                        };
+                        // SAFETY: the gemm writes the whole (n, k) block, all of `dw`.
+                        if unsafe { grads_aside::accumulate_or_write(w, write, add) } {
+                            return Ok(None);
+                        }
+                    }
                     whole_unless_aside(w, add)
                 })?
             } else {
