@@ -161,8 +161,8 @@ fn train_step_resnet18(c: &mut Criterion) {
             ..sim_opts(dim, false)
         };
         let mut tr = Trainer::new(&eps, opts).expect("trainer");
-        // Micro-batches per step other than one per thread (docs/performance-policy.md,
-        // session 14: two micro-batches time-sliced on one core).
+        // Micro-batches per step other than one per thread: e.g. two micro-batches
+        // time-sliced on one core measure what the split itself costs.
         if let Some(n) = std::env::var("PACT_BENCH_MICRO_BATCHES")
             .ok()
             .and_then(|n| n.parse().ok())

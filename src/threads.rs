@@ -14,8 +14,8 @@ const CANDLE_NUM_THREADS: &str = "CANDLE_NUM_THREADS";
 /// ([`crate::policy::train`]), so every core already has work. candle's pool worker then only
 /// competes for a core: it spins for up to 25,000 pauses after each op, and the micro-batches
 /// queue for the pool's lock. On the 2-core Zen 3 VM, dim-32 and dim-512 training steps with
-/// two threads took 0.85–0.92× the time with the pool off (docs/performance-policy.md,
-/// session 14). pact's own kernels share their work out over rayon's threads instead.
+/// two threads took 0.85–0.92× the time with the pool off (docs/performance-policy.md).
+/// pact's own kernels share their work out over rayon's threads instead.
 ///
 /// `pact` has set this since its first version; the policy benchmarks call this too, so that
 /// they measure what `pact` runs.

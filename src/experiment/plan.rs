@@ -42,10 +42,11 @@ impl TeMode {
 ///
 /// Sized by measurement on the 2-core CPU this project runs on (`pact bench table --jobs 2`:
 /// two models at once, one thread each; two 48×64 cameras, small backbone, chunk 50,
-/// batch 8). Seconds per training step with two models training side by side (release build
-/// of session 4, `pact train … --steps N` pairs, validation and loading included): 0.065–0.10
-/// / 0.125 / 0.15 / 0.38 / 1.2–1.45 at dims 32 / 64 / 128 / 256 / 512. One TE control step
-/// (the model runs every tick, `pact policy bench`): 2 ms at dim 32, 28 ms at 512.
+/// batch 8). Seconds per training step with two models training side by side (a release
+/// build of an earlier trainer, `pact train … --steps N` pairs, validation and loading
+/// included): 0.065–0.10 / 0.125 / 0.15 / 0.38 / 1.2–1.45 at dims 32 / 64 / 128 / 256 / 512.
+/// One TE control step (the model runs every tick, `pact policy bench`): 2 ms at dim 32,
+/// 28 ms at 512.
 /// Evaluation with TE at dim 512 is the largest single cost (10 trials × up to 900 ticks ×
 /// 28 ms ≈ 4–5 min per cell, about 100 CPU-minutes of evaluation in all), so training gets
 /// about 200 CPU-minutes: 5–10 minutes per model. The per-step cost grows about 15× from dim

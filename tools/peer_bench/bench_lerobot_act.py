@@ -26,7 +26,7 @@ so that pact's ``policy bench --checkpoint`` can time exactly the same architect
 
 Output: JSON lines on stdout (one ``machine`` line first, then one line per measurement), progress on stderr.
 
-    nice /work/venv/bin/python tools/peer_bench/bench_lerobot_act.py > tools/peer_bench/results-$(date -u +%F).jsonl
+    nice /work/venv/bin/python tools/peer_bench/bench_lerobot_act.py > /tmp/lerobot_act.jsonl   # not committed
 """
 
 from __future__ import annotations

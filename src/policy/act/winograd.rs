@@ -33,7 +33,7 @@ use super::transpose::transpose_images;
 
 /// Below this many tiles in a batch the direct path is used (measured at 96×128 and 480×640,
 /// docs/performance-policy.md; at 2×512×3×4, 8 tiles, the packed products of the transform
-/// were no faster than the direct few-pixel product in session 15, and read 16/9 the weights).
+/// were measured no faster than the direct few-pixel product, and read 16/9 the weights).
 const MIN_TILES: usize = 16;
 
 /// Scratch budget per block of tile rows, in f32 elements (transformed input + products):
@@ -424,9 +424,9 @@ mod tests {
     use crate::policy::act::test_util::max_abs_diff;
     use candle_core::{Device, Tensor};
 
-    /// The row-wise form of [`transform_input_channels_last`] (training used it until
-    /// session 9), kept as the reference that transform must equal bit for bit: `V = Bᵀ d B`
-    /// of every tile in tile rows `r0..r1` (over the batch) of `src` (N, C, H, W),
+    /// The row-wise form of [`transform_input_channels_last`] (the form both paths used
+    /// before the channels-last one), kept as the reference it must equal bit for bit:
+    /// `V = Bᵀ d B` of every tile in tile rows `r0..r1` (over the batch) of `src` (N, C, H, W),
     /// into `v[(ξ·C + c)·nb + col]` with col = (row − r0)·tw + tx.
     ///
     /// Tile tx reads padded columns 2·tx .. 2·tx + 3 of its four input rows (padded column x
