@@ -6,6 +6,7 @@ fused multiply-add rate with direct, F(2x2, 3x3) and F(4x4, 3x3) stride-1 convol
 
     python3 tools/peer_bench/act_macs.py [PEAK_GMAC_PER_S]   # default 46.35 (92.7 GFLOP/s)
 """
+
 import sys
 
 H, W, CAMS, D, FF, CHUNK, ENC = 480, 640, 2, 512, 3200, 100, 4

@@ -10,6 +10,7 @@ its DEPTH innermost pact frames (closures and the f32-slice helpers skipped), as
 percentage of those samples. With --below PATTERN it instead counts, for the samples whose
 innermost pact frame contains PATTERN, the four frames under it (candle's or libc's work).
 """
+
 import collections
 import re
 import sys
@@ -43,7 +44,7 @@ def main(argv):
     if "--below" in argv:
         i = argv.index("--below")
         below = argv[i + 1]
-        argv = argv[:i] + argv[i + 2:]
+        argv = argv[:i] + argv[i + 2 :]
     path, root = argv[1], argv[2]
     depth = int(argv[3]) if len(argv) > 3 else 2
     kept = [s for s in samples(path) if any(root in f for f in s)]
@@ -56,7 +57,7 @@ def main(argv):
             counts[" < ".join(x.replace("pact::policy::act::", "")[:60] for x in p[:depth])] += 1
         elif p and below in p[0]:
             i = s.index(p[0])
-            counts[" < ".join(x[:70] for x in s[max(0, i - 4):i])] += 1
+            counts[" < ".join(x[:70] for x in s[max(0, i - 4) : i])] += 1
     print(f"{len(kept)} samples under {root}")
     for key, n in counts.most_common(40):
         print(f"{100 * n / len(kept):5.1f} {key}")

@@ -32,8 +32,9 @@ def check(what, ok, detail=""):
 
 
 def start(bus):
-    proc = subprocess.Popen([PACT, "emulate", "--bus", bus, "--ids", "1-6"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [PACT, "emulate", "--bus", bus, "--ids", "1-6"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
     path = proc.stdout.readline().strip()
     if not path.startswith("/dev/"):
         proc.kill()
@@ -43,6 +44,7 @@ def start(bus):
 
 def feetech():
     import scservo_sdk as scs
+
     print("feetech (scservo_sdk):")
     proc, path = start("feetech")
     try:
@@ -58,7 +60,7 @@ def feetech():
             res, err = ph.write1ByteTxRx(port, i, 40, 1)
             check(f"torque on id {i}", res == scs.COMM_SUCCESS and err == 0)
         sw = scs.GroupSyncWrite(port, ph, 42, 2)
-        for i, g in zip(IDS, GOALS):
+        for i, g in zip(IDS, GOALS, strict=False):
             sw.addParam(i, [scs.SCS_LOBYTE(g), scs.SCS_HIBYTE(g)])
         check("sync write Goal_Position", sw.txPacket() == scs.COMM_SUCCESS)
         for addr, name, tol, wait in [(42, "Goal_Position", 0, 0.05), (56, "Present_Position", 5, 1.5)]:
@@ -68,7 +70,11 @@ def feetech():
                 sr.addParam(i)
             res = sr.txRxPacket()
             got = [sr.getData(i, addr, 2) for i in IDS]
-            check(f"sync read {name}", res == scs.COMM_SUCCESS and all(abs(a - b) <= tol for a, b in zip(got, GOALS)), f"{got}")
+            check(
+                f"sync read {name}",
+                res == scs.COMM_SUCCESS and all(abs(a - b) <= tol for a, b in zip(got, GOALS, strict=False)),
+                f"{got}",
+            )
         port.closePort()
     finally:
         proc.terminate()
@@ -77,6 +83,7 @@ def feetech():
 
 def dynamixel():
     import dynamixel_sdk as dxl
+
     print("dynamixel (dynamixel_sdk):")
     proc, path = start("dynamixel")
     try:
@@ -92,7 +99,7 @@ def dynamixel():
             res, err = ph.write1ByteTxRx(port, i, 64, 1)
             check(f"torque on id {i}", res == dxl.COMM_SUCCESS and err == 0)
         sw = dxl.GroupSyncWrite(port, ph, 116, 4)
-        for i, g in zip(IDS, GOALS):
+        for i, g in zip(IDS, GOALS, strict=False):
             sw.addParam(i, list(int(g).to_bytes(4, "little")))
         check("sync write Goal_Position", sw.txPacket() == dxl.COMM_SUCCESS)
         for addr, name, tol, wait in [(116, "Goal_Position", 0, 0.05), (132, "Present_Position", 5, 1.5)]:
@@ -102,7 +109,11 @@ def dynamixel():
                 sr.addParam(i)
             res = sr.txRxPacket()
             got = [sr.getData(i, addr, 4) for i in IDS]
-            check(f"sync read {name}", res == dxl.COMM_SUCCESS and all(abs(a - b) <= tol for a, b in zip(got, GOALS)), f"{got}")
+            check(
+                f"sync read {name}",
+                res == dxl.COMM_SUCCESS and all(abs(a - b) <= tol for a, b in zip(got, GOALS, strict=False)),
+                f"{got}",
+            )
         port.closePort()
     finally:
         proc.terminate()
