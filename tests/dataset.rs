@@ -397,7 +397,7 @@ fn leftovers_of_a_crash_are_cleaned_on_open() {
 }
 
 #[test]
-fn info_json_ahead_of_the_episodes_is_rolled_back() {
+fn info_json_ahead_of_the_episodes_is_refused_then_rolled_back_by_repair() {
     // LeRobot's own crash mode: info.json counts episodes whose metadata never reached disk
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("ds");
@@ -414,6 +414,20 @@ fn info_json_ahead_of_the_episodes_is_rolled_back() {
         e.contains("info.json") && e.contains("counts 3 episode(s) but meta/episodes holds 2"),
         "{e}"
     );
+    assert!(e.contains("pact dataset repair"), "{e}");
+    // a saved episode is never dropped silently: reopening refuses, repair says what it drops
+    let e = DatasetWriter::open_or_create(&root, "local/c", s.clone())
+        .err()
+        .expect("reopening must refuse a dataset missing a counted episode")
+        .to_string();
+    assert!(
+        e.contains("counts 3 episode(s) but meta/episodes holds 2")
+            && e.contains("keeps the 2 intact episode(s) (6 frames) and drops 1"),
+        "{e}"
+    );
+    let report = pact::dataset::writer::repair(&root).unwrap();
+    assert_eq!(report.dropped_episodes, vec![2]);
+    assert!(report.to_string().contains("file-002.parquet"), "{report}");
     let w = DatasetWriter::open_or_create(&root, "local/c", s).unwrap();
     assert_eq!(w.totals(), (2, 6));
     drop(w);

@@ -1,9 +1,14 @@
 //! `pact record --session FILE --episodes N --root DIR`: record demonstrations headless into a
 //! LeRobotDataset v3.0. In the sim the scripted demonstrator is the leader and the clock runs
 //! unpaced (realtime off); an indicatif bar shows episodes and frames. Ctrl-C / SIGTERM
-//! e-stop the arm first (the episode in progress is dropped), then exit.
+//! e-stop the arm first (the episode in progress is dropped), then exit. Each saved episode
+//! is printed on stdout once it is committed; a failed save, frame or episode start exits
+//! non-zero with a true count ("saved 2 of 10 episodes; 8 lost: <reason>"). What reopening
+//! the dataset repaired is printed before recording starts.
 
+use std::io::Write;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{bail, Context};
@@ -11,6 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::{signals, spawn_with, wiring, ControlOptions};
+use pact::dataset::{DatasetError, EpisodeSink, FrameRecord};
 use pact::session::{BackendKind, Session};
 
 /// Arguments of `pact record`.
@@ -22,6 +28,78 @@ pub struct Args {
     /// Dataset directory (default: the session's `[dataset] root`).
     #[arg(long, value_name = "DIR")]
     pub root: Option<PathBuf>,
+}
+
+/// What the sink did, shared with the front end so the exit status counts what is on disk.
+#[derive(Debug, Default)]
+struct SaveLog {
+    saved: usize,
+    failures: Vec<String>,
+}
+
+/// The dataset writer, counting committed episodes and failures as they happen.
+struct CountingSink<S> {
+    inner: S,
+    log: Arc<Mutex<SaveLog>>,
+    bar: ProgressBar,
+    frames: usize,
+}
+
+impl<S: EpisodeSink> CountingSink<S> {
+    fn note<T>(&self, what: &str, r: Result<T, DatasetError>) -> Result<T, DatasetError> {
+        if let Err(e) = &r {
+            if let Ok(mut l) = self.log.lock() {
+                l.failures.push(format!("{what}: {e}"));
+            }
+        }
+        r
+    }
+}
+
+impl<S: EpisodeSink> EpisodeSink for CountingSink<S> {
+    fn begin_episode(&mut self, task: &str) -> Result<(), DatasetError> {
+        self.frames = 0;
+        let r = self.inner.begin_episode(task);
+        self.note("starting an episode failed", r)
+    }
+    fn push_frame(&mut self, frame: FrameRecord) -> Result<(), DatasetError> {
+        let r = self.inner.push_frame(frame);
+        if r.is_ok() {
+            self.frames += 1;
+        }
+        self.note("recording a frame failed", r)
+    }
+    fn save_episode(&mut self) -> Result<usize, DatasetError> {
+        let r = self.inner.save_episode();
+        if let Ok(k) = &r {
+            if let Ok(mut l) = self.log.lock() {
+                l.saved += 1;
+            }
+            // printed only once the episode is committed: a line here is a promise
+            let line = format!("saved episode {k} ({} frames)", self.frames);
+            self.bar.suspend(|| {
+                let mut out = std::io::stdout();
+                let _ = writeln!(out, "{line}");
+                let _ = out.flush();
+            });
+        }
+        let n = self.frames;
+        self.note(&format!("saving an episode of {n} frames failed"), r)
+    }
+    fn discard_episode(&mut self) -> Result<(), DatasetError> {
+        self.inner.discard_episode()
+    }
+    fn totals(&self) -> (usize, usize) {
+        self.inner.totals()
+    }
+    fn finish(&mut self) -> Result<(), DatasetError> {
+        let r = self.inner.finish();
+        self.note("finishing the dataset failed", r)
+    }
+    fn take_notices(&mut self) -> Vec<String> {
+        // printed by the front end before recording starts
+        Vec::new()
+    }
 }
 
 pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
@@ -45,20 +123,32 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
     let bench = pact::robot::sim::build_bench(&s)?;
     let sink = wiring::open_sink(&s, args.root.as_deref(), true)
         .with_context(|| format!("opening the dataset for {}", path.display()))?;
-    let opts = ControlOptions {
-        sink: Some(Box::new(sink)),
-        trials_path: None,
-        ..Default::default()
-    };
+    if !sink.recovery_report().is_clean() {
+        eprintln!(
+            "reopened after an interrupted recording: {}",
+            sink.recovery_report()
+        );
+    }
     let total = s.session.episodes;
-    let handle = spawn_with(bench, s.clone(), opts)?;
-    let _signals = signals::install_signal_estop(handle.commands.clone(), |_| {})?;
-    let mut rx = handle.snapshots.clone();
     let bar = ProgressBar::new(total as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} episodes  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    let log = Arc::new(Mutex::new(SaveLog::default()));
+    let opts = ControlOptions {
+        sink: Some(Box::new(CountingSink {
+            inner: sink,
+            log: log.clone(),
+            bar: bar.clone(),
+            frames: 0,
+        })),
+        trials_path: None,
+        ..Default::default()
+    };
+    let handle = spawn_with(bench, s.clone(), opts)?;
+    let _signals = signals::install_signal_estop(handle.commands.clone(), |_| {})?;
+    let mut rx = handle.snapshots.clone();
     handle.commands.send(Command::Arm(ArmedMode::Record))?;
     let mut armed = false;
     let mut outcome: anyhow::Result<()> = Ok(());
@@ -107,7 +197,32 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
     {
         eprintln!("{}", e.message);
     }
+    let (saved, failures) = log
+        .lock()
+        .map(|l| (l.saved, l.failures.clone()))
+        .unwrap_or_default();
+    if let Some(first) = failures.first() {
+        let more = match failures.len() {
+            1 => String::new(),
+            n => format!(" (and {} more failure(s))", n - 1),
+        };
+        let also = outcome
+            .as_ref()
+            .err()
+            .map(|e| format!("; also {e}"))
+            .unwrap_or_default();
+        bail!(
+            "saved {saved} of {total} episodes; {} lost: {first}{more}{also}",
+            total.saturating_sub(saved).max(1)
+        );
+    }
     outcome?;
+    if saved < total {
+        bail!(
+            "saved {saved} of {total} episodes; {} not recorded (see the messages above)",
+            total - saved
+        );
+    }
     println!(
         "recorded into {}: the dataset now has {} episodes, {} frames",
         args.root

@@ -157,17 +157,6 @@ impl ParquetTable {
     }
 }
 
-/// Check that `path` is a complete parquet file (footer present) without reading its rows.
-pub fn check_parquet_footer(path: &Path) -> Result<(), DatasetError> {
-    let file = File::open(path).map_err(|e| DatasetError::io(path, e))?;
-    ParquetRecordBatchReaderBuilder::try_new(file).map(|_| ()).map_err(|e| {
-        DatasetError::invalid(
-            path,
-            format!("not a readable parquet file ({e}); it is probably truncated — restore it from a backup or delete the dataset's last episodes"),
-        )
-    })
-}
-
 /// Read a parquet file completely; a truncated or non-parquet file gives one clear message.
 pub fn read_parquet(path: &Path) -> Result<ParquetTable, DatasetError> {
     let file = File::open(path).map_err(|e| DatasetError::io(path, e))?;

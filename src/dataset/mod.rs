@@ -6,10 +6,12 @@ use std::path::Path;
 use crate::camera::Frame;
 
 mod atomic;
+pub mod check;
 mod columns;
 mod encoder;
 pub mod episodes;
 pub mod info;
+pub mod lock;
 mod png;
 pub mod reader;
 pub mod recover;
@@ -68,6 +70,8 @@ pub enum DatasetError {
     },
     #[error("dataset at {path} is not compatible: {message}")]
     Incompatible { path: String, message: String },
+    #[error("{path}: another writer holds this dataset ({holder}); wait for it to finish or stop it, then retry")]
+    Locked { path: String, holder: String },
 }
 
 impl DatasetError {
@@ -109,6 +113,10 @@ pub trait EpisodeSink: Send {
     fn totals(&self) -> (usize, usize);
     /// Wait for all background work and write final metadata.
     fn finish(&mut self) -> Result<(), DatasetError>;
+    /// What opening the sink repaired (one line each), handed over once for the event log.
+    fn take_notices(&mut self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// One whole episode in memory, as the reader returns it and the trainer consumes it.

@@ -54,9 +54,10 @@ impl DatasetReader {
                 &root.join(INFO_PATH),
                 format!(
                     "counts {} episode(s) but meta/episodes holds {}; the recording was interrupted — \
-                     reopen it for recording (it recovers) or run `pact dataset validate`",
+                     run `pact dataset repair {}` (it keeps the intact episodes and lists what it drops)",
                     info.total_episodes,
-                    episodes.len()
+                    episodes.len(),
+                    root.display()
                 ),
             ));
         }

@@ -65,6 +65,13 @@ pub fn validate(root: &Path) -> Vec<Violation> {
         }
     };
     check_info(&mut r, &info, &info_path);
+    if info.total_episodes == 0 {
+        r.add(
+            &info_path,
+            "total_episodes is 0: LeRobot cannot load a dataset without episodes (no meta/episodes \
+             or data files to load); record an episode into it or delete the folder",
+        );
+    }
     let tasks = check_tasks(&mut r, &info);
     let episodes = check_episodes(&mut r, &info);
     check_data(&mut r, &info, &episodes, tasks.as_deref());
@@ -222,9 +229,10 @@ fn check_episodes(r: &mut Report, info: &Info) -> Vec<EpisodeMeta> {
         r.add(
             &ipath,
             format!(
-                "total_episodes is {} but meta/episodes holds {}",
+                "total_episodes is {} but meta/episodes holds {}; `pact dataset repair {}` keeps the intact episodes",
                 info.total_episodes,
-                all.len()
+                all.len(),
+                r.root.display()
             ),
         );
     }
@@ -289,7 +297,7 @@ fn check_data(r: &mut Report, info: &Info, episodes: &[EpisodeMeta], tasks: Opti
     let mut lengths: std::collections::HashMap<i64, u64> = Default::default();
     for f in &files {
         if !referenced.contains(f) {
-            r.add(f, "no episode in meta/episodes points to this file (left over from an interrupted recording?)");
+            r.add(f, format!("no episode in meta/episodes points to this file (left over from an interrupted recording); `pact dataset repair {}` removes it", r.root.display()));
         }
         let t = match read_parquet(f) {
             Ok(t) => t,

@@ -4,7 +4,9 @@
 //! encoder per camera (PNG files or an ffmpeg child in `.pact-staging/`). `save_episode` then
 //! writes, each atomically and in this order, the episode's data parquet (one closed file per
 //! episode), its mp4s, its `meta/episodes` file, `tasks.parquet`, `stats.json` and finally
-//! `info.json`, the commit point (see [`super::recover`]).
+//! `info.json`, the commit point (see [`super::recover`]). Nothing is written before the
+//! first episode is saved, so a dataset never exists without an episode, and a writer holds
+//! the root's [`WriterLock`] from opening to drop.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -14,12 +16,13 @@ use arrow::datatypes::{Field, Schema};
 use arrow::record_batch::RecordBatch;
 use serde_json::json;
 
-use super::atomic::{check_parquet_footer, write_bytes, write_parquet_streamed};
+use super::atomic::{write_bytes, write_parquet_streamed};
 use super::columns::{f32_array, f64_array, fixed_f32_list, i64_array, image_struct};
 use super::encoder::{mp4_path, png_path, CameraOutput, CameraWorker};
 use super::episodes::{read_all_episodes, write_episodes_file, EpisodeMeta, VideoSpan};
 use super::info::{episodes_file, next_chunk_file, Info, IMAGE_PREFIX, INFO_PATH, STATS_PATH};
-use super::recover::{recover, STAGING_DIR};
+use super::lock::WriterLock;
+use super::recover::{recover, remove_scratch, Mode, RecoveryReport, CREATING_MARKER, STAGING_DIR};
 use super::stats::{self, FeatureStats, Stats};
 use super::tasks::{read_tasks, write_tasks};
 use super::video::{ffmpeg_available, video_codec};
@@ -52,8 +55,65 @@ pub struct DatasetWriter {
     workers: Vec<CameraWorker>,
     current: Option<EpisodeBuf>,
     serial: u64,
-    recovery: Vec<String>,
+    recovery: RecoveryReport,
+    notices_taken: bool,
     stalls: u64,
+    /// `meta/info.json` exists (false until the first episode is saved).
+    created: bool,
+    /// This writer made the root directory (removed again if no episode was saved).
+    made_root: bool,
+    lock: Option<WriterLock>,
+}
+
+/// Remove what an interrupted first save left (its marker says the files are ours).
+fn remove_creation_leftovers(root: &Path, log: &mut Vec<String>) -> Result<(), DatasetError> {
+    let marker = root.join(CREATING_MARKER);
+    if !marker.exists() {
+        return Ok(());
+    }
+    for d in ["data", "meta", "videos"] {
+        let p = root.join(d);
+        if p.exists() {
+            std::fs::remove_dir_all(&p).map_err(|e| DatasetError::io(&p, e))?;
+            log.push(format!(
+                "removed {} (the first episode's save was interrupted before meta/info.json)",
+                p.display()
+            ));
+        }
+    }
+    std::fs::remove_file(&marker).map_err(|e| DatasetError::io(&marker, e))?;
+    Ok(())
+}
+
+/// `pact dataset repair`: under the writer lock, remove a killed writer's leftovers and roll
+/// `meta/info.json` back to the episodes whose files are intact; the report says what was
+/// kept and dropped.
+pub fn repair(root: &Path) -> Result<RecoveryReport, DatasetError> {
+    let info_path = root.join(INFO_PATH);
+    if !root.is_dir() {
+        return Err(DatasetError::invalid(root, "no such directory"));
+    }
+    let _lock = WriterLock::acquire(root)?;
+    if !info_path.exists() {
+        let mut log = Vec::new();
+        remove_creation_leftovers(root, &mut log)?;
+        remove_scratch(root, &mut log)?;
+        if log.is_empty() {
+            return Err(DatasetError::invalid(
+                &info_path,
+                "missing: this directory is not a LeRobot dataset (meta/info.json not found)",
+            ));
+        }
+        log.push("no episode had been saved: there is no dataset here".into());
+        return Ok(RecoveryReport {
+            root: root.to_path_buf(),
+            actions: log,
+            ..Default::default()
+        });
+    }
+    let info = Info::load(&info_path)?;
+    let (_, report) = recover(root, info, Mode::Repair)?;
+    Ok(report)
 }
 
 fn check_spec(root: &Path, spec: &DatasetSpec) -> Result<(), DatasetError> {
@@ -91,9 +151,26 @@ fn check_spec(root: &Path, spec: &DatasetSpec) -> Result<(), DatasetError> {
 
 impl DatasetWriter {
     /// Start a new dataset at `root`. Fails if a dataset (or recorded data) is already there.
+    /// The files appear with the first saved episode.
     pub fn create(root: &Path, repo_id: &str, spec: DatasetSpec) -> Result<Self, DatasetError> {
         check_spec(root, &spec)?;
+        let made_root = !root.exists();
+        let lock = WriterLock::acquire(root)?;
+        Self::create_locked(root, repo_id, spec, lock, made_root)
+    }
+
+    fn create_locked(
+        root: &Path,
+        repo_id: &str,
+        spec: DatasetSpec,
+        lock: WriterLock,
+        made_root: bool,
+    ) -> Result<Self, DatasetError> {
         let info_path = root.join(INFO_PATH);
+        let mut log = Vec::new();
+        if !info_path.exists() {
+            remove_creation_leftovers(root, &mut log)?;
+        }
         if info_path.exists() {
             return Err(DatasetError::incompatible(
                 root,
@@ -106,11 +183,9 @@ impl DatasetWriter {
                 "data/ exists but meta/info.json does not; refusing to overwrite unknown data",
             ));
         }
+        remove_scratch(root, &mut log)?;
         let info = Info::for_spec(&spec);
-        write_tasks(root, &[])?;
-        write_bytes(&root.join(STATS_PATH), b"{}")?;
-        write_bytes(&info_path, info.to_pretty().as_bytes())?;
-        Ok(Self::from_state(
+        let mut w = Self::from_state(
             root,
             repo_id,
             spec,
@@ -118,35 +193,40 @@ impl DatasetWriter {
             Vec::new(),
             Vec::new(),
             &[],
-            Vec::new(),
-        ))
+            RecoveryReport {
+                root: root.to_path_buf(),
+                actions: log,
+                ..Default::default()
+            },
+        );
+        w.created = false;
+        w.made_root = made_root;
+        w.lock = Some(lock);
+        Ok(w)
     }
 
     /// Append to the dataset at `root` (creating it if absent) after checking that fps,
-    /// features and robot type match `spec`; leftovers of a crashed writer are cleaned up
-    /// (see [`DatasetWriter::recovery_log`]). Nothing is modified if the check fails.
+    /// features and robot type match `spec` and that the files hold what info.json counts;
+    /// leftovers of a crashed writer are cleaned up (see [`DatasetWriter::recovery_report`]).
+    /// Nothing is modified if a check fails; a second writer is refused at once.
     pub fn open_or_create(
         root: &Path,
         repo_id: &str,
         spec: DatasetSpec,
     ) -> Result<Self, DatasetError> {
+        check_spec(root, &spec)?;
+        let made_root = !root.exists();
+        let lock = WriterLock::acquire(root)?;
         let info_path = root.join(INFO_PATH);
         if !info_path.exists() {
-            return Self::create(root, repo_id, spec);
+            return Self::create_locked(root, repo_id, spec, lock, made_root);
         }
-        check_spec(root, &spec)?;
         let info = Info::load(&info_path)?;
         if let Some(why) = info.incompatibility(&Info::for_spec(&spec)) {
             return Err(DatasetError::incompatible(root, why));
         }
-        // committed episodes must be readable before anything is touched
-        for (_, e) in read_all_episodes(root, &info)? {
-            if e.episode_index < info.total_episodes {
-                check_parquet_footer(&info.data_file(root, e.data_chunk, e.data_file))?;
-            }
-        }
-        let (info, log) = recover(root, info)?;
-        for m in &log {
+        let (info, report) = recover(root, info, Mode::Reopen)?;
+        for m in &report.actions {
             tracing::warn!("dataset recovery: {m}");
         }
         let tasks = read_tasks(root)?;
@@ -164,9 +244,9 @@ impl DatasetWriter {
                 per.map(|p| stats::aggregate(&p))
             })
             .unwrap_or_default();
-        Ok(Self::from_state(
-            root, repo_id, spec, info, tasks, stats, &episodes, log,
-        ))
+        let mut w = Self::from_state(root, repo_id, spec, info, tasks, stats, &episodes, report);
+        w.lock = Some(lock);
+        Ok(w)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -178,7 +258,7 @@ impl DatasetWriter {
         tasks: Vec<String>,
         stats: Stats,
         episodes: &[EpisodeMeta],
-        recovery: Vec<String>,
+        recovery: RecoveryReport,
     ) -> Self {
         let cs = info.chunks_size;
         let after =
@@ -220,7 +300,11 @@ impl DatasetWriter {
             current: None,
             serial: 0,
             recovery,
+            notices_taken: false,
             stalls: 0,
+            created: true,
+            made_root: false,
+            lock: None,
         }
     }
 
@@ -235,7 +319,26 @@ impl DatasetWriter {
     }
     /// What opening the dataset had to clean up after a crash (one line per action).
     pub fn recovery_log(&self) -> &[String] {
+        &self.recovery.actions
+    }
+    /// What opening the dataset kept and removed.
+    pub fn recovery_report(&self) -> &RecoveryReport {
         &self.recovery
+    }
+
+    /// Refuse to write into a root that was removed or replaced since it was opened.
+    fn check_root(&self) -> Result<(), DatasetError> {
+        match &self.lock {
+            Some(l) if !l.still_held() => Err(DatasetError::invalid(
+                &self.root,
+                format!(
+                    "the dataset folder was removed or replaced while recording ({} is gone); \
+                     nothing more is written there",
+                    l.path().display()
+                ),
+            )),
+            _ => Ok(()),
+        }
     }
     /// How often `push_frame` found an encoder queue full and had to wait for it.
     pub fn encoder_stalls(&self) -> u64 {
@@ -440,6 +543,17 @@ impl DatasetWriter {
                 format!("episode not saved: {f}"),
             ));
         }
+        if let Err(e) = self.check_root() {
+            let _ = std::fs::remove_dir_all(&staging_ep);
+            return Err(e);
+        }
+        if !self.created {
+            // the first save creates the dataset; the marker lets a reopen clear its pieces
+            write_bytes(
+                &self.root.join(CREATING_MARKER),
+                b"the first episode of this dataset is being saved\n",
+            )?;
+        }
         let ep = self.info.total_episodes;
         let from = self.info.total_frames;
         let (dc, df) = self.next_data;
@@ -519,6 +633,10 @@ impl DatasetWriter {
         }
         write_bytes(&self.root.join(INFO_PATH), info.to_pretty().as_bytes())?;
         // committed
+        if !self.created {
+            let _ = std::fs::remove_file(self.root.join(CREATING_MARKER));
+            self.created = true;
+        }
         self.info = info;
         self.stats = new_stats;
         let cs = self.info.chunks_size;
@@ -543,6 +661,7 @@ impl EpisodeSink for DatasetWriter {
             ));
         }
         self.abort_current();
+        self.check_root()?;
         let task_index = match self.tasks.iter().position(|t| t == task) {
             Some(i) => i,
             None => {
@@ -657,6 +776,14 @@ impl EpisodeSink for DatasetWriter {
         )
     }
 
+    fn take_notices(&mut self) -> Vec<String> {
+        if self.notices_taken || self.recovery.is_clean() {
+            return Vec::new();
+        }
+        self.notices_taken = true;
+        self.recovery.lines()
+    }
+
     fn finish(&mut self) -> Result<(), DatasetError> {
         if self.current.as_ref().is_some_and(|c| !c.actions.is_empty()) {
             tracing::warn!("finish(): discarding the unsaved episode in progress");
@@ -671,5 +798,10 @@ impl Drop for DatasetWriter {
     fn drop(&mut self) {
         self.abort_current();
         let _ = std::fs::remove_dir(self.root.join(STAGING_DIR));
+        drop(self.lock.take());
+        if self.made_root && !self.created {
+            // nothing was saved: leave no folder behind (only if it is empty)
+            let _ = std::fs::remove_dir(&self.root);
+        }
     }
 }
