@@ -142,10 +142,28 @@ pub struct SimSection {
     /// Run the simulation paced to the wall clock (the console) or as fast as possible.
     #[serde(default = "default_true")]
     pub realtime: bool,
+    /// Recording: an episode ends this many seconds after the task is done (as an operator
+    /// ends a demonstration), so demonstrations do not end in long rests.
+    #[serde(default = "default_settle_s")]
+    pub settle_s: f64,
+    /// Recording: run every episode for the full `episode_time_s` instead (an ablation).
+    #[serde(default)]
+    pub pad_episodes: bool,
 }
 
 fn default_true() -> bool {
     true
+}
+
+fn default_settle_s() -> f64 {
+    0.5
+}
+
+impl SimSection {
+    /// Seconds after success at which a recorded episode ends; None when episodes are padded.
+    pub fn end_after_success_s(&self) -> Option<f64> {
+        (!self.pad_episodes).then_some(self.settle_s)
+    }
 }
 
 /// `[[cameras]]`: one camera.
@@ -358,6 +376,14 @@ impl Session {
 
     /// Check values serde cannot: ranges and cross-section consistency.
     pub fn validate(&self) -> Result<(), SessionError> {
+        if let Some(sim) = &self.sim {
+            if !(0.0..=5.0).contains(&sim.settle_s) {
+                return Err(self.value_err(
+                    "sim.settle_s",
+                    format!("{} is out of range; use 0 to 5 seconds", sim.settle_s),
+                ));
+            }
+        }
         let s = &self.session;
         if !(1..=240).contains(&s.fps) {
             return Err(self.value_err(

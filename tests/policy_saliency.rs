@@ -99,54 +99,46 @@ fn chw01(f: &Frame) -> Vec<f32> {
     out
 }
 
-/// Directional derivative along a fixed pseudo-random direction (step `h_dir`), and the
-/// three largest single-pixel gradients (step `h_px`), against central differences. The
-/// steps are small because a random ResNet18 has many ReLU / max-pool switches nearby.
-fn check_image_gradient(
-    m: &SaliencyModel,
-    eps: &[EpisodeData],
-    target: Target,
-    h_dir: f32,
-    h_px: f32,
-) {
+/// Single-pixel gradients against central differences (step `h_px`): the three largest and
+/// 16 pixels spread over the image, so the whole map is checked, not only its peaks. A ReLU
+/// switch within one step spoils that step's difference, so each pixel is tried at h, h/2
+/// and h/4 (central and one-sided); a wrong gradient matches none of them. (A difference along a direction moving every
+/// pixel at once crosses many switches and sums gradients of both signs: too fragile.)
+fn check_image_gradient(m: &SaliencyModel, eps: &[EpisodeData], target: Target, h_px: f32) {
     let inp = input(eps, 3, 0.3);
     let sal = m.gradients(&inp, target).unwrap();
     let x = chw01(&inp.images[0].1);
     let g = &sal.cameras[0].grad;
     assert_eq!(g.len(), x.len());
-    let dir: Vec<f32> = (0..x.len())
-        .map(|k| if (k * 7919) % 13 < 6 { 1.0 } else { -1.0 })
-        .collect();
-    let h = h_dir;
-    let shifted = |s: f32| -> Vec<f32> { x.iter().zip(&dir).map(|(v, d)| v + s * d).collect() };
-    let st = &inp.state;
-    let fd = (m.value_raw(st, &[shifted(h)], 0.3, target).unwrap()
-        - m.value_raw(st, &[shifted(-h)], 0.3, target).unwrap())
-        / (2.0 * h);
-    let an: f32 = g.iter().zip(&dir).map(|(a, b)| a * b).sum();
     assert!(
-        (fd - an).abs() <= 0.03 * an.abs().max(fd.abs()) + 1e-4,
-        "directional derivative: finite difference {fd}, gradient {an}"
+        g.iter().any(|v| *v != 0.0),
+        "the image gradient is all zero"
     );
+    let st = &inp.state;
     let mut idx: Vec<usize> = (0..g.len()).collect();
     idx.sort_by(|a, b| g[*b].abs().total_cmp(&g[*a].abs()));
-    // A ReLU or max-pool switch within one step spoils that step's difference, so each pixel
-    // is tried at h, h/2 and h/4; a wrong gradient fails at all three.
-    for &k in idx.iter().take(3) {
+    let spread = (0..16).map(|i| (i * 7919 + 13) % g.len());
+    let f0 = m
+        .value_raw(st, std::slice::from_ref(&x), 0.3, target)
+        .unwrap();
+    for k in idx.iter().take(3).copied().chain(spread) {
+        // Central, left and right differences: at a switch exactly under the input, the
+        // gradient is one of the one-sided derivatives.
         let fd_at = |h: f32| {
             let mut p = x.clone();
             let mut q = x.clone();
             p[k] += h;
             q[k] -= h;
-            (m.value_raw(st, &[p], 0.3, target).unwrap()
-                - m.value_raw(st, &[q], 0.3, target).unwrap())
-                / (2.0 * h)
+            let up = m.value_raw(st, &[p], 0.3, target).unwrap();
+            let down = m.value_raw(st, &[q], 0.3, target).unwrap();
+            [(up - down) / (2.0 * h), (f0 - down) / h, (up - f0) / h]
         };
-        let fds: Vec<f32> = [h_px, h_px / 2.0, h_px / 4.0].map(fd_at).to_vec();
+        let fds: Vec<[f32; 3]> = [h_px, h_px / 2.0, h_px / 4.0].map(fd_at).to_vec();
         assert!(
             fds.iter()
+                .flatten()
                 .any(|fd| (fd - g[k]).abs() <= 0.05 * g[k].abs() + 1e-4),
-            "pixel {k}: finite differences {fds:?}, gradient {}",
+            "pixel {k}: finite differences (central, left, right) {fds:?}, gradient {}",
             g[k]
         );
     }
@@ -165,7 +157,7 @@ fn image_and_phase_gradients_equal_finite_differences() {
     checkpoint(dir.path(), true, true, &eps);
     let m = SaliencyModel::load(dir.path()).unwrap();
     for target in [Target::ChunkNorm, Target::Joint(1)] {
-        check_image_gradient(&m, &eps, target, 2e-3, 1e-2);
+        check_image_gradient(&m, &eps, target, 1e-2);
         let x = chw01(&eps[0].images[0].1[3]);
         let st = &eps[0].states[3];
         for phase in [0.2f32, 0.55] {
@@ -173,16 +165,26 @@ fn image_and_phase_gradients_equal_finite_differences() {
                 .gradients_raw(st, std::slice::from_ref(&x), phase, target)
                 .unwrap()
                 .phase;
-            let h = 1e-3;
-            let fd = (m
-                .value_raw(st, std::slice::from_ref(&x), phase + h, target)
-                .unwrap()
-                - m.value_raw(st, std::slice::from_ref(&x), phase - h, target)
-                    .unwrap())
-                / (2.0 * h);
+            // h, h/2, h/4, central and one-sided, as for the pixels: the phase reaches
+            // ReLUs too.
+            let at = |p: f32| {
+                m.value_raw(st, std::slice::from_ref(&x), p, target)
+                    .unwrap()
+            };
+            let f0 = at(phase);
+            let fds: Vec<[f32; 3]> = [1e-3f32, 5e-4, 2.5e-4]
+                .map(|h| {
+                    let (up, down) = (at(phase + h), at(phase - h));
+                    [(up - down) / (2.0 * h), (f0 - down) / h, (up - f0) / h]
+                })
+                .to_vec();
             assert!(
-                an != 0.0 && (fd - an).abs() <= 0.03 * an.abs() + 1e-4,
-                "phase {phase}: finite difference {fd}, gradient {an}"
+                an != 0.0
+                    && fds
+                        .iter()
+                        .flatten()
+                        .any(|fd| (fd - an).abs() <= 0.03 * an.abs() + 1e-4),
+                "phase {phase}: finite differences (central, left, right) {fds:?}, gradient {an}"
             );
             // The batched path gives the same gradient.
             let mut inp = input(&eps, 3, phase);
@@ -202,7 +204,7 @@ fn resnet18_image_gradients_equal_finite_differences() {
     let dir = tempfile::tempdir().unwrap();
     checkpoint(dir.path(), false, false, &eps);
     let m = SaliencyModel::load(dir.path()).unwrap();
-    check_image_gradient(&m, &eps, Target::ChunkNorm, 1e-4, 1e-3);
+    check_image_gradient(&m, &eps, Target::ChunkNorm, 1e-3);
 }
 
 #[test]

@@ -253,7 +253,7 @@ fn wrong_inputs_are_errors() {
         .predict_chunk(&bad)
         .unwrap_err()
         .to_string()
-        .contains("no silent resize"));
+        .contains("aspect ratio"));
     // A config/weights mismatch is caught at load.
     let cfg = std::fs::read_to_string(dir.path().join("config.json")).unwrap();
     std::fs::write(

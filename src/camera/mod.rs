@@ -1,6 +1,7 @@
 //! Cameras: the frame type and the non-blocking camera trait shared by the simulated renderer
 //! and real V4L2 devices.
 
+pub mod resize;
 pub mod v4l;
 
 use std::sync::Arc;

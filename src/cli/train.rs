@@ -7,7 +7,9 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use pact::camera::resize::parse_image_size;
 use pact::dataset::reader::DatasetReader;
+use pact::policy::train::data::resize_episode_images;
 use pact::policy::train::{TrainOptions, Trainer};
 
 /// Arguments of `pact train`.
@@ -52,6 +54,15 @@ pub struct Args {
     /// Validate and write a checkpoint every N steps (0 = only at the end).
     #[arg(long, default_value_t = 500)]
     pub save_every: usize,
+    /// Resize every camera frame to HEIGHTxWIDTH (e.g. 96x128) as it is loaded; the checkpoint
+    /// records the size and the runtime resizes camera frames to it with the same filter.
+    #[arg(long, value_parser = parse_image_size)]
+    pub image_size: Option<(u32, u32)>,
+    /// PACT's phase denominator in frames: the recording session's episode_time_s × fps
+    /// (default: the longest episode). Demonstrations that end when the task is done are
+    /// shorter than the session's maximum.
+    #[arg(long)]
+    pub max_episode_length: Option<usize>,
     /// Continue the run saved in --out.
     #[arg(long)]
     pub resume: bool,
@@ -78,10 +89,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     eprintln!("loading {n} episodes from {} …", args.root.display());
-    let episodes = (0..n)
-        .map(|k| reader.load_episode(k))
-        .collect::<Result<Vec<_>, _>>()
-        .with_context(|| format!("reading {}", args.root.display()))?;
+    let mut episodes = Vec::with_capacity(n);
+    for k in 0..n {
+        let mut ep = reader
+            .load_episode(k)
+            .with_context(|| format!("reading {}", args.root.display()))?;
+        if let Some(size) = args.image_size {
+            resize_episode_images(&mut ep, size)
+                .with_context(|| format!("resizing {}", args.root.display()))?;
+        }
+        episodes.push(ep);
+    }
+    if let Some((h, w)) = args.image_size {
+        eprintln!("camera frames resized to {h}x{w}");
+    }
     let opts = TrainOptions {
         pact: args.arch == "pact",
         dim: args.dim,
@@ -95,6 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         n_encoder_layers: args.encoder_layers.max(1),
         n_vae_encoder_layers: args.encoder_layers.max(1),
         dataset: args.root.display().to_string(),
+        max_episode_length: args.max_episode_length,
         ..TrainOptions::default()
     };
     let mut tr = Trainer::new(&episodes, opts).context("building the model")?;

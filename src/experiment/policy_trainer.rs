@@ -11,6 +11,8 @@ use crate::dataset::reader::DatasetReader;
 use crate::policy::train::trainer::TRAINING_STATE;
 use crate::policy::train::{TrainOptions, Trainer as ModelTrainer};
 use crate::report::table::Arch;
+use crate::robot::sim::expert::builtin_session;
+use crate::session::TaskKind;
 
 /// Trains with the project's defaults (LeRobot's ACT recipe, small backbone).
 #[derive(Debug, Clone)]
@@ -43,6 +45,12 @@ impl PolicyTrainer {
             seed: job.seed,
             small_backbone: true,
             dataset: dataset.display().to_string(),
+            // Demonstrations end when the task is done; the phase stays frame / the
+            // session's maximum episode length.
+            max_episode_length: job.task.parse::<TaskKind>().ok().map(|k| {
+                let s = builtin_session(k).session;
+                (s.episode_time_s * s.fps as f64).round() as usize
+            }),
             ..TrainOptions::default()
         }
     }

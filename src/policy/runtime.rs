@@ -12,6 +12,7 @@ use super::act::model::{ActModel, ModelInput};
 use super::act::normalize::{Affine, Normalizer};
 use super::checkpoint::{build_inference_model, count_parameters, read_checkpoint};
 use super::{Policy, PolicyError, PolicyInput, PolicySpec};
+use crate::camera::resize::resize_frame;
 use crate::camera::Frame;
 
 /// Camera feature key for a camera name (`top` → `observation.images.top`).
@@ -36,6 +37,27 @@ pub fn frame_to_chw(frame: &Frame, affine: &Affine) -> Vec<f32> {
         }
     }
     out
+}
+
+/// A camera frame as the model's normalised CHW input of `(height, width)`: resized with
+/// [`resize_frame`], the filter the training loader uses for `--image-size`, then normalised.
+pub fn camera_input(
+    frame: &Frame,
+    key: &str,
+    (height, width): (usize, usize),
+    affine: &Affine,
+) -> Result<Vec<f32>, PolicyError> {
+    if frame.rgb.len() < 3 * frame.width as usize * frame.height as usize {
+        return Err(PolicyError::Input(format!(
+            "{key}: frame buffer is too short"
+        )));
+    }
+    let frame = resize_frame(frame, width as u32, height as u32).map_err(|e| {
+        PolicyError::Input(format!(
+            "{key}: {e} (the model was trained on {width}x{height})"
+        ))
+    })?;
+    Ok(frame_to_chw(&frame, affine))
 }
 
 /// f32 CHW values in [0,1] → normalised in place.
@@ -212,19 +234,12 @@ impl Policy for ActPolicy {
                             .collect::<Vec<_>>()
                     ))
                 })?;
-            if frame.height as usize != cam.shape[1] || frame.width as usize != cam.shape[2] {
-                return Err(PolicyError::Input(format!(
-                    "{} delivers {}x{} frames, the model was trained on {}x{} (set the camera resolution; no silent resize)",
-                    cam.key, frame.width, frame.height, cam.shape[2], cam.shape[1]
-                )));
-            }
-            if frame.rgb.len() < 3 * cam.shape[1] * cam.shape[2] {
-                return Err(PolicyError::Input(format!(
-                    "{}: frame buffer is too short",
-                    cam.key
-                )));
-            }
-            imgs.push(frame_to_chw(frame, &self.norm.cameras[i]));
+            imgs.push(camera_input(
+                frame,
+                &cam.key,
+                (cam.shape[1], cam.shape[2]),
+                &self.norm.cameras[i],
+            )?);
         }
         let state = cfg.state_feature().map(|_| input.state.as_slice());
         if cfg.env_feature().is_some() {

@@ -26,7 +26,7 @@ use super::act::model::{ActModel, ModelInput};
 use super::act::normalize::{Affine, Normalizer};
 use super::checkpoint::{build_differentiable_model, count_parameters, read_checkpoint};
 use super::pact::phase_of;
-use super::runtime::{camera_key, frame_to_chw, spec_of};
+use super::runtime::{camera_input, camera_key, spec_of};
 use super::{PolicyError, PolicyInput, PolicySpec};
 
 /// The scalar of the predicted chunk that is differentiated.
@@ -142,20 +142,12 @@ impl SaliencyModel {
                 .find(|(n, _)| camera_key(n) == cam.key)
                 .map(|(_, f)| f)
                 .ok_or_else(|| PolicyError::Input(format!("missing camera {}", cam.key)))?;
-            let (h, w) = (cam.shape[1], cam.shape[2]);
-            if frame.height as usize != h || frame.width as usize != w {
-                return Err(PolicyError::Input(format!(
-                    "{} has {}x{} frames, the model was trained on {w}x{h}",
-                    cam.key, frame.width, frame.height
-                )));
-            }
-            if frame.rgb.len() < 3 * h * w {
-                return Err(PolicyError::Input(format!(
-                    "{}: frame buffer is too short",
-                    cam.key
-                )));
-            }
-            images.push(frame_to_chw(frame, &identity));
+            images.push(camera_input(
+                frame,
+                &cam.key,
+                (cam.shape[1], cam.shape[2]),
+                &identity,
+            )?);
         }
         let state = match cfg.state_feature() {
             Some(f) => {

@@ -18,14 +18,44 @@ use super::pool::{max_pool_3x3_s2, max_pool_3x3_s2_train};
 enum ConvBn {
     /// Norm folded into the weights (inference).
     Folded(FrozenConv),
-    /// Trainable weight (O, C, k, k) and the norm's constant per-channel scale and shift, (O)
-    /// each.
+    /// Trainable weight (O, C, k, k) and the frozen norm's tensors. The norm's scale and shift
+    /// are derived at each forward: the trainer sets (initialises, loads, resumes) the norm's
+    /// variables after the model is built, and a copy taken here would miss that.
     Trainable {
         weight: Tensor,
-        scale: Tensor,
-        shift: Tensor,
+        norm: FrozenNorm,
         geometry: ConvGeometry,
     },
+}
+
+/// A FrozenBatchNorm2d's four per-channel tensors, (O) each.
+#[derive(Debug, Clone)]
+struct FrozenNorm {
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: Tensor,
+    running_var: Tensor,
+}
+
+impl FrozenNorm {
+    fn new(vb: VarBuilder, c: usize) -> Result<FrozenNorm> {
+        Ok(FrozenNorm {
+            weight: vb.get(c, "weight")?,
+            bias: vb.get(c, "bias")?,
+            running_mean: vb.get(c, "running_mean")?,
+            running_var: vb.get(c, "running_var")?,
+        })
+    }
+
+    /// `(scale, shift)` with `bn(x) = x·scale + shift`, detached (the norm is frozen).
+    fn affine(&self) -> Result<(Tensor, Tensor)> {
+        let scale = self
+            .weight
+            .mul(&(&self.running_var + 1e-5)?.sqrt()?.recip()?)?
+            .detach();
+        let shift = (&self.bias - self.running_mean.mul(&scale)?)?.detach();
+        Ok((scale, shift))
+    }
 }
 
 impl ConvBn {
@@ -38,13 +68,9 @@ impl ConvBn {
     ) -> Result<ConvBn> {
         let weight = vb_conv.get(shape, "weight")?;
         let c = shape.0;
-        let w = vb_bn.get(c, "weight")?;
-        let b = vb_bn.get(c, "bias")?;
-        let rm = vb_bn.get(c, "running_mean")?;
-        let rv = vb_bn.get(c, "running_var")?;
-        let scale = w.mul(&(rv + 1e-5)?.sqrt()?.recip()?)?.detach();
-        let shift = (b - rm.mul(&scale)?)?.detach();
+        let norm = FrozenNorm::new(vb_bn, c)?;
         if fold {
+            let (scale, shift) = norm.affine()?;
             let fw = weight
                 .detach()
                 .broadcast_mul(&scale.reshape((c, 1, 1, 1))?)?;
@@ -52,8 +78,7 @@ impl ConvBn {
         } else {
             Ok(ConvBn::Trainable {
                 weight,
-                scale,
-                shift,
+                norm,
                 geometry,
             })
         }
@@ -65,20 +90,23 @@ impl ConvBn {
             ConvBn::Folded(conv) => conv.forward(x, residual, relu),
             ConvBn::Trainable {
                 weight,
-                scale,
-                shift,
+                norm,
                 geometry,
-            } => match residual {
-                None => conv_affine_act(x, weight, Some(scale), shift, *geometry, relu),
-                Some(r) => {
-                    let y = conv_affine_act(x, weight, Some(scale), shift, *geometry, false)?;
-                    if relu {
-                        add_relu(&y, r)
-                    } else {
-                        y + r
+            } => {
+                let (scale, shift) = norm.affine()?;
+                let (scale, shift) = (&scale, &shift);
+                match residual {
+                    None => conv_affine_act(x, weight, Some(scale), shift, *geometry, relu),
+                    Some(r) => {
+                        let y = conv_affine_act(x, weight, Some(scale), shift, *geometry, false)?;
+                        if relu {
+                            add_relu(&y, r)
+                        } else {
+                            y + r
+                        }
                     }
                 }
-            },
+            }
         }
     }
 }
@@ -207,8 +235,10 @@ mod tests {
         let dev = Device::Cpu;
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
-        Resnet18::new(vb.clone(), false).unwrap(); // creates the variables
-                                                   // Non-trivial frozen statistics.
+        // Built before the variables are set, as the trainer does: the training graph must
+        // see the values set afterwards.
+        let raw = Resnet18::new(vb.clone(), false).unwrap();
+        // Non-trivial frozen statistics.
         for (name, var) in vm.data().lock().unwrap().iter() {
             if name.ends_with("running_var") {
                 var.set(&(var.as_tensor().ones_like().unwrap() * 0.5).unwrap())
@@ -230,7 +260,6 @@ mod tests {
                     .unwrap();
             }
         }
-        let raw = Resnet18::new(vb.clone(), false).unwrap();
         let folded = Resnet18::new(vb, true).unwrap();
         let x = Tensor::rand(0f32, 1f32, (1, 3, 40, 70), &dev).unwrap();
         let a = raw.forward(&x).unwrap();

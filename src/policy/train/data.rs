@@ -7,6 +7,7 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 
+use crate::camera::resize::resize_frame;
 use crate::dataset::EpisodeData;
 use crate::policy::act::normalize::{Affine, Normalizer, Stats, IMAGENET_MEAN, IMAGENET_STD};
 use crate::policy::pact::phase_of;
@@ -229,6 +230,26 @@ impl<'a> Batcher<'a> {
             phase,
         })
     }
+}
+
+/// Every camera frame of `episode` resized to `(height, width)` with the runtime's filter
+/// ([`resize_frame`]): `pact train --image-size`. The checkpoint's config then records the
+/// new size, and the runtime resizes camera frames to it the same way.
+pub fn resize_episode_images(
+    episode: &mut EpisodeData,
+    (height, width): (u32, u32),
+) -> Result<(), PolicyError> {
+    for (cam, frames) in episode.images.iter_mut() {
+        for f in frames.iter_mut() {
+            *f = resize_frame(f, width, height).map_err(|e| {
+                PolicyError::Input(format!(
+                    "episode {} camera {cam}: {e}",
+                    episode.episode_index
+                ))
+            })?;
+        }
+    }
+    Ok(())
 }
 
 /// `batch` sample indices drawn uniformly with replacement, from the RNG of one step.

@@ -3,6 +3,7 @@
 //! trainer core the `pact train` command drives.
 
 pub mod data;
+pub mod init;
 pub mod loss;
 mod micro;
 pub mod optim;

@@ -22,6 +22,7 @@ use rand_pcg::Pcg64Mcg;
 use super::data::{
     compute_stats, draw, samples_of, split_episodes, Batch, Batcher, SampleRef, Split,
 };
+use super::init::init_vars;
 use super::loss::{kl_divergence_part, masked_l1, masked_l1_part, valid_count};
 use super::micro::{micro_batches, micro_pools, sum_gradients, SummedGradients};
 use super::optim::AdamW;
@@ -30,10 +31,9 @@ use crate::policy::act::config::{
     ActConfig, Activation, BackboneKind, Feature, FeatureType, NormMode,
 };
 use crate::policy::act::grads_aside::backward_with_grads_aside;
-use crate::policy::act::layers::{gaussian, Ctx, Part};
+use crate::policy::act::layers::{Ctx, Part};
 use crate::policy::act::model::{ActModel, ModelInput, VaeTargets};
 use crate::policy::act::normalize::{Normalizer, Stats};
-use crate::policy::act::position::sinusoid_1d;
 use crate::policy::checkpoint::{
     count_parameters, is_trainable, now_rfc3339, read_checkpoint, write_checkpoint, PactMeta,
 };
@@ -68,6 +68,9 @@ pub struct TrainOptions {
     pub val_samples: usize,
     /// Dataset name recorded in `pact_meta.json`.
     pub dataset: String,
+    /// PACT's phase denominator in frames (the session's `episode_time_s · fps`); None or
+    /// shorter than the longest episode: the longest episode's length.
+    pub max_episode_length: Option<usize>,
 }
 
 impl Default for TrainOptions {
@@ -94,6 +97,7 @@ impl Default for TrainOptions {
             weight_decay: 1e-4,
             val_samples: 64,
             dataset: String::new(),
+            max_episode_length: None,
         }
     }
 }
@@ -226,55 +230,11 @@ pub fn config_for(episodes: &[EpisodeData], opts: &TrainOptions) -> Result<ActCo
         optimizer_weight_decay: opts.weight_decay,
         optimizer_lr_backbone: opts.lr,
         phase_fourier_features: 8,
-        max_episode_length: Some(max_len),
+        max_episode_length: Some(opts.max_episode_length.unwrap_or(0).max(max_len)),
         fps: Some(first.fps),
     };
     cfg.validate().map_err(PolicyError::Input)?;
     Ok(cfg)
-}
-
-/// Seeded initialisation of every variable (LeRobot-style: xavier-uniform for matrices,
-/// kaiming-normal fan-out convs, identity frozen norms, sinusoid table, N(0,1) embeddings).
-fn init_vars(varmap: &VarMap, seed: u64) -> Result<(), PolicyError> {
-    let data = varmap
-        .data()
-        .lock()
-        .map_err(|_| PolicyError::Tensor("poisoned var map".into()))?;
-    let mut names: Vec<&String> = data.keys().collect();
-    names.sort();
-    for (i, name) in names.iter().enumerate() {
-        let var = &data[*name];
-        let shape = var.as_tensor().dims().to_vec();
-        let n: usize = shape.iter().product();
-        let mut rng =
-            Pcg64Mcg::new(((seed as u128) << 32) ^ (i as u128 * 0x9E37_79B9_7F4A_7C15) | 1);
-        let vals: Vec<f32> = if name.as_str() == "model.vae_encoder_pos_enc" {
-            sinusoid_1d(shape[1], shape[2])
-        } else if name.ends_with("running_mean") {
-            vec![0.0; n]
-        } else if name.ends_with("running_var") {
-            vec![1.0; n]
-        } else if shape.len() == 4 {
-            // kaiming normal, fan_out, relu gain (torchvision's ResNet init).
-            let fan_out = shape[0] * shape[2] * shape[3];
-            let std = (2.0 / fan_out as f32).sqrt();
-            (0..n).map(|_| gaussian(&mut rng) * std).collect()
-        } else if shape.len() == 1 {
-            let is_norm_weight = name.ends_with(".weight")
-                && (name.contains("norm") || name.contains(".bn") || name.contains("downsample.1"));
-            vec![if is_norm_weight { 1.0 } else { 0.0 }; n]
-        } else if name.ends_with("pos_embed.weight") || name.ends_with("cls_embed.weight") {
-            (0..n).map(|_| gaussian(&mut rng)).collect()
-        } else {
-            let (fo, fi) = (shape[0], shape[1..].iter().product::<usize>());
-            let a = (6.0 / (fi + fo) as f32).sqrt();
-            (0..n).map(|_| rng.random_range(-a..a)).collect()
-        };
-        let t =
-            Tensor::from_vec(vals, shape.as_slice(), var.device()).map_err(PolicyError::from)?;
-        var.set(&t).map_err(PolicyError::from)?;
-    }
-    Ok(())
 }
 
 /// Copy matching `model.backbone.*` tensors from a user safetensors file into the var map
@@ -524,6 +484,26 @@ impl<'a> Trainer<'a> {
         let v = (total / n.max(1) as f64) as f32;
         self.last_val = Some(v);
         Ok(v)
+    }
+
+    /// Unnormalised action chunks of the training graph in evaluation mode (no dropout,
+    /// latent 0) for the given samples: the prediction [`Trainer::validate`] scores, and what
+    /// the deployed checkpoint must reproduce.
+    pub fn predict_eval(&self, samples: &[SampleRef]) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        let batch = self.batcher.batch(samples, &self.device)?;
+        let (pred, _) = self
+            .model
+            .forward(&model_input(&batch), None, &mut Ctx::inference())
+            .map_err(PolicyError::from)?;
+        let chunks: Vec<Vec<Vec<f32>>> = pred.to_vec3::<f32>().map_err(PolicyError::from)?;
+        Ok(chunks
+            .iter()
+            .map(|c| {
+                c.iter()
+                    .map(|r| self.batcher.norm.action.unnormalize(r))
+                    .collect()
+            })
+            .collect())
     }
 
     /// All tensors of the model, as LeRobot's state dict.
