@@ -1,6 +1,8 @@
 //! SO-101 and Koch follower/leader drivers end-to-end through a pty against the emulator:
 //! configure step, calibration write and mismatch refusal, normalised goals and reads, leader
-//! reads, disconnect = torque off + unlock on every servo, and the fault flags.
+//! reads, torque off at connect and on only when asked (goal = present first), disconnect =
+//! torque off + unlock on every servo, and the fault flags (a follower holding torque cuts it
+//! on the first read that fails).
 
 #![allow(clippy::needless_range_loop)]
 
@@ -30,7 +32,11 @@ fn so101_follower_configures_moves_and_reads() {
         assert_eq!(s.get("P_Coefficient"), 16);
         assert_eq!(s.get("D_Coefficient"), 32);
         assert_eq!(s.get("Phase") & 0x10, 0);
-        assert_eq!((s.get("Torque_Enable"), s.get("Lock")), (1, 1));
+        assert_eq!(
+            (s.get("Torque_Enable"), s.get("Lock")),
+            (0, 0),
+            "connects limp"
+        );
         assert_eq!(s.get("Homing_Offset"), SO_CAL[id as usize - 1].0 as i32);
     }
     let g = emu.servo(6).unwrap();
@@ -42,7 +48,25 @@ fn so101_follower_configures_moves_and_reads() {
         ),
         (500, 250, 25)
     );
+    assert!(!arm.torque_enabled());
+    // Torque on holds the present pose: every goal register is set to the present position
+    // before Torque_Enable goes to 1.
+    emu.with_servo(2, |s| s.move_by_hand(2500.0));
+    arm.set_torque(true).unwrap();
     assert!(arm.torque_enabled());
+    for id in 1..=6 {
+        let s = emu.servo(id).unwrap();
+        assert_eq!(
+            (s.get("Torque_Enable"), s.get("Lock")),
+            (1, 1),
+            "servo {id}"
+        );
+        assert_eq!(
+            s.get("Goal_Position"),
+            s.get("Present_Position"),
+            "servo {id}"
+        );
+    }
     let goal = [10.5, -20.0, 15.0, 5.0, 30.0, 40.0];
     let sent = arm.send_action(&goal).unwrap();
     assert_eq!(sent, goal);
@@ -134,17 +158,24 @@ fn so101_faults_error_bits_drops_and_unplug() {
         .health
         .iter()
         .all(|h| h.error_bits & ServoErrorBits::OVERLOAD != 0));
+    emu.set_faults(0.0, 0.0, 0);
+    arm.set_torque(true).unwrap();
+    assert!((1..=6).all(|id| emu.servo(id).unwrap().get("Torque_Enable") == 1));
     emu.set_faults(1.0, 0.0, 0);
-    for _ in 0..6 {
-        assert!(matches!(
-            Follower::read(&mut arm),
-            Err(RobotError::Timeout { .. })
-        ));
-    }
+    assert!(matches!(
+        Follower::read(&mut arm),
+        Err(RobotError::Timeout { .. })
+    ));
     assert!(
         !arm.torque_enabled(),
-        "repeated bus failures leave torque off"
+        "the first failed read while holding torque cuts it"
     );
+    // The cut is a broadcast that needs no reply: it reached every servo.
+    std::thread::sleep(Duration::from_millis(100));
+    assert!((1..=6).all(|id| emu.servo(id).unwrap().get("Torque_Enable") == 0));
+    for _ in 0..5 {
+        assert!(Follower::read(&mut arm).is_err());
+    }
     assert!(arm.error_counters().iter().all(|&c| c > 0));
     emu.set_faults(0.0, 0.3, 0);
     let ok = (0..10).filter(|_| Follower::read(&mut arm).is_ok()).count();
@@ -188,6 +219,10 @@ fn koch_follower_and_leader_end_to_end() {
     arm.open().unwrap();
     arm.write_calibration().unwrap();
     Follower::connect(&mut arm).unwrap();
+    assert!((1..=6).all(|id| emu.servo(id).unwrap().get("Torque_Enable") == 0));
+    assert!(!arm.torque_enabled(), "a Koch follower connects limp too");
+    arm.set_torque(true).unwrap();
+    assert!((1..=6).all(|id| emu.servo(id).unwrap().get("Torque_Enable") == 1));
     let elbow = emu.servo(3).unwrap();
     assert_eq!(
         (elbow.get("Position_P_Gain"), elbow.get("Position_D_Gain")),

@@ -189,3 +189,135 @@ fn emulator_records_goal_writes_after_torque_off() {
     let seen = emu.observed();
     assert!(seen.iter().any(|p| p.id == 0xFE && p.instruction == 0x83));
 }
+
+/// Bytes of a packet cut off after its header, whose length field promises far more.
+fn cut_off_packet(protocol: Protocol) -> Vec<u8> {
+    match protocol {
+        // LEN 240: 244 bytes would complete it.
+        Protocol::Feetech => vec![0xFF, 0xFF, 0x01, 0xF0, 0x03, 0x2A],
+        // LEN 0x0200: 519 bytes would complete it.
+        Protocol::Dynamixel => vec![0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x00, 0x02, 0x03],
+    }
+}
+
+#[test]
+fn the_emulator_drops_a_cut_off_packet_after_the_packet_timeout() {
+    use std::io::Write;
+    for protocol in [Protocol::Feetech, Protocol::Dynamixel] {
+        let emu = Emulator::spawn(EmulatorConfig::new(protocol, IDS.to_vec())).unwrap();
+        {
+            let mut raw = serialport::new(emu.port(), 1_000_000)
+                .timeout(Duration::from_millis(50))
+                .open()
+                .unwrap();
+            raw.write_all(&cut_off_packet(protocol)).unwrap();
+            raw.flush().unwrap();
+        }
+        // A ping right behind it: without the timeout its bytes would be swallowed into the
+        // cut-off packet and the servos would stay deaf.
+        let mut bus = Bus::open(
+            &emu.port(),
+            1_000_000,
+            protocol,
+            BusConfig {
+                timeout: Duration::from_millis(300),
+                retries: 0,
+            },
+        )
+        .unwrap();
+        bus.ping(1)
+            .unwrap_or_else(|e| panic!("{protocol:?}: the servos stayed deaf: {e}"));
+        assert!(emu.stats().abandoned_bytes > 0, "{protocol:?}");
+        assert_eq!(emu.stats().bad_packets, 0, "{protocol:?}");
+    }
+}
+
+/// A transport that answers every packet with fixed bytes, all at once.
+struct Scripted {
+    reply: Vec<u8>,
+    queued: Vec<u8>,
+}
+
+impl pact::robot::bus::Transport for Scripted {
+    fn send(&mut self, _bytes: &[u8]) -> std::io::Result<()> {
+        self.queued = self.reply.clone();
+        Ok(())
+    }
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> std::io::Result<usize> {
+        if self.queued.is_empty() {
+            std::thread::sleep(timeout);
+            return Ok(0);
+        }
+        let n = self.queued.len().min(buf.len());
+        buf[..n].copy_from_slice(&self.queued[..n]);
+        self.queued.drain(..n);
+        Ok(n)
+    }
+    fn clear_input(&mut self) -> std::io::Result<()> {
+        self.queued.clear();
+        Ok(())
+    }
+}
+
+#[test]
+fn the_host_resynchronises_after_a_cut_off_reply_header() {
+    for protocol in [Protocol::Feetech, Protocol::Dynamixel] {
+        // A status header promising a long packet, then the real reply straight behind it.
+        let mut reply = cut_off_packet(protocol);
+        if protocol == Protocol::Dynamixel {
+            reply[7] = 0x55; // a status packet's instruction byte
+        }
+        let data: &[u8] = match protocol {
+            Protocol::Feetech => &[],
+            Protocol::Dynamixel => &[0xB0, 0x04, 0x2E],
+        };
+        reply.extend(protocol.status(1, 0, data).unwrap());
+        let transport = Scripted {
+            reply,
+            queued: Vec::new(),
+        };
+        let config = BusConfig {
+            timeout: Duration::from_millis(300),
+            retries: 0,
+        };
+        let mut bus = Bus::with_transport(Box::new(transport), protocol, config, "scripted");
+        let started = std::time::Instant::now();
+        let st = bus
+            .ping(1)
+            .unwrap_or_else(|e| panic!("{protocol:?}: reply lost behind the cut-off header: {e}"));
+        assert_eq!(st.data, data, "{protocol:?}");
+        assert!(
+            started.elapsed() < Duration::from_millis(300),
+            "{protocol:?}"
+        );
+    }
+}
+
+#[test]
+fn a_new_id_is_honoured_and_a_taken_one_refused() {
+    for (protocol, id_addr) in [(Protocol::Feetech, 5), (Protocol::Dynamixel, 7)] {
+        let (emu, mut bus) = start(protocol, |_| {});
+        bus.write(1, id_addr, &[9])
+            .unwrap_or_else(|e| panic!("{protocol:?}: the write is acknowledged: {e}"));
+        bus.ping(9)
+            .unwrap_or_else(|e| panic!("{protocol:?}: servo answers at its new id: {e}"));
+        assert!(
+            matches!(
+                bus.probe(1, Duration::from_millis(30)),
+                Err(RobotError::Timeout { id: 1, .. })
+            ),
+            "{protocol:?}: nothing answers at the old id"
+        );
+        let model = bus.read(9, if protocol == Protocol::Feetech { 3 } else { 0 }, 2);
+        assert!(model.is_ok(), "{protocol:?}: {model:?}");
+        assert_eq!(emu.servo(9).map(|s| s.get("ID")), Some(9));
+        assert!(emu.servo(1).is_none());
+        // Another servo's id: the emulator holds one servo per id and refuses it.
+        let taken = bus.write(2, id_addr, &[3]);
+        if protocol == Protocol::Dynamixel {
+            assert_eq!(taken, Err(RobotError::ServoStatus { id: 2, bits: 0x04 }));
+        }
+        assert!(bus.ping(2).is_ok(), "{protocol:?}: servo 2 keeps its id");
+        assert_eq!(emu.servo(2).map(|s| s.get("ID")), Some(2));
+    }
+}

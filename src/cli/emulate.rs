@@ -35,6 +35,9 @@ pub struct Args {
     /// Probability (0–1) that a reply has one bit flipped.
     #[arg(long, default_value_t = 0.0)]
     pub corrupt_rate: f64,
+    /// Probability (0–1) that a reply is replaced by random bytes.
+    #[arg(long, default_value_t = 0.0)]
+    pub garbage_rate: f64,
     /// Error bits every servo reports, e.g. 0x20 (overload) or 0x04 (overheat).
     #[arg(long, default_value = "0", value_parser = parse_byte)]
     pub error_bits: u8,
@@ -74,6 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.link = args.link.clone();
     cfg.drop_rate = args.drop_rate;
     cfg.corrupt_rate = args.corrupt_rate;
+    cfg.garbage_rate = args.garbage_rate;
     cfg.error_bits = args.error_bits;
     cfg.model_number = args.model;
     cfg.seed = args.seed;

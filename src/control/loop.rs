@@ -1077,6 +1077,17 @@ impl ControlLoop {
             self.safety.state(),
             SafetyState::Armed(_) | SafetyState::Parking
         );
+        if moving && !self.follower.torque_enabled() {
+            // The driver cut torque itself (a bus that stopped answering properly): the arm
+            // is limp, so the state shown must say so — latch an e-stop now.
+            let cause = match &bus_err {
+                Some(e) => format!("bus fault, follower torque cut by the driver: {e}"),
+                None => "follower torque went off under a moving mode".to_string(),
+            };
+            self.estop(cause, Instant::now());
+            self.update_views();
+            return wall0.elapsed();
+        }
         if !moving {
             if self.safety.state().is_estopped() && self.follower.torque_enabled() {
                 // Keep insisting until the torque-off write gets through.

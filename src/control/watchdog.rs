@@ -5,7 +5,9 @@
 //!   (counted; the policy mode decides which);
 //! - stale camera frame: newest frame older than `max_frame_age_ms` → hold;
 //! - bus failures: `bus_failures_to_hold` consecutive → hold, `bus_failures_to_torque_off`
-//!   → e-stop (torque off);
+//!   → e-stop (torque off). A real follower does not wait for that: its driver cuts torque on
+//!   the first status read that fails while torque is on (`serial_arm`), and the loop latches
+//!   an e-stop as soon as it sees a moving mode's torque gone;
 //! - temperature at or over `max_temperature_c` → park (controlled stop while the servos can
 //!   still move); overload (|load| ≥ `max_load_pct` for `overload_ticks` ticks, or the servo's
 //!   overload / overheat bit) → e-stop, since holding torque against a stall burns the motor.

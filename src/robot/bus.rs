@@ -1,12 +1,15 @@
 //! A servo bus over a serial port (`serialport`, 8N1, 1 Mbps by default): ping, read, write,
 //! sync read and sync write with bounded retries, typed [`RobotError`]s and per-motor error
-//! counters. Stale input is drained before every transaction; replies are matched by id.
+//! counters. Stale input is drained before every transaction; replies are matched by id. A
+//! partial reply that stops part-way is abandoned after the packet timeout
+//! ([`FrameReader`], the same rule the emulated servos follow), and a garbled reply ends its
+//! attempt once the line goes quiet, so retries run at once instead of after the deadline.
 
 use std::collections::BTreeMap;
 use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
-use super::frame::{Direction, Frame, Parse};
+use super::frame::{Direction, Frame, FrameReader, PACKET_TIMEOUT};
 use super::protocol::{Op, Protocol, BROADCAST_ID};
 use super::RobotError;
 
@@ -88,7 +91,7 @@ pub struct Bus {
     port: Box<dyn Transport>,
     protocol: Protocol,
     config: BusConfig,
-    rx: Vec<u8>,
+    rx: FrameReader,
     counters: BTreeMap<u8, MotorErrorCounters>,
     label: String,
     disconnected: Option<String>,
@@ -126,7 +129,7 @@ impl Bus {
             port,
             protocol,
             config,
-            rx: Vec::with_capacity(512),
+            rx: FrameReader::default(),
             counters: BTreeMap::new(),
             label: label.to_string(),
             disconnected: None,
@@ -237,18 +240,44 @@ impl Bus {
         addr: u16,
         len: u16,
     ) -> Result<Vec<Status>, RobotError> {
-        let params = self.protocol.sync_read_params(addr, len, ids);
-        self.with_retries(|bus| bus.sync_read_once(ids, &params, len as usize))
+        self.sync_read_within(ids, addr, len, None)
     }
 
-    /// Run one transaction up to `1 + retries` times; a disconnected port is not retried.
+    /// [`Bus::sync_read`] whose attempts, retries included, all end within `budget` (when
+    /// given): no retry starts after it, and the last attempt's deadline is cut to it. A
+    /// follower holding torque reads this way, so a bus gone bad is known within one budget.
+    pub fn sync_read_within(
+        &mut self,
+        ids: &[u8],
+        addr: u16,
+        len: u16,
+        budget: Option<Duration>,
+    ) -> Result<Vec<Status>, RobotError> {
+        let params = self.protocol.sync_read_params(addr, len, ids);
+        self.with_retries(budget, |bus, deadline| {
+            bus.sync_read_once(ids, &params, len as usize, deadline)
+        })
+    }
+
+    /// Run one transaction up to `1 + retries` times, each attempt with the configured
+    /// timeout, all within `budget` if one is given; a disconnected port is not retried.
     fn with_retries<T>(
         &mut self,
-        mut attempt: impl FnMut(&mut Self) -> Result<T, RobotError>,
+        budget: Option<Duration>,
+        mut attempt: impl FnMut(&mut Self, Instant) -> Result<T, RobotError>,
     ) -> Result<T, RobotError> {
+        let end = budget.map(|b| Instant::now() + b);
         let mut last = RobotError::Protocol("no attempt".into());
-        for _ in 0..=self.config.retries {
-            match attempt(self) {
+        for i in 0..=self.config.retries {
+            let now = Instant::now();
+            if i > 0 && end.is_some_and(|e| now >= e) {
+                break;
+            }
+            let deadline = match end {
+                Some(e) => (now + self.config.timeout).min(e),
+                None => now + self.config.timeout,
+            };
+            match attempt(self, deadline) {
                 Ok(v) => return Ok(v),
                 Err(e @ RobotError::Disconnected(_)) => return Err(e),
                 Err(e) => last = e,
@@ -257,18 +286,28 @@ impl Bus {
         Err(last)
     }
 
+    /// After a garbled frame, the attempt ends once no frame completes for this long: the
+    /// rest of the replies are either in or lost, and the retry can start.
+    fn settle(deadline: Instant, bad: bool) -> Instant {
+        if bad {
+            deadline.min(Instant::now() + PACKET_TIMEOUT)
+        } else {
+            deadline
+        }
+    }
+
     fn sync_read_once(
         &mut self,
         ids: &[u8],
         params: &[u8],
         len: usize,
+        deadline: Instant,
     ) -> Result<Vec<Status>, RobotError> {
         self.send(BROADCAST_ID, Op::SyncRead, params)?;
-        let deadline = Instant::now() + self.config.timeout;
         let mut got: Vec<Option<Status>> = vec![None; ids.len()];
         let mut bad: Option<RobotError> = None;
         while got.iter().any(Option::is_none) {
-            match self.next_frame(deadline)? {
+            match self.next_frame(Self::settle(deadline, bad.is_some()))? {
                 Some(Ok(f)) => {
                     if let Some(i) = ids.iter().position(|&id| id == f.id) {
                         if f.params.len() != len {
@@ -324,7 +363,9 @@ impl Bus {
         params: &[u8],
         data_len: usize,
     ) -> Result<Status, RobotError> {
-        self.with_retries(|bus| bus.unicast_once(id, op, params, data_len))
+        self.with_retries(None, |bus, deadline| {
+            bus.unicast_once(id, op, params, data_len, deadline)
+        })
     }
 
     fn unicast_once(
@@ -333,12 +374,12 @@ impl Bus {
         op: Op,
         params: &[u8],
         data_len: usize,
+        deadline: Instant,
     ) -> Result<Status, RobotError> {
         self.send(id, op, params)?;
-        let deadline = Instant::now() + self.config.timeout;
         let mut bad: Option<RobotError> = None;
         loop {
-            match self.next_frame(deadline)? {
+            match self.next_frame(Self::settle(deadline, bad.is_some()))? {
                 Some(Ok(f)) if f.id == id => {
                     self.note_status(id, f.code);
                     // Ping replies carry model data on Dynamixel; reads carry exactly `data_len`.
@@ -391,36 +432,29 @@ impl Bus {
     }
 
     /// Next frame from the port: `Some(Ok)` a valid status, `Some(Err(id))` a checksum failure,
-    /// `None` at the deadline.
+    /// `None` at the deadline. A partial frame that stops arriving is abandoned after the
+    /// packet timeout and the bytes after its header are searched again.
     fn next_frame(&mut self, deadline: Instant) -> Result<Option<Result<Frame, u8>>, RobotError> {
         let mut buf = [0u8; 256];
         loop {
-            // Parse what is buffered first.
-            loop {
-                match self.protocol.parse(&self.rx, Direction::Status) {
-                    Parse::Frame { frame, len } => {
-                        self.rx.drain(..len);
-                        return Ok(Some(Ok(frame)));
-                    }
-                    Parse::BadChecksum { id, skip } => {
-                        self.rx.drain(..skip);
-                        return Ok(Some(Err(id)));
-                    }
-                    Parse::Skip(n) => {
-                        self.rx.drain(..n);
-                    }
-                    Parse::Incomplete => break,
-                }
+            if let Some(f) = self.rx.next(self.protocol, Direction::Status) {
+                return Ok(Some(f));
             }
             let now = Instant::now();
             if now >= deadline {
                 return Ok(None);
             }
+            // Wake up when the deadline passes or the partial frame times out.
+            let until = self.rx.abandon_at().map_or(deadline, |a| a.min(deadline));
             let n = self
                 .port
-                .recv(&mut buf, deadline - now)
+                .recv(&mut buf, until.saturating_duration_since(now))
                 .map_err(|e| self.lost(e))?;
-            self.rx.extend_from_slice(&buf[..n]);
+            if n > 0 {
+                self.rx.push(&buf[..n], Instant::now());
+            } else {
+                self.rx.expire(Instant::now());
+            }
         }
     }
 

@@ -75,3 +75,113 @@ pub fn push_sync_write_items(
     }
     Some(params)
 }
+
+/// How long a partial packet may wait for its next byte. A real servo drops a packet that
+/// stops part-way; without this a cut-off header whose length field is large would swallow
+/// every later packet until that many bytes had arrived. It is longer than a USB serial
+/// adapter's latency timer (16 ms on FTDI by default), which can split one reply in two.
+pub const PACKET_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// A receive buffer that cuts packets out of a byte stream, for both ends of the bus (the
+/// host's reader and the emulated servos): bytes go in with [`FrameReader::push`], parser
+/// outcomes come out of [`FrameReader::next`]. A partial packet that gets no new byte for
+/// the packet timeout is abandoned: its first byte is dropped and the search for a header
+/// starts again inside the bytes already received, so a packet that followed the cut-off one
+/// is still found.
+#[derive(Debug, Clone)]
+pub struct FrameReader {
+    buf: Vec<u8>,
+    last_byte: Option<std::time::Instant>,
+    timeout: std::time::Duration,
+    /// Bytes dropped so far because the partial packet they started had timed out.
+    pub abandoned: u64,
+}
+
+impl Default for FrameReader {
+    fn default() -> Self {
+        FrameReader::new(PACKET_TIMEOUT)
+    }
+}
+
+impl FrameReader {
+    pub fn new(timeout: std::time::Duration) -> FrameReader {
+        FrameReader {
+            buf: Vec::with_capacity(512),
+            last_byte: None,
+            timeout,
+            abandoned: 0,
+        }
+    }
+
+    /// Append received bytes (stamped `now`).
+    pub fn push(&mut self, bytes: &[u8], now: std::time::Instant) {
+        if !bytes.is_empty() {
+            self.buf.extend_from_slice(bytes);
+            self.last_byte = Some(now);
+        }
+    }
+
+    /// Forget everything buffered.
+    pub fn clear(&mut self) {
+        self.buf.clear();
+    }
+
+    /// Bytes buffered and not yet parsed.
+    pub fn pending(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// When the newest byte arrived.
+    pub fn last_byte(&self) -> Option<std::time::Instant> {
+        self.last_byte
+    }
+
+    /// The next complete frame or checksum failure, consuming its bytes; `None` when the
+    /// buffer holds nothing more that could become one yet. Bytes that cannot start a frame
+    /// are dropped on the way.
+    pub fn next(
+        &mut self,
+        protocol: super::protocol::Protocol,
+        dir: Direction,
+    ) -> Option<Result<Frame, u8>> {
+        loop {
+            match protocol.parse(&self.buf, dir) {
+                Parse::Frame { frame, len } => {
+                    self.buf.drain(..len);
+                    return Some(Ok(frame));
+                }
+                Parse::BadChecksum { id, skip } => {
+                    self.buf.drain(..skip);
+                    return Some(Err(id));
+                }
+                Parse::Skip(n) => {
+                    self.buf.drain(..n);
+                }
+                Parse::Incomplete => return None,
+            }
+        }
+    }
+
+    /// Abandon the partial packet at the head of the buffer if its newest byte is older than
+    /// the packet timeout at `now`: drop its first byte so [`FrameReader::next`] searches for
+    /// a header again. Call it only after a read found no new bytes (bytes still waiting in
+    /// the port do not make a packet stale). True when a byte was dropped.
+    pub fn expire(&mut self, now: std::time::Instant) -> bool {
+        match self.abandon_at() {
+            Some(at) if now >= at => {
+                self.buf.drain(..1);
+                self.abandoned += 1;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// When the partial packet at the head of the buffer will be abandoned, if there is one.
+    pub fn abandon_at(&self) -> Option<std::time::Instant> {
+        if self.buf.is_empty() {
+            return None;
+        }
+        self.last_byte.map(|t| t + self.timeout)
+    }
+}

@@ -80,7 +80,8 @@ pub fn follower(use_degrees: bool) -> ArmSpec {
         regs: registers(),
         configure,
         clear_phase_bit4: false,
-        torque_joints: (0..6).collect(),
+        // Connects limp; arming enables torque (goal = present first).
+        torque_joints: Vec::new(),
     }
 }
 

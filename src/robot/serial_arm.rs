@@ -1,7 +1,14 @@
 //! A real 6-servo arm on a serial bus, driven the way LeRobot drives it: handshake (ping, model
 //! number, firmware), calibration check (refuse to arm on a mismatch, naming the motor), the
 //! arm's configure step, normalised reads and goals, and disconnect = torque off then unlock,
-//! retried. The arm-specific parts (ids, models, registers, configure values) come from an
+//! retried.
+//!
+//! Torque: a follower connects with torque **off** (the console shows it DISARMED, and that
+//! is what the servos are); torque comes on only through [`Follower::set_torque`], which first
+//! sets every goal to the present position. While torque is on, each status read must succeed
+//! within [`TORQUE_ON_READ_BUDGET`] (fast retries of garbled replies included): the first read
+//! that does not cuts torque at once with a broadcast that needs no reply, so a bus that starts
+//! answering garbage, nothing or bad checksums leaves the arm unpowered, not driven blind. The arm-specific parts (ids, models, registers, configure values) come from an
 //! [`ArmSpec`] defined in `so_arm.rs` and `koch.rs`.
 
 // Joint loops index several parallel per-joint arrays at once.
@@ -49,8 +56,8 @@ pub struct ArmSpec {
     pub configure: Vec<ConfigWrite>,
     /// Clear Phase bit 4 (multi-turn feedback) as LeRobot ≥ 0.6 does on the STS3215.
     pub clear_phase_bit4: bool,
-    /// Joints whose torque is enabled after configure (followers: all; leaders: none or the
-    /// Koch gripper trigger).
+    /// Leader joints whose torque is enabled at connect (the Koch gripper trigger). Ignored for
+    /// followers: they connect with torque off and enable it when armed.
     pub torque_joints: Vec<usize>,
 }
 
@@ -89,8 +96,10 @@ pub struct StatusBlock {
     pub voltage_v: f32,
 }
 
-/// Consecutive failed transactions after which a follower turns its torque off.
-pub const FAILURES_TO_TORQUE_OFF: u32 = 6;
+/// The longest a follower holding torque spends on one status read, retries included, before
+/// it gives up and cuts torque. With the loop period on top (33 ms at 30 fps) the torque-off
+/// broadcast reaches the bus well within 150 ms of the bus going bad.
+pub const TORQUE_ON_READ_BUDGET: Duration = Duration::from_millis(80);
 /// Attempts of each disconnect write (LeRobot's `num_retry=5`).
 pub const DISCONNECT_RETRIES: u32 = 5;
 
@@ -103,7 +112,6 @@ pub struct SerialArm {
     calibration: Calibration,
     bus: Option<Bus>,
     torque: bool,
-    failures: u32,
     cal: [MotorCalibration; NUM_JOINTS],
 }
 
@@ -140,7 +148,6 @@ impl SerialArm {
             calibration,
             bus: None,
             torque: false,
-            failures: 0,
             cal,
         })
     }
@@ -385,17 +392,21 @@ impl SerialArm {
                 }
             }
         }
-        if !self.spec.torque_joints.is_empty() {
+        // A follower stays limp until it is armed; only a leader's trigger joints hold.
+        let hold = match self.spec.role {
+            Role::Follower => Vec::new(),
+            Role::Leader => self.spec.torque_joints.clone(),
+        };
+        if !hold.is_empty() {
             // Hold the present pose: goal = present before torque comes on.
             let present = self.read_raw_positions()?;
             let goal = self.spec.regs.goal_position;
             self.sync_write_raw(goal, &present)?;
         }
-        for j in self.spec.torque_joints.clone() {
+        for &j in &hold {
             self.torque_on_joint(j)?;
         }
-        self.torque = !self.spec.torque_joints.is_empty();
-        self.failures = 0;
+        self.torque = !hold.is_empty();
         Ok(())
     }
 
@@ -422,7 +433,9 @@ impl SerialArm {
     fn do_read(&mut self) -> Result<Observation, RobotError> {
         let b = self.spec.regs.status_block;
         let ids = self.spec.ids;
-        let replies = self.bus()?.sync_read(&ids, b.addr, b.len)?;
+        let budget =
+            (self.spec.role == Role::Follower && self.torque).then_some(TORQUE_ON_READ_BUDGET);
+        let replies = self.bus()?.sync_read_within(&ids, b.addr, b.len, budget)?;
         let mut obs = Observation {
             position: [0.0; NUM_JOINTS],
             velocity: [0.0; NUM_JOINTS],
@@ -501,35 +514,45 @@ impl SerialArm {
         out
     }
 
-    /// Count a bus failure; a follower that keeps failing is left with torque off.
+    /// A follower holding torque whose read or goal write failed (after the bus's retries) is
+    /// not driven blind: torque is cut at once. The caller sees the error and
+    /// [`Follower::torque_enabled`] turning false.
     fn track<T>(&mut self, r: Result<T, RobotError>) -> Result<T, RobotError> {
-        match &r {
-            Ok(_) => self.failures = 0,
-            Err(_) => {
-                self.failures += 1;
-                if self.spec.role == Role::Follower
-                    && self.failures >= FAILURES_TO_TORQUE_OFF
-                    && self.torque
-                {
-                    let _ = self.broadcast_torque_off();
-                }
-            }
+        if r.is_err() && self.spec.role == Role::Follower && self.torque {
+            let _ = self.broadcast_torque_off();
         }
         r
     }
 
-    /// Best-effort torque off on every joint in one packet, then per joint.
+    /// Torque off on every joint in one SYNC_WRITE (no reply needed, so it gets through a bus
+    /// that answers garbage), then confirmed per joint with acknowledged writes (torque off,
+    /// unlock). The confirmations stop at the first joint that does not answer at all: the
+    /// bus is down and each further try would only hold up the control loop.
     fn broadcast_torque_off(&mut self) -> Result<(), RobotError> {
         self.torque = false;
         let reg = self.spec.regs.torque_enable;
-        let _ = self.sync_write_raw(reg, &[0; NUM_JOINTS]);
-        let mut last = Ok(());
+        let broadcast = self.sync_write_raw(reg, &[0; NUM_JOINTS]);
+        let mut unconfirmed: Option<(usize, RobotError)> = None;
         for j in 0..NUM_JOINTS {
-            if let Err(e) = self.torque_off_joint(j) {
-                last = Err(e);
+            match self.torque_off_joint(j) {
+                Ok(()) => {}
+                Err(e @ (RobotError::Timeout { .. } | RobotError::Disconnected(_))) => {
+                    unconfirmed.get_or_insert((j, e));
+                    break;
+                }
+                Err(e) => {
+                    unconfirmed.get_or_insert((j, e));
+                }
             }
         }
-        last
+        match (broadcast, unconfirmed) {
+            (Err(e), _) => Err(e),
+            (Ok(()), Some((j, e))) => Err(RobotError::Io(format!(
+                "torque-off broadcast sent, but `{}` did not confirm it: {e}",
+                JOINT_NAMES[j]
+            ))),
+            (Ok(()), None) => Ok(()),
+        }
     }
 
     fn do_disconnect(&mut self) -> Result<(), RobotError> {

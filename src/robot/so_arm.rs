@@ -65,13 +65,13 @@ fn identity(variant: SoVariant, role: Role) -> (&'static str, &'static [&'static
     }
 }
 
-/// The spec both SO roles share; the role picks the identity, the device kind and whether
-/// torque is used.
+/// The spec both SO roles share; the role picks the identity and the device kind. Neither
+/// role holds torque at connect: the follower enables it when armed, the leader never does.
 fn spec(variant: SoVariant, role: Role, use_degrees: bool, configure: Vec<ConfigWrite>) -> ArmSpec {
     let (kind, calibration_classes) = identity(variant, role);
-    let (device, torque_joints) = match role {
-        Role::Follower => (DeviceKind::Robot, (0..6).collect()),
-        Role::Leader => (DeviceKind::Teleoperator, Vec::new()),
+    let device = match role {
+        Role::Follower => DeviceKind::Robot,
+        Role::Leader => DeviceKind::Teleoperator,
     };
     ArmSpec {
         kind,
@@ -86,7 +86,7 @@ fn spec(variant: SoVariant, role: Role, use_degrees: bool, configure: Vec<Config
         regs: registers(),
         configure,
         clear_phase_bit4: true,
-        torque_joints,
+        torque_joints: Vec::new(),
     }
 }
 

@@ -88,7 +88,7 @@ pub fn so101_with_calibration_written(emu: &EmulatorHandle) -> SerialArm {
     arm
 }
 
-/// The same, connected (configured, torque on).
+/// The same, connected (configured; torque stays off until `set_torque(true)`).
 pub fn calibrated_so101(emu: &EmulatorHandle) -> SerialArm {
     let mut arm = so101_with_calibration_written(emu);
     Follower::connect(&mut arm).unwrap();

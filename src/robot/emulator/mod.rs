@@ -1,7 +1,9 @@
 //! A servo-bus emulator on a pseudo-terminal: it answers Feetech or Dynamixel instruction
 //! packets as a chain of servos would (full control table, torque-enable semantics, goal →
-//! present following the simulator's servo dynamics, return delay) and injects faults (dropped or
-//! corrupted replies, error bits, an unplugged cable). `pact emulate` runs it as a process;
+//! present following the simulator's servo dynamics, return delay, ID changes) and injects
+//! faults (dropped, corrupted or garbage replies, error bits, an unplugged cable). Like a real
+//! servo it abandons an instruction packet that stops part-way after the packet timeout
+//! ([`FrameReader`]). `pact emulate` runs it as a process;
 //! tests start it on a thread with [`Emulator::spawn`] and inspect what reached the servos.
 
 pub mod pty;
@@ -16,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 
-use super::frame::{Direction, Frame, Parse};
+use super::frame::{Direction, Frame, FrameReader};
 use super::protocol::{Op, Protocol, BROADCAST_ID};
 use pty::Pty;
 pub use servo::{default_dynamics, EmulatedServo, WriteResult};
@@ -49,6 +51,8 @@ pub struct EmulatorConfig {
     pub drop_rate: f64,
     /// Probability that a reply has one byte flipped.
     pub corrupt_rate: f64,
+    /// Probability that a reply is replaced by random bytes of the same length.
+    pub garbage_rate: f64,
     /// Error bits every servo reports (Feetech status byte / Dynamixel hardware error).
     pub error_bits: u8,
     /// Close the pty ("pull the cable") this long after start.
@@ -68,6 +72,7 @@ impl EmulatorConfig {
             link: None,
             drop_rate: 0.0,
             corrupt_rate: 0.0,
+            garbage_rate: 0.0,
             error_bits: 0,
             unplug_after: None,
             dynamics: default_dynamics(),
@@ -90,6 +95,7 @@ impl EmulatorConfig {
         for (name, r) in [
             ("drop rate", self.drop_rate),
             ("corrupt rate", self.corrupt_rate),
+            ("garbage rate", self.garbage_rate),
         ] {
             if !(0.0..=1.0).contains(&r) {
                 return Err(EmulatorError::Config(format!(
@@ -153,8 +159,12 @@ pub struct EmulatorStats {
     pub replies: u64,
     pub dropped: u64,
     pub corrupted: u64,
+    /// Replies replaced by random bytes.
+    pub garbage: u64,
     /// Host packets that failed their checksum.
     pub bad_packets: u64,
+    /// Bytes dropped because the instruction packet they started stopped part-way (timed out).
+    pub abandoned_bytes: u64,
     pub unplugged: bool,
 }
 
@@ -166,6 +176,8 @@ struct Shared {
     observed: VecDeque<ObservedPacket>,
     torque: BTreeMap<u8, TorqueRecord>,
     config: EmulatorConfig,
+    /// The emulator's clock: packet times are seconds since this instant.
+    start: Instant,
 }
 
 /// A running emulator.
@@ -218,6 +230,7 @@ impl Emulator {
             observed: VecDeque::new(),
             torque: BTreeMap::new(),
             config: config.clone(),
+            start: Instant::now(),
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let unplug = Arc::new(AtomicBool::new(false));
@@ -276,6 +289,15 @@ impl EmulatorHandle {
     pub fn with_servo<R>(&self, id: u8, f: impl FnOnce(&mut EmulatedServo) -> R) -> Option<R> {
         self.lock().servos.get_mut(&id).map(f)
     }
+    /// Seconds since the emulator started: the clock of [`ObservedPacket::at`] and
+    /// [`TorqueRecord`], for timing what reached the servos against a test's own events.
+    pub fn now(&self) -> f64 {
+        self.lock().start.elapsed().as_secs_f64()
+    }
+    /// Replace this fraction of the replies by random bytes from now on.
+    pub fn set_garbage_rate(&self, rate: f64) {
+        self.lock().config.garbage_rate = rate.clamp(0.0, 1.0);
+    }
     /// Change the fault flags while running.
     pub fn set_faults(&self, drop_rate: f64, corrupt_rate: f64, error_bits: u8) {
         let mut s = self.lock();
@@ -319,13 +341,17 @@ impl Drop for EmulatorHandle {
 }
 
 fn serve(pty: Pty, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>, unplug: Arc<AtomicBool>) {
-    let start = Instant::now();
-    let (protocol, seed, unplug_after) = {
+    let (protocol, seed, unplug_after, start) = {
         let s = shared.lock().unwrap_or_else(|p| p.into_inner());
-        (s.config.protocol, s.config.seed, s.config.unplug_after)
+        (
+            s.config.protocol,
+            s.config.seed,
+            s.config.unplug_after,
+            s.start,
+        )
     };
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
-    let mut rx: Vec<u8> = Vec::with_capacity(1024);
+    let mut rx = FrameReader::default();
     let mut buf = [0u8; 1024];
     let mut last_step = Instant::now();
     while !stop.load(Ordering::SeqCst) {
@@ -341,7 +367,7 @@ fn serve(pty: Pty, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>, unplug: Ar
                 0
             }
         };
-        rx.extend_from_slice(&buf[..n]);
+        rx.push(&buf[..n], Instant::now());
         let mut s = shared.lock().unwrap_or_else(|p| p.into_inner());
         let dt = last_step.elapsed().as_secs_f64();
         last_step = Instant::now();
@@ -349,45 +375,49 @@ fn serve(pty: Pty, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>, unplug: Ar
             servo.step(dt);
         }
         loop {
-            match protocol.parse(&rx, Direction::Instruction) {
-                Parse::Frame { frame, len } => {
-                    rx.drain(..len);
-                    let t = start.elapsed().as_secs_f64();
-                    let replies = handle(&mut s, &frame, t);
-                    let mut out = Vec::new();
-                    for (id, bytes) in replies {
-                        let delay = return_delay(&s, id);
-                        if rng.random::<f64>() < s.config.drop_rate {
-                            s.stats.dropped += 1;
-                            continue;
-                        }
-                        let mut bytes = bytes;
-                        if rng.random::<f64>() < s.config.corrupt_rate && bytes.len() > 2 {
-                            let i = rng.random_range(2..bytes.len());
-                            bytes[i] ^= 1 << rng.random_range(0..8);
-                            s.stats.corrupted += 1;
-                        }
-                        s.stats.replies += 1;
-                        if !delay.is_zero() {
-                            // Flush earlier replies, then wait this servo's return delay.
-                            let _ = pty.write_all(&out);
-                            out.clear();
-                            std::thread::sleep(delay);
-                        }
-                        out.extend_from_slice(&bytes);
-                    }
-                    if !out.is_empty() {
-                        let _ = pty.write_all(&out);
-                    }
-                }
-                Parse::BadChecksum { skip, .. } => {
+            let frame = match rx.next(protocol, Direction::Instruction) {
+                Some(Ok(frame)) => frame,
+                Some(Err(_)) => {
                     s.stats.bad_packets += 1;
-                    rx.drain(..skip);
+                    continue;
                 }
-                Parse::Skip(k) => {
-                    rx.drain(..k);
+                // Nothing new arrived: a partial packet that has waited too long is dropped.
+                None if n == 0 && rx.expire(Instant::now()) => {
+                    s.stats.abandoned_bytes += 1;
+                    continue;
                 }
-                Parse::Incomplete => break,
+                None => break,
+            };
+            let t = start.elapsed().as_secs_f64();
+            let replies = handle(&mut s, &frame, t);
+            let mut out = Vec::new();
+            for (id, bytes) in replies {
+                let delay = return_delay(&s, id);
+                if rng.random::<f64>() < s.config.drop_rate {
+                    s.stats.dropped += 1;
+                    continue;
+                }
+                let mut bytes = bytes;
+                if rng.random::<f64>() < s.config.corrupt_rate && bytes.len() > 2 {
+                    let i = rng.random_range(2..bytes.len());
+                    bytes[i] ^= 1 << rng.random_range(0..8);
+                    s.stats.corrupted += 1;
+                }
+                if rng.random::<f64>() < s.config.garbage_rate {
+                    rng.fill(&mut bytes[..]);
+                    s.stats.garbage += 1;
+                }
+                s.stats.replies += 1;
+                if !delay.is_zero() {
+                    // Flush earlier replies, then wait this servo's return delay.
+                    let _ = pty.write_all(&out);
+                    out.clear();
+                    std::thread::sleep(delay);
+                }
+                out.extend_from_slice(&bytes);
+            }
+            if !out.is_empty() {
+                let _ = pty.write_all(&out);
             }
         }
     }
@@ -466,12 +496,15 @@ fn handle(s: &mut Shared, f: &Frame, t: f64) -> Vec<(u8, Vec<u8>)> {
             };
             for id in targets {
                 let result = apply_write(s, id, addr, data, t);
-                let sv = &s.servos[&id];
+                // A new ID takes effect after this reply, which still carries the old one.
+                let (now_at, moved) = take_new_id(s, id);
+                let sv = &s.servos[&now_at];
                 let replies =
                     sv.get("Response_Status_Level") != 0 || protocol == Protocol::Dynamixel;
                 if !broadcast && replies {
-                    let err = match (result, protocol) {
-                        (WriteResult::AccessError, Protocol::Dynamixel) => 0x07,
+                    let err = match (result, moved, protocol) {
+                        (WriteResult::AccessError, _, Protocol::Dynamixel) => 0x07,
+                        (_, IdChange::Refused, Protocol::Dynamixel) => 0x04,
                         _ => sv.status_error(),
                     };
                     out.extend(status(protocol, id, err, &[]).map(|p| (id, p)));
@@ -503,6 +536,7 @@ fn handle(s: &mut Shared, f: &Frame, t: f64) -> Vec<(u8, Vec<u8>)> {
             for chunk in rest.chunks(item) {
                 if s.servos.contains_key(&chunk[0]) {
                     apply_write(s, chunk[0], addr, &chunk[1..], t);
+                    take_new_id(s, chunk[0]);
                 }
             }
         }
@@ -562,6 +596,50 @@ fn apply_write(s: &mut Shared, id: u8, addr: u16, data: &[u8], t: f64) -> WriteR
         }
     }
     result
+}
+
+/// What a write did to a servo's ID register.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum IdChange {
+    Unchanged,
+    Moved,
+    /// Out of range, or another emulated servo has it: the register is put back.
+    Refused,
+}
+
+/// After a write to servo `id`: if its ID register now holds another id, the servo answers
+/// under that id from the next packet on. Returns the servo's id now and what happened. The
+/// emulator holds one servo per id, so an id already in use is refused (a real bus would
+/// have two servos answering at once).
+fn take_new_id(s: &mut Shared, id: u8) -> (u8, IdChange) {
+    let protocol = s.config.protocol;
+    let Some(sv) = s.servos.get_mut(&id) else {
+        return (id, IdChange::Unchanged);
+    };
+    let new = sv.get("ID");
+    if new == id as i32 {
+        return (id, IdChange::Unchanged);
+    }
+    let max = match protocol {
+        Protocol::Feetech => 0xFD,
+        Protocol::Dynamixel => 0xFC,
+    };
+    let free = (0..=max).contains(&new) && !s.servos.contains_key(&(new as u8));
+    if !free {
+        if let Some(sv) = s.servos.get_mut(&id) {
+            sv.set("ID", id as i32);
+        }
+        return (id, IdChange::Refused);
+    }
+    let new = new as u8;
+    if let Some(mut sv) = s.servos.remove(&id) {
+        sv.id = new;
+        s.servos.insert(new, sv);
+    }
+    if let Some(rec) = s.torque.remove(&id) {
+        s.torque.insert(new, rec);
+    }
+    (new, IdChange::Moved)
 }
 
 fn status(protocol: Protocol, id: u8, err: u8, data: &[u8]) -> Option<Vec<u8>> {

@@ -1,0 +1,300 @@
+//! "The state shown is the state of the arm", on emulated servo buses:
+//! - a follower connects with torque off, so DISARMED is what the servos are; arming turns
+//!   torque on (goal = present first), parking and the e-stop turn it off again — checked on
+//!   the Torque_Enable register of every servo after each step;
+//! - a follower whose bus starts answering nothing, garbage or bad checksums gets its
+//!   torque-off write within 150 ms of the fault (timed at the emulator, which stamps both
+//!   the fault and the packets on its own clock), and the loop latches an E-STOP naming it.
+
+mod common;
+
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::emulated::{calibration, emulator, save_calibration, KOCH_CAL, SO_CAL};
+use pact::control::snapshot::{ArmedMode, Command, SafetyState, Snapshot};
+use pact::control::{spawn, ControlLoop};
+use pact::robot::bench::{Bench, WallClock};
+use pact::robot::bus::BusConfig;
+use pact::robot::emulator::EmulatorHandle;
+use pact::robot::protocol::Protocol;
+use pact::robot::serial_arm::SerialArm;
+use pact::robot::{koch, so_arm, Follower, Joints, Leader, RobotError};
+use pact::session::Session;
+
+/// A leader the test holds still (or moves) by hand.
+struct HandLeader(Arc<Mutex<Joints>>);
+
+impl Leader for HandLeader {
+    fn describe(&self) -> String {
+        "hand leader".into()
+    }
+    fn connect(&mut self) -> Result<(), RobotError> {
+        Ok(())
+    }
+    fn read(&mut self) -> Result<Joints, RobotError> {
+        Ok(*self.0.lock().unwrap())
+    }
+    fn disconnect(&mut self) -> Result<(), RobotError> {
+        Ok(())
+    }
+}
+
+/// Torque_Enable of servos 1–6 as the emulated servos hold it.
+fn torque_registers(emu: &EmulatorHandle) -> Vec<i32> {
+    (1..=6)
+        .map(|id| emu.servo(id).unwrap().get("Torque_Enable"))
+        .collect()
+}
+
+/// Torque_Enable of servos 1–6 read over the bus with READ instructions.
+fn torque_over_the_bus(arm: &mut SerialArm, addr: u16) -> Vec<u8> {
+    let bus = arm.bus_mut().expect("connected");
+    (1..=6)
+        .map(|id| bus.read(id, addr, 1).expect("read Torque_Enable").data[0])
+        .collect()
+}
+
+/// An SO-101 follower on `emu` with the calibration in its EEPROM and the default (LeRobot)
+/// bus timing: 50 ms per attempt, 2 retries.
+fn so101(emu: &EmulatorHandle) -> SerialArm {
+    let spec = so_arm::follower(so_arm::SoVariant::So101, true);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(SO_CAL)).unwrap();
+    arm.set_bus_config(BusConfig::default());
+    arm.open().unwrap();
+    arm.write_calibration().unwrap();
+    arm
+}
+
+fn session(emu: &EmulatorHandle, dir: &Path) -> Session {
+    let text = format!(
+        "[session]\nname = \"emu\"\nbackend = \"so101\"\nfps = 30\nteleop_fps = 30\n\
+         episode_time_s = 5.0\nreset_time_s = 0\nepisodes = 1\n\
+         [robot]\nport = \"{}\"\nid = \"emu\"\ncalibration_dir = \"{}\"\n\
+         [safety]\nmax_relative_target = 10.0\narm_distance = 8.0\npark_time_s = 0.3\n",
+        emu.port(),
+        dir.display()
+    );
+    Session::parse(&text, Path::new("emu.toml")).unwrap()
+}
+
+fn bench(arm: SerialArm, leader: &Arc<Mutex<Joints>>) -> Bench {
+    Bench {
+        follower: Box::new(arm),
+        leader: Some(Box::new(HandLeader(leader.clone()))),
+        cameras: Vec::new(),
+        clock: Box::new(WallClock::new()),
+        oracle: None,
+        backend: "so101 (emulated)".into(),
+    }
+}
+
+/// Tick the synchronous loop at its rate until `done`, at most 5 s.
+fn tick_until(lp: &mut ControlLoop, done: impl Fn(&Snapshot) -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while !done(&lp.snapshot()) {
+        assert!(Instant::now() < deadline, "{:?}", lp.snapshot().safety);
+        lp.tick();
+        std::thread::sleep(Duration::from_secs_f64(lp.period()));
+    }
+}
+
+#[test]
+fn drivers_connect_with_torque_off_and_enable_it_holding_the_present_pose() {
+    for protocol in [Protocol::Feetech, Protocol::Dynamixel] {
+        let (emu, mut arm, torque_addr) = match protocol {
+            Protocol::Feetech => {
+                let emu = emulator(protocol, |_| {});
+                let arm = so101(&emu);
+                (emu, arm, 40)
+            }
+            Protocol::Dynamixel => {
+                let emu = emulator(protocol, |c| c.model_number = Some(1060));
+                let spec = koch::follower(false);
+                let mut arm =
+                    SerialArm::new(spec, &emu.port(), 1_000_000, calibration(KOCH_CAL)).unwrap();
+                arm.open().unwrap();
+                arm.write_calibration().unwrap();
+                (emu, arm, 64)
+            }
+        };
+        // Leave torque on in every servo, holding still, as a run killed with SIGKILL would.
+        for id in 1..=6 {
+            emu.with_servo(id, |s| {
+                s.set("Goal_Position", s.get("Present_Position"));
+                s.set("Torque_Enable", 1);
+            });
+        }
+        Follower::connect(&mut arm).unwrap();
+        assert_eq!(
+            torque_over_the_bus(&mut arm, torque_addr),
+            vec![0; 6],
+            "{protocol:?}: connect leaves torque off"
+        );
+        assert!(!arm.torque_enabled(), "{protocol:?}");
+        emu.with_servo(3, |s| s.move_by_hand(1800.0));
+        arm.set_torque(true).unwrap();
+        assert_eq!(torque_over_the_bus(&mut arm, torque_addr), vec![1; 6]);
+        for id in 1..=6 {
+            let s = emu.servo(id).unwrap();
+            // The shaft settles by a step once it is driven; it must not be sent anywhere.
+            let (goal, present) = (s.get("Goal_Position"), s.get("Present_Position"));
+            assert!(
+                (goal - present).abs() <= 2,
+                "{protocol:?} servo {id}: goal {goal} = present {present} before torque on"
+            );
+        }
+        arm.set_torque(false).unwrap();
+        assert_eq!(torque_over_the_bus(&mut arm, torque_addr), vec![0; 6]);
+        Follower::disconnect(&mut arm).unwrap();
+    }
+}
+
+#[test]
+fn torque_is_off_whenever_the_loop_is_disarmed_or_estopped() {
+    let dir = tempfile::tempdir().unwrap();
+    save_calibration(dir.path(), "emu", SO_CAL);
+    let emu = emulator(Protocol::Feetech, |_| {});
+    for id in 1..=6 {
+        emu.with_servo(id, |s| {
+            s.set("Goal_Position", s.get("Present_Position"));
+            s.set("Torque_Enable", 1);
+        });
+    }
+    let arm = so101(&emu);
+    let leader = Arc::new(Mutex::new([0.0f32; 6]));
+    let mut lp = ControlLoop::new(bench(arm, &leader), session(&emu, dir.path())).unwrap();
+    assert_eq!(lp.snapshot().safety, SafetyState::Disarmed);
+    assert_eq!(torque_registers(&emu), vec![0; 6], "connected: DISARMED");
+    *leader.lock().unwrap() = lp.snapshot().joints.follower;
+
+    lp.handle(Command::Arm(ArmedMode::Teleop));
+    let snap = lp.snapshot();
+    assert!(
+        snap.safety.is_armed(),
+        "{:?} {:?}",
+        snap.preflight_failures,
+        snap.events
+    );
+    assert_eq!(torque_registers(&emu), vec![1; 6], "armed");
+    for _ in 0..5 {
+        lp.tick();
+    }
+    lp.handle(Command::Park);
+    tick_until(&mut lp, |s| s.safety == SafetyState::Disarmed);
+    assert_eq!(torque_registers(&emu), vec![0; 6], "parked: DISARMED");
+
+    *leader.lock().unwrap() = lp.snapshot().joints.follower;
+    lp.handle(Command::Arm(ArmedMode::Teleop));
+    let snap = lp.snapshot();
+    assert!(
+        snap.safety.is_armed(),
+        "{:?} {:?}",
+        snap.preflight_failures,
+        snap.events
+    );
+    assert_eq!(torque_registers(&emu), vec![1; 6], "armed again");
+    lp.handle(Command::estop_now());
+    assert!(lp.snapshot().safety.is_estopped());
+    assert_eq!(torque_registers(&emu), vec![0; 6], "E-STOP");
+    lp.handle(Command::AcknowledgeEStop);
+    lp.handle(Command::ResetEStop);
+    assert_eq!(lp.snapshot().safety, SafetyState::Disarmed);
+    for _ in 0..5 {
+        lp.tick();
+    }
+    assert_eq!(torque_registers(&emu), vec![0; 6], "reset: DISARMED");
+    lp.close();
+}
+
+/// Which way the bus goes bad.
+#[derive(Debug, Clone, Copy)]
+enum Fault {
+    Silent,
+    Garbage,
+    BadChecksums,
+}
+
+/// Emulator time of the first Torque_Enable = 0 write (WRITE or SYNC_WRITE) at or after `t`.
+fn first_torque_off_after(emu: &EmulatorHandle, t: f64) -> Option<f64> {
+    emu.observed()
+        .into_iter()
+        .filter(|p| p.at >= t)
+        .find(|p| match p.instruction {
+            0x03 => p.params.first() == Some(&40) && p.params.get(1) == Some(&0),
+            0x83 => {
+                p.params.first() == Some(&40)
+                    && p.params.get(1) == Some(&1)
+                    && p.params[2..].chunks(2).all(|c| c.get(1) == Some(&0))
+            }
+            _ => false,
+        })
+        .map(|p| p.at)
+}
+
+fn torque_off_latency_after(fault: Fault) -> f64 {
+    let dir = tempfile::tempdir().unwrap();
+    save_calibration(dir.path(), "emu", SO_CAL);
+    let emu = emulator(Protocol::Feetech, |c| c.seed = 7);
+    let arm = so101(&emu);
+    let leader = Arc::new(Mutex::new([0.0f32; 6]));
+    let handle = spawn(bench(arm, &leader), session(&emu, dir.path())).unwrap();
+    let mut rx = handle.snapshots.clone();
+    *leader.lock().unwrap() = rx.borrow().joints.follower;
+    let wait_for = |rx: &mut tokio::sync::watch::Receiver<Arc<Snapshot>>,
+                    what: &dyn Fn(&Snapshot) -> bool| {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while !what(&rx.borrow_and_update()) {
+            assert!(Instant::now() < deadline, "{:?}", rx.borrow().safety);
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    };
+    handle
+        .commands
+        .send(Command::Arm(ArmedMode::Teleop))
+        .unwrap();
+    wait_for(&mut rx, &|s| s.safety.is_armed());
+    // Let goals stream for a while, then break the bus at an arbitrary point of a period.
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(emu
+        .torque_records()
+        .values()
+        .all(|r| r.last_goal_write.is_some()));
+    let fault_at = emu.now();
+    match fault {
+        Fault::Silent => emu.set_faults(1.0, 0.0, 0),
+        Fault::Garbage => emu.set_garbage_rate(1.0),
+        Fault::BadChecksums => emu.set_faults(0.0, 1.0, 0),
+    }
+    wait_for(&mut rx, &|s| s.safety.is_estopped());
+    let snap = rx.borrow().clone();
+    let SafetyState::EStopped { reason, .. } = &snap.safety else {
+        unreachable!()
+    };
+    assert!(reason.contains("bus fault"), "{fault:?}: {reason}");
+    let off_at = first_torque_off_after(&emu, fault_at)
+        .unwrap_or_else(|| panic!("{fault:?}: no torque-off write reached the bus"));
+    // SYNC_WRITE needs no reply, so the servos obeyed it whatever they answer.
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(torque_registers(&emu), vec![0; 6], "{fault:?}");
+    handle.commands.send(Command::Shutdown).unwrap();
+    handle.join().unwrap();
+    off_at - fault_at
+}
+
+#[test]
+fn a_bus_that_goes_bad_gets_torque_off_within_150_ms() {
+    for fault in [Fault::Silent, Fault::Garbage, Fault::BadChecksums] {
+        let latency = torque_off_latency_after(fault);
+        eprintln!(
+            "{fault:?}: torque-off write {:.1} ms after the fault",
+            latency * 1e3
+        );
+        assert!(
+            latency < 0.150,
+            "{fault:?}: torque off {:.1} ms after the bus went bad",
+            latency * 1e3
+        );
+    }
+}
