@@ -56,11 +56,64 @@ enum Cmd {
     Cameras(cli::cameras::Args),
 }
 
+/// Exit status of a command whose output pipe closed early (`pact … | head`): 128 + SIGPIPE,
+/// what a shell reports for a tool that the closed pipe stopped.
+const CLOSED_PIPE_EXIT: u8 = 141;
+
+/// True for the panic `println!` / `eprintln!` raise when the reader of stdout or stderr
+/// has gone away (Rust ignores SIGPIPE, so the write fails with EPIPE instead).
+fn is_closed_pipe_panic(message: Option<&str>) -> bool {
+    message.is_some_and(|m| {
+        m.starts_with("failed printing to std")
+            && (m.contains("Broken pipe") || m.contains("os error 32"))
+    })
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> Option<&str> {
+    payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+}
+
+/// True when an error came from writing to a closed pipe.
+fn is_closed_pipe_error(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
 fn main() -> ExitCode {
     pact::alloc::tune();
     pact::threads::tune();
+    // A closed output pipe ends the command quietly. SIGPIPE stays ignored (so an ffmpeg
+    // child that exits is an error to report, not a silent kill), the print panic unwinds as
+    // any panic does — drop guards cut servo torque on the way — and is neither reported nor
+    // turned into exit 101 here.
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !is_closed_pipe_panic(info.payload_as_str()) {
+            report(info);
+        }
+    }));
     let args = Cli::parse();
-    let result = match args.command {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(args))) {
+        Ok(Ok(())) => ExitCode::SUCCESS,
+        Ok(Err(e)) if is_closed_pipe_error(&e) => ExitCode::from(CLOSED_PIPE_EXIT),
+        Ok(Err(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+        Err(payload) if is_closed_pipe_panic(panic_message(payload.as_ref())) => {
+            ExitCode::from(CLOSED_PIPE_EXIT)
+        }
+        Err(payload) => std::panic::resume_unwind(payload),
+    }
+}
+
+fn run(args: Cli) -> anyhow::Result<()> {
+    match args.command {
         None => cli::console::run(args.session),
         Some(Cmd::Sim(a)) => cli::sim::run(a, args.session),
         Some(Cmd::Record(a)) => cli::record::run(a, args.session),
@@ -76,12 +129,5 @@ fn main() -> ExitCode {
         Some(Cmd::Ports(a)) => cli::ports::run(a),
         Some(Cmd::Emulate(a)) => cli::emulate::run(a),
         Some(Cmd::Cameras(a)) => cli::cameras::run(a),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
     }
 }
