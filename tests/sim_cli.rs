@@ -103,3 +103,46 @@ fn without_expert_it_says_what_to_pass() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--expert"));
 }
+
+/// Copy a directory tree.
+fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let dest = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &dest);
+        } else {
+            std::fs::copy(entry.path(), dest).unwrap();
+        }
+    }
+}
+
+#[test]
+fn replay_of_a_truncated_data_file_names_the_file_and_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    copy_tree(
+        std::path::Path::new("tests/fixtures/lerobot_datasets/image"),
+        &root,
+    );
+    let data = root.join("data/chunk-000/file-000.parquet");
+    let len = std::fs::metadata(&data).unwrap().len();
+    let f = std::fs::OpenOptions::new().write(true).open(&data).unwrap();
+    f.set_len(len / 2).unwrap();
+    let out = pact()
+        .args(["replay", "--root", root.to_str().unwrap(), "--episode", "1"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("data/chunk-000/file-000.parquet"),
+        "names the damaged file: {stderr}"
+    );
+    assert!(
+        !stderr.contains("no episode selected"),
+        "says what is wrong instead: {stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 
+use pact::control::modes::replay::EpisodeSource;
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::wiring::DatasetEpisodes;
 use pact::control::{signals, spawn_with, ControlOptions};
@@ -32,7 +33,7 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
             path.display()
         );
     }
-    let src = DatasetEpisodes::open(&args.root)
+    let mut src = DatasetEpisodes::open(&args.root)
         .with_context(|| format!("opening {}", args.root.display()))?;
     let n = src.reader().num_episodes();
     if args.episode >= n {
@@ -41,6 +42,15 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
             args.root.display(),
             args.episode,
             n.saturating_sub(1)
+        );
+    }
+    // Read the episode before anything moves: a damaged data file is reported with its
+    // path and what is wrong with it, not as a refusal to arm.
+    if let Err(e) = src.load(args.episode) {
+        bail!(
+            "cannot replay episode {} of {}: {e}",
+            args.episode,
+            args.root.display()
         );
     }
     let bench = pact::robot::sim::build_bench(&s)?;
