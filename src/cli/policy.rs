@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::Context;
 use candle_core::{Device, Tensor};
 
+use pact::policy::checkpoint::check_observation;
 use pact::policy::ensemble::{ActionSelector, Execution};
 use pact::policy::runtime::{
     predict_from_safetensors, select_action_step, synthetic_input, ActPolicy,
@@ -26,8 +27,9 @@ pub enum Cmd {
     Infer {
         #[arg(long)]
         checkpoint: PathBuf,
-        /// safetensors with observation.state [S], observation.images.<cam> [3,H,W] in [0,1],
-        /// and `phase` (scalar) for PACT.
+        /// safetensors with observation.state [S] or [1,S] (any numeric dtype),
+        /// observation.images.<cam> [3,H,W] or [1,3,H,W] as float in [0,1], and `phase`
+        /// (scalar) for PACT.
         #[arg(long)]
         obs: PathBuf,
         /// Output safetensors; holds `action` [chunk_size, A].
@@ -57,6 +59,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             out,
         } => {
             let mut p = ActPolicy::from_dir(&checkpoint)?;
+            check_observation(&obs, p.config())?;
             let chunk = predict_from_safetensors(&mut p, &obs)?;
             let (c, a) = (chunk.len(), chunk.first().map(|r| r.len()).unwrap_or(0));
             let flat: Vec<f32> = chunk.into_iter().flatten().collect();

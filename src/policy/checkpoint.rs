@@ -117,10 +117,11 @@ pub fn read_checkpoint(dir: &Path) -> Result<Checkpoint, PolicyError> {
             format!("cannot read ({e}); is this a checkpoint directory?"),
         )
     })?;
-    let cfg = ActConfig::from_json(&text, &cfg_path.display().to_string())?;
+    let cfg = parse_config(&text, &cfg_path)?;
     let model_path = dir.join(MODEL);
     let tensors = candle_core::safetensors::load(&model_path, &Device::Cpu)
         .map_err(|e| err(&model_path, e))?;
+    let tensors = to_model_dtype(tensors, &model_path)?;
     let mut stats = processor_stats(dir, PRE_JSON, "normalizer_processor")?.unwrap_or_default();
     if let Some(post) = processor_stats(dir, POST_JSON, "unnormalizer_processor")? {
         for (k, v) in post {
@@ -152,6 +153,103 @@ pub fn read_checkpoint(dir: &Path) -> Result<Checkpoint, PolicyError> {
         stats,
         meta,
     })
+}
+
+/// Parse a checkpoint's `config.json`. The policy `type` must be there: LeRobot's config
+/// parser (draccus) refuses a config without it, so guessing one here would load a
+/// checkpoint LeRobot itself cannot.
+pub fn parse_config(text: &str, path: &Path) -> Result<ActConfig, PolicyError> {
+    if let Ok(serde_json::Value::Object(m)) = serde_json::from_str::<serde_json::Value>(text) {
+        if !m.contains_key("type") {
+            return Err(err(
+                path,
+                "has no \"type\" field, so LeRobot would not load it either; add \"type\": \"act\" \
+                 (or \"pact\" for a PACT checkpoint) at the top level",
+            ));
+        }
+    }
+    ActConfig::from_json(text, &path.display().to_string())
+}
+
+/// The model runs in f32. Floating-point weights of another precision (f64, f16, bf16) are
+/// cast to it, as PyTorch's `load_state_dict` casts into the model's parameters when LeRobot
+/// loads a checkpoint; integer tensors are not weights and are refused, naming the tensor.
+fn to_model_dtype(
+    tensors: HashMap<String, Tensor>,
+    path: &Path,
+) -> Result<HashMap<String, Tensor>, PolicyError> {
+    let mut out = HashMap::with_capacity(tensors.len());
+    for (name, t) in tensors {
+        let t = match t.dtype() {
+            DType::F32 => t,
+            DType::F64 | DType::F16 | DType::BF16 => t
+                .to_dtype(DType::F32)
+                .map_err(|e| err(path, format!("{name}: {e}")))?,
+            other => {
+                return Err(err(
+                    path,
+                    format!(
+                        "tensor {name} is {other:?}; model weights must be floating point \
+                         (save them as float32)"
+                    ),
+                ))
+            }
+        };
+        out.insert(name, t);
+    }
+    Ok(out)
+}
+
+/// Check an observation file for `pact policy infer` against the model's features, as
+/// LeRobot's preprocessor would take it: a state or environment vector may be `[S]` or a
+/// batch of one `[1, S]` (its `to_batch` step adds that dimension), in any numeric dtype (the
+/// normaliser's arithmetic promotes integers to float32); a camera image is `[3, H, W]` or
+/// `[1, 3, H, W]` and must be floating point in [0, 1] — integer pixels (uint8 0–255) would be
+/// normalised as if 255 were white-times-255, so they are refused with the fix. Any other
+/// shape is refused, naming the file, the tensor and the shapes accepted.
+pub fn check_observation(path: &Path, cfg: &ActConfig) -> Result<(), PolicyError> {
+    let bad = |m: String| PolicyError::Input(format!("{}: {m}", path.display()));
+    let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| bad(e.to_string()))?;
+    let vectors = [cfg.state_feature(), cfg.env_feature()];
+    for f in vectors.into_iter().flatten() {
+        let Some(v) = t.get(&f.key) else { continue };
+        let n = f.shape.iter().product::<usize>();
+        let dims = v.dims();
+        let ok = matches!(dims, [s] if *s == n) || matches!(dims, [1, s] if *s == n);
+        if !ok {
+            return Err(bad(format!(
+                "{} has shape {dims:?}; the model takes [{n}] or a batch of one [1, {n}]",
+                f.key
+            )));
+        }
+    }
+    for cam in cfg.cameras() {
+        let Some(v) = t.get(&cam.key) else { continue };
+        let dims = v.dims();
+        let chw = match dims {
+            [1, c, h, w] | [c, h, w] => [*c, *h, *w],
+            _ => {
+                return Err(bad(format!(
+                    "{} has shape {dims:?}; the model takes [3, H, W] or [1, 3, H, W]",
+                    cam.key
+                )))
+            }
+        };
+        if chw[0] != 3 {
+            return Err(bad(format!(
+                "{} has {} channels; the model takes RGB [3, H, W]",
+                cam.key, chw[0]
+            )));
+        }
+        if !v.dtype().is_float() {
+            return Err(bad(format!(
+                "{} is {:?}; images must be float in [0, 1] (divide uint8 pixels by 255)",
+                cam.key,
+                v.dtype()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// A VarBuilder backend over loaded tensors that checks shapes and records what was used.
