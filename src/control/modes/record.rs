@@ -4,6 +4,8 @@
 //! redo), discard (drop the buffer and restart the episode at once). Each recorded tick pushes
 //! a [`FrameRecord`] with the clamped sent action, the raw leader action and the sim stage.
 //! In the sim the scene is reset per episode with seed = session seed + episode index.
+//! A failed save (or frame, or episode start) ends the recording with a true count in the
+//! event log: "saved 2 of 10 episodes; 8 lost: <reason>".
 
 use super::teleop::TeleopMode;
 use super::{ModeCtx, Proposal};
@@ -50,6 +52,10 @@ pub struct RecordMode {
     saved: usize,
     failures: usize,
     done: bool,
+    /// Why the recording stopped early, losing episodes.
+    lost: Option<String>,
+    /// The sink's open-time notices (crash recovery) have been logged.
+    noticed: bool,
 }
 
 impl RecordMode {
@@ -66,7 +72,30 @@ impl RecordMode {
             saved: 0,
             failures: 0,
             done: false,
+            lost: None,
+            noticed: false,
         }
+    }
+
+    /// Why the recording stopped before its planned episodes were saved, if it did.
+    pub fn lost(&self) -> Option<&str> {
+        self.lost.as_deref()
+    }
+
+    /// Stop recording after a failure, logging what was saved and what is lost.
+    fn fail(&mut self, ctx: &mut ModeCtx<'_>, reason: String) {
+        let planned = self.plan.episodes.max(self.saved + 1);
+        ctx.events.error(
+            ctx.t,
+            format!(
+                "saved {} of {planned} episodes; {} lost: {reason}",
+                self.saved,
+                planned - self.saved
+            ),
+        );
+        self.lost = Some(reason);
+        self.open = false;
+        self.done = true;
     }
 
     fn episode_ticks(&self) -> usize {
@@ -128,9 +157,8 @@ impl RecordMode {
                     .info(ctx.t, format!("saved episode {k} ({} frames)", self.frames));
             }
             Err(e) => {
-                ctx.events
-                    .error(ctx.t, format!("saving the episode failed: {e}"));
-                self.done = true;
+                let n = self.frames;
+                self.fail(ctx, format!("saving an episode of {n} frames failed: {e}"));
             }
         }
         self.frames = 0;
@@ -206,6 +234,14 @@ impl RecordMode {
         if self.done {
             return Proposal::finished();
         }
+        if !self.noticed {
+            self.noticed = true;
+            if let Some(sink) = ctx.sink.as_deref_mut() {
+                for n in sink.take_notices() {
+                    ctx.events.warn(ctx.t, n);
+                }
+            }
+        }
         match self.phase {
             RecordPhase::Episode => {
                 if self.begin_next {
@@ -218,9 +254,7 @@ impl RecordMode {
                             self.phase_ticks = 0;
                         }
                         Some(Err(e)) => {
-                            ctx.events
-                                .error(ctx.t, format!("cannot start an episode: {e}"));
-                            self.done = true;
+                            self.fail(ctx, format!("cannot start an episode: {e}"));
                             return Proposal::finished();
                         }
                         None => {
@@ -272,10 +306,14 @@ impl RecordMode {
         match sink.push_frame(record) {
             Ok(()) => self.frames += 1,
             Err(e) => {
-                ctx.events
-                    .error(ctx.t, format!("recording a frame failed: {e}; stopping"));
-                self.open = false;
-                self.done = true;
+                let _ = sink.discard_episode();
+                self.fail(
+                    ctx,
+                    format!(
+                        "recording frame {} failed, the episode was dropped: {e}",
+                        self.frames
+                    ),
+                );
             }
         }
     }
