@@ -185,3 +185,53 @@ impl FrameReader {
         self.last_byte.map(|t| t + self.timeout)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::protocol::Protocol;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn a_stale_partial_packet_is_abandoned_and_the_frame_behind_it_found() {
+        let ping = Protocol::Feetech.status(1, 0, &[]).unwrap();
+        let mut bytes = vec![0xFF, 0xFF, 0x01, 0xF0, 0x00]; // LEN 240: 244 bytes promised
+        bytes.extend_from_slice(&ping);
+        let t0 = Instant::now();
+        let mut r = FrameReader::new(Duration::from_millis(20));
+        r.push(&bytes, t0);
+        assert_eq!(r.next(Protocol::Feetech, Direction::Status), None);
+        assert!(!r.expire(t0 + Duration::from_millis(19)), "not stale yet");
+        assert_eq!(r.next(Protocol::Feetech, Direction::Status), None);
+        let late = t0 + Duration::from_millis(20);
+        assert!(r.expire(late));
+        let f = r
+            .next(Protocol::Feetech, Direction::Status)
+            .unwrap()
+            .unwrap();
+        assert_eq!((f.id, f.code), (1, 0));
+        assert_eq!((r.pending(), r.abandoned), (0, 1));
+    }
+
+    #[test]
+    fn a_packet_still_arriving_is_kept() {
+        let frame = Protocol::Dynamixel.status(3, 0, &[1, 2, 3, 4]).unwrap();
+        let t0 = Instant::now();
+        let mut r = FrameReader::default();
+        r.push(&frame[..5], t0);
+        // The first half is old, but the second half has just arrived: nothing is dropped.
+        let t1 = t0 + PACKET_TIMEOUT * 2;
+        r.push(&frame[5..], t1);
+        assert!(!r.expire(t1));
+        let f = r
+            .next(Protocol::Dynamixel, Direction::Status)
+            .unwrap()
+            .unwrap();
+        assert_eq!((f.id, f.params), (3, vec![1, 2, 3, 4]));
+        assert_eq!(r.abandoned, 0);
+        assert!(
+            !r.expire(t1 + PACKET_TIMEOUT),
+            "an empty buffer has nothing to drop"
+        );
+    }
+}
