@@ -244,8 +244,10 @@ impl Bus {
     }
 
     /// [`Bus::sync_read`] whose attempts, retries included, all end within `budget` (when
-    /// given): no retry starts after it, and the last attempt's deadline is cut to it. A
-    /// follower holding torque reads this way, so a bus gone bad is known within one budget.
+    /// given): each attempt waits at most half the budget (or the configured timeout, if
+    /// shorter), so one lost reply is still retried; no retry starts after the budget, and the
+    /// last attempt's deadline is cut to it. A follower holding torque reads this way, so a
+    /// bus gone bad is known within one budget.
     pub fn sync_read_within(
         &mut self,
         ids: &[u8],
@@ -267,6 +269,10 @@ impl Bus {
         mut attempt: impl FnMut(&mut Self, Instant) -> Result<T, RobotError>,
     ) -> Result<T, RobotError> {
         let end = budget.map(|b| Instant::now() + b);
+        let timeout = match budget {
+            Some(b) => self.config.timeout.min(b / 2),
+            None => self.config.timeout,
+        };
         let mut last = RobotError::Protocol("no attempt".into());
         for i in 0..=self.config.retries {
             let now = Instant::now();
@@ -274,8 +280,8 @@ impl Bus {
                 break;
             }
             let deadline = match end {
-                Some(e) => (now + self.config.timeout).min(e),
-                None => now + self.config.timeout,
+                Some(e) => (now + timeout).min(e),
+                None => now + timeout,
             };
             match attempt(self, deadline) {
                 Ok(v) => return Ok(v),

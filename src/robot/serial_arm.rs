@@ -97,9 +97,11 @@ pub struct StatusBlock {
 }
 
 /// The longest a follower holding torque spends on one status read, retries included, before
-/// it gives up and cuts torque. With the loop period on top (33 ms at 30 fps) the torque-off
-/// broadcast reaches the bus well within 150 ms of the bus going bad.
-pub const TORQUE_ON_READ_BUDGET: Duration = Duration::from_millis(80);
+/// it gives up and cuts torque: two attempts of 30 ms (a 6-servo sync read takes about 1 ms
+/// on the wire plus the USB adapter's latency, 16 ms at most on FTDI's default), so one lost
+/// reply is retried. With the loop period on top (33 ms at 30 fps) the torque-off broadcast
+/// reaches the bus within about 95 ms of the bus going bad, well inside 150 ms.
+pub const TORQUE_ON_READ_BUDGET: Duration = Duration::from_millis(60);
 /// Attempts of each disconnect write (LeRobot's `num_retry=5`).
 pub const DISCONNECT_RETRIES: u32 = 5;
 
