@@ -93,7 +93,7 @@ fn main() -> ExitCode {
     // turned into exit 101 here.
     let report = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
-        if !is_closed_pipe_panic(info.payload_as_str()) {
+        if !is_closed_pipe_panic(panic_message(info.payload())) {
             report(info);
         }
     }));

@@ -172,8 +172,7 @@ fn integer_camera_pixels_are_refused_with_the_fix() {
     obs.insert(key.into(), pixels);
     save(&obs, &path);
     let e = check_observation(&path, &cfg)
-        .err()
-        .expect("refused")
+        .expect_err("refused")
         .to_string();
     assert!(e.contains(key) && e.contains("255"), "{e}");
 }
