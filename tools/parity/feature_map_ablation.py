@@ -27,6 +27,7 @@ Exit code 0 on success, 2 when the checkpoint or dataset cannot be used.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -63,7 +64,15 @@ def evaluate(policy, pre, ds, indices: list[int], batch_size: int, seed: int, ze
 
     if getattr(policy.model, "backbone", None) is not None:
         handles.append(policy.model.backbone.register_forward_hook(record_fm))
-    sums = {"l1": 0.0, "kld": 0.0, "l1_valid_num": 0.0, "valid": 0.0, "l1_infer": 0.0, "l1_infer_valid_num": 0.0}
+    sums = {
+        "l1": 0.0,
+        "kld": 0.0,
+        "l1_valid_num": 0.0,
+        "valid": 0.0,
+        "l1_infer": 0.0,
+        "l1_infer_valid_num": 0.0,
+        "l1_infer_batch_valid": 0.0,
+    }
     elements = 0
     samples = 0
     torch.manual_seed(seed)
@@ -98,6 +107,8 @@ def evaluate(policy, pre, ds, indices: list[int], batch_size: int, seed: int, ze
                 err = F.l1_loss(target, pred, reduction="none") * valid
                 sums["l1_infer"] += float(err.mean()) * b
                 sums["l1_infer_valid_num"] += float(err.sum())
+                # pact's validation loss: each batch's valid-only L1, averaged over the samples.
+                sums["l1_infer_batch_valid"] += float(err.sum() / valid.sum().clamp(min=1.0)) * b
                 elements += target.numel()
                 samples += b
     finally:
@@ -109,6 +120,7 @@ def evaluate(policy, pre, ds, indices: list[int], batch_size: int, seed: int, ze
         "l1_valid": sums["l1_valid_num"] / max(sums["valid"], 1.0),
         "l1_infer": sums["l1_infer"] / samples,
         "l1_infer_valid": sums["l1_infer_valid_num"] / max(sums["valid"], 1.0),
+        "l1_infer_pact_val": sums["l1_infer_batch_valid"] / samples,
         "valid_fraction": sums["valid"] / max(elements, 1),
         "feature_map_rms": (fm_sq[0] / fm_sq[1]) ** 0.5 if fm_sq[1] else None,
     }
@@ -148,7 +160,9 @@ def main() -> int:
     from lerobot.processor.converters import batch_to_transition, transition_to_batch
 
     torch.set_num_threads(args.threads)
-    policy = ACTPolicy.from_pretrained(args.checkpoint)
+    # LeRobot prints "Loading weights ..." on stdout: keep stdout for the result alone.
+    with contextlib.redirect_stdout(sys.stderr):
+        policy = ACTPolicy.from_pretrained(args.checkpoint)
     policy.eval()
     pre = PolicyProcessorPipeline.from_pretrained(
         args.checkpoint, "policy_preprocessor.json", to_transition=batch_to_transition, to_output=transition_to_batch
@@ -199,7 +213,8 @@ def main() -> int:
         kld = "-" if r["kld"] is None else f"{r['kld']:.5f}"
         print(
             f"  {label:17s}: l1 {r['l1']:.5f} (valid-only {r['l1_valid']:.5f}), kld {kld}, loss {r['loss']:.5f}; "
-            f"deployed l1 {r['l1_infer']:.5f} (valid-only {r['l1_infer_valid']:.5f})"
+            f"deployed l1 {r['l1_infer']:.5f} (valid-only {r['l1_infer_valid']:.5f}; "
+            f"per batch, as pact's val loss: {r['l1_infer_pact_val']:.5f})"
         )
     if result["l1_ratio_zero_over_real"] is not None:
         print(
