@@ -90,6 +90,9 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--workers", type=int, default=0, help="DataLoader workers (0: decode in the main process)")
     parser.add_argument("--json", type=Path, default=None, help="write the config and per-step records here")
+    parser.add_argument(
+        "--save", type=Path, default=None, help="also save the trained policy + processors (LeRobot checkpoint dir)"
+    )
     parser.add_argument("--print-every", type=int, default=10)
     args = parser.parse_args()
 
@@ -121,11 +124,15 @@ def main() -> int:
     else:
         train_eps = list(range(n_eps - held_out_count(n_eps, args.val_frac)))
 
+    # As pact's config_for: observation.state and the cameras in, action out. A pact recording also holds
+    # `action.leader` and `observation.stage`, which LeRobot's dataset_to_policy_features would type as ACTION and
+    # STATE; they are not policy features for pact.
     features = dataset_to_policy_features(meta.features)
-    outputs = {k: f for k, f in features.items() if f.type is FeatureType.ACTION}
-    inputs = {
-        k: f for k, f in features.items() if k not in outputs and f.type in (FeatureType.STATE, FeatureType.VISUAL)
-    }
+    if ACTION not in features:
+        print(f"error: {args.root} has no `action` feature")
+        return 2
+    outputs = {ACTION: features[ACTION]}
+    inputs = {k: f for k, f in features.items() if k == "observation.state" or f.type is FeatureType.VISUAL}
     cfg = ACTConfig(
         input_features=inputs,
         output_features=outputs,
@@ -175,7 +182,7 @@ def main() -> int:
             "mean": torch.tensor(IMAGENET_MEAN).view(3, 1, 1),
             "std": torch.tensor(IMAGENET_STD).view(3, 1, 1),
         }
-    pre, _post = make_act_pre_post_processors(cfg, dataset_stats=stats)
+    pre, post = make_act_pre_post_processors(cfg, dataset_stats=stats)
 
     torch.manual_seed(args.seed)
     policy = ACTPolicy(cfg)
@@ -238,6 +245,11 @@ def main() -> int:
                 flush=True,
             )
     secs = time.perf_counter() - started
+    if args.save is not None:
+        policy.save_pretrained(args.save)
+        pre.save_pretrained(args.save)
+        post.save_pretrained(args.save)
+        print(f"saved the trained policy and its processors in {args.save}")
 
     if args.json is not None:
         doc = {
