@@ -16,7 +16,10 @@ For each it reports LeRobot's training loss terms, computed the way ``ACTPolicy.
 ``training`` flag is set, which is what routes LeRobot through the VAE encoder. The VAE's latent sample uses
 ``torch.randn_like``; the generator is reseeded with ``--seed`` before each pass so both passes draw the same
 noise. Also reported: ``l1_valid`` (the same L1 divided by the valid elements only, pact's and LeRobot >= 0.6's
-denominator) and ``l1_infer`` / ``l1_infer_valid`` (the deployed prediction: latent 0, full eval mode).
+denominator) and ``l1_infer`` / ``l1_infer_valid`` (the deployed prediction: latent 0, full eval mode);
+``l1_infer_pact_val`` is pact's validation-loss definition (each batch's valid-only L1, averaged over samples).
+``feature_map_rms`` is the RMS of the backbone's own output, measured before the hook zeroes it (so the same in
+both passes): a check that the real maps are not already near zero.
 
     /work/venv/bin/python tools/parity/feature_map_ablation.py --checkpoint DIR --root DATASET_DIR \
         [--episodes 0 1 ...] [--frames 64] [--batch 8] [--seed 0] [--json]
