@@ -1,4 +1,4 @@
-//! `pact bench table` front end: the plan it prints and the errors for bad flags.
+//! `pact bench table` and `pact bench curve` front ends: the plan printed and the errors for bad flags.
 
 use std::process::Command;
 
@@ -65,4 +65,22 @@ fn bad_flags_are_explained() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("use on, off or both"));
     let o = pact(&["bench", "table", "--plan-only", "--dims", "32,30"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("dim 30"));
+}
+
+#[test]
+fn curve_without_the_tables_checkpoints_names_them_and_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let from = dir.path().to_str().unwrap();
+    let o = pact(&[
+        "bench", "curve", "--from", from, "--tasks", "feeding", "--archs", "pact", "--steps", "500",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("feeding-pact-64") && err.contains("step 500"),
+        "{err}"
+    );
+    let o = pact(&["bench", "curve", "--from", from, "--te", "maybe"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--te"));
 }

@@ -1,3 +1,4 @@
+//! `pact bench curve`: success vs training steps from a table run's checkpoints.
 //! `pact bench table`: the paper's Table 1 reproduced in the simulator in one command —
 //! record demos per task, train each (task, arch, dim), evaluate each with TE on and off,
 //! write `OUT/table.md`, `OUT/results.json`, `OUT/paper_comparison.md` and `OUT/plots/`.
@@ -8,11 +9,13 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use pact::experiment::curve::{curve_path, run_curve, CurveEvent, CurvePlan, CurvePoint};
 use pact::experiment::policy_trainer::PolicyTrainer;
 use pact::experiment::runner::Worker;
 use pact::experiment::sim_stages::{SimEvaluator, SimRecorder};
 use pact::experiment::{run_bench, BenchEvent, BenchPlan, Profile, TeMode};
-use pact::report::table::Arch;
+use pact::report::line::{line_plot, Series};
+use pact::report::table::{Arch, VARIANTS};
 
 /// Arguments of `pact bench`.
 #[derive(clap::Args, Debug)]
@@ -25,6 +28,36 @@ pub struct Args {
 pub enum BenchCmd {
     /// Reproduce the accuracy table (tasks × dims × {ACT, ACT+TE, PACT, PACT+TE}).
     Table(TableArgs),
+    /// Success vs training steps: evaluate a table run's saved checkpoints of one dim.
+    Curve(CurveArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CurveArgs {
+    /// The table's results directory (its models/); the curve is written there too.
+    #[arg(long, default_value = "results")]
+    pub from: PathBuf,
+    /// Tasks, comma separated, in the table run's order (a task's trial seeds follow it).
+    #[arg(long, value_delimiter = ',', default_value = "feeding,wiping,fetching")]
+    pub tasks: Vec<String>,
+    /// Architectures, comma separated: act, pact.
+    #[arg(long, value_delimiter = ',', default_value = "act,pact")]
+    pub archs: Vec<String>,
+    /// The models' embedding dim.
+    #[arg(long, default_value_t = 64)]
+    pub dim: usize,
+    /// Training steps to evaluate at, comma separated (checkpoints are saved every 250).
+    #[arg(long, value_delimiter = ',', default_value = "500,1000,2000,4000")]
+    pub steps: Vec<usize>,
+    /// Trials per point (the table's trial seeds).
+    #[arg(long, default_value_t = 20)]
+    pub trials: usize,
+    /// Temporal ensembling: on, off or both.
+    #[arg(long, default_value = "both")]
+    pub te: String,
+    /// Points evaluated at once, one thread each.
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -71,7 +104,104 @@ pub struct TableArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         BenchCmd::Table(a) => table(a),
+        BenchCmd::Curve(a) => curve(a),
     }
+}
+
+fn curve(a: CurveArgs) -> anyhow::Result<()> {
+    let archs = a
+        .archs
+        .iter()
+        .map(|s| {
+            Arch::parse(s.trim()).with_context(|| format!("--archs: {s:?} is not act or pact"))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let Some(te) = TeMode::parse(a.te.trim()) else {
+        bail!("--te {:?}: use on, off or both", a.te);
+    };
+    if a.jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    let plan = CurvePlan {
+        bench: a.from.clone(),
+        tasks: a.tasks.iter().map(|t| t.trim().to_string()).collect(),
+        archs,
+        dim: a.dim,
+        steps: a.steps.clone(),
+        trials: a.trials,
+        te,
+    };
+    let points = plan.points()?.len();
+    println!(
+        "learning curve: {points} points of {} trials from {}",
+        a.trials,
+        a.from.display()
+    );
+    if a.jobs > 1 && std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // candle reads this before its first tensor operation: one thread per evaluation.
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let started = std::time::Instant::now();
+    let say = |e: CurveEvent| {
+        let t = clock(started.elapsed().as_secs());
+        match e {
+            CurveEvent::Skipped(p) => println!("[{t}] skip  {p} (done in an earlier run)"),
+            CurveEvent::Started(p) => println!("[{t}] start {p}"),
+            CurveEvent::Finished(r) => println!(
+                "[{t}] done  {} {} d={} at {} steps: {}/{} successes",
+                r.task,
+                r.arch.label(r.te),
+                r.dim,
+                r.steps,
+                r.successes,
+                r.trials
+            ),
+        }
+    };
+    // Each point's rollouts in a folder of its own: OUT/curve/<steps>/rollouts/<cell>.
+    let curve_dir = a.from.join("curve");
+    let evaluator_for =
+        |p: &CurvePoint| SimEvaluator::new(&curve_dir.join(format!("{:06}", p.steps)));
+    let rows = run_curve(&plan, a.jobs, &evaluator_for, &say)?;
+    let plots = a.from.join("plots");
+    std::fs::create_dir_all(&plots).with_context(|| format!("creating {}", plots.display()))?;
+    for task in &plan.tasks {
+        let series: Vec<Series> = VARIANTS
+            .iter()
+            .filter_map(|(arch, te)| {
+                let mut pts: Vec<(f64, f64)> = rows
+                    .iter()
+                    .filter(|r| &r.task == task && r.arch == *arch && r.te == *te)
+                    .map(|r| {
+                        (
+                            r.steps as f64,
+                            100.0 * r.successes as f64 / r.trials.max(1) as f64,
+                        )
+                    })
+                    .collect();
+                pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+                (!pts.is_empty()).then(|| Series::new(arch.label(*te), pts))
+            })
+            .collect();
+        if series.is_empty() {
+            continue;
+        }
+        let path = plots.join(format!("learning_curve_{task}.png"));
+        line_plot(
+            &path,
+            &format!(
+                "{task}: success vs training steps (dim {}, {} trials)",
+                a.dim, a.trials
+            ),
+            "training steps",
+            "success %",
+            &series,
+            &[],
+        )?;
+        println!("wrote {}", path.display());
+    }
+    println!("wrote {}", curve_path(&a.from).display());
+    Ok(())
 }
 
 fn plan_from(a: &TableArgs) -> anyhow::Result<BenchPlan> {

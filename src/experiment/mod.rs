@@ -3,6 +3,7 @@
 //! progress file, [`stages`] are the seams to the recorder / trainer / evaluator (the real
 //! ones: [`sim_stages`] and [`policy_trainer`]), and [`runner`] drives them and writes `table.md`, `results.json` and the plots.
 
+pub mod curve;
 pub mod plan;
 pub mod policy_trainer;
 pub mod runner;
