@@ -700,6 +700,7 @@ impl ControlLoop {
                     episodes: s.session.episodes,
                     task: s.task_string(),
                     seed: s.sim.as_ref().map_or(0, |x| x.seed),
+                    end_after_success_s: s.sim.as_ref().and_then(|x| x.end_after_success_s()),
                 });
                 r.prepare(self.opts.sink.as_ref().map_or(0, |k| k.totals().0));
                 Active::Record(Box::new(r))

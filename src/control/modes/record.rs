@@ -21,6 +21,10 @@ pub struct RecordPlan {
     pub episodes: usize,
     pub task: String,
     pub seed: u64,
+    /// Sim: end an episode this many seconds after the task oracle reports success, as an
+    /// operator ends a demonstration when the task is done. None: every episode runs
+    /// `episode_time_s` (hardware, where the operator presses next; or padded ablations).
+    pub end_after_success_s: Option<f64>,
 }
 
 /// Operator controls while recording.
@@ -56,6 +60,8 @@ pub struct RecordMode {
     lost: Option<String>,
     /// The sink's open-time notices (crash recovery) have been logged.
     noticed: bool,
+    /// Tick of the current episode at which the task oracle first reported success.
+    success_tick: Option<usize>,
 }
 
 impl RecordMode {
@@ -74,6 +80,7 @@ impl RecordMode {
             done: false,
             lost: None,
             noticed: false,
+            success_tick: None,
         }
     }
 
@@ -96,6 +103,19 @@ impl RecordMode {
         self.lost = Some(reason);
         self.open = false;
         self.done = true;
+    }
+
+    /// The task was done long enough ago that the episode ends (sim, `end_after_success_s`).
+    fn settled_after_success(&mut self, success: bool) -> bool {
+        let Some(settle_s) = self.plan.end_after_success_s else {
+            return false;
+        };
+        if success && self.success_tick.is_none() {
+            self.success_tick = Some(self.phase_ticks);
+        }
+        let settle = (settle_s * self.plan.fps as f64).round() as usize;
+        self.success_tick
+            .is_some_and(|t| self.phase_ticks >= t + settle)
     }
 
     fn episode_ticks(&self) -> usize {
@@ -252,6 +272,7 @@ impl RecordMode {
                             self.open = true;
                             self.frames = 0;
                             self.phase_ticks = 0;
+                            self.success_tick = None;
                         }
                         Some(Err(e)) => {
                             self.fail(ctx, format!("cannot start an episode: {e}"));
@@ -263,7 +284,9 @@ impl RecordMode {
                             return Proposal::finished();
                         }
                     }
-                } else if self.phase_ticks >= self.episode_ticks() {
+                } else if self.phase_ticks >= self.episode_ticks()
+                    || self.settled_after_success(ctx.status.is_some_and(|s| s.success))
+                {
                     self.end_episode(ctx);
                     if self.done {
                         return Proposal::finished();
