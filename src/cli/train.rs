@@ -1,6 +1,7 @@
 //! `pact train`: load a LeRobotDataset, train ACT or PACT on it with a progress bar, write
 //! periodic checkpoints (`OUT/checkpoints/<step>/`) and the final model in `OUT/`.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -78,6 +79,9 @@ fn parse_dim(s: &str) -> Result<usize, String> {
     }
 }
 
+/// The per-step loss log written beside the model (JSON lines: step, loss, l1, kl, grad_norm).
+pub const TRAIN_LOG: &str = "train_log.jsonl";
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let reader = DatasetReader::open(&args.root)
         .with_context(|| format!("opening dataset {}", args.root.display()))?;
@@ -152,6 +156,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_position(tr.step_count() as u64);
+    // Every step's loss terms, for learning curves and comparisons with LeRobot's log; a
+    // resumed run appends to the log of the steps before it.
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let log_path = args.out.join(TRAIN_LOG);
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(args.resume)
+        .truncate(!args.resume)
+        .open(&log_path)
+        .with_context(|| format!("opening {}", log_path.display()))?;
+    // Off a terminal (CI, `| tee`) the bar is hidden: a progress line every 5 % instead.
+    let every = (args.steps / 20).max(1);
     let started = Instant::now();
     let first = tr.step_count();
     let mut val = tr.last_val;
@@ -159,14 +177,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let r = tr.step()?;
         let done = r.step - first;
         let sps = (done * args.batch) as f64 / started.elapsed().as_secs_f64().max(1e-9);
-        bar.set_position(r.step as u64);
-        bar.set_message(format!(
+        writeln!(
+            log,
+            "{}",
+            serde_json::json!({"step": r.step, "loss": r.loss, "l1": r.l1, "kl": r.kl, "grad_norm": r.grad_norm})
+        )
+        .with_context(|| format!("writing {}", log_path.display()))?;
+        let status = format!(
             "loss {:.4} (l1 {:.4} kl {:.4}) val {} | {sps:.1} samples/s",
             r.loss,
             r.l1,
             r.kl,
             val.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into())
-        ));
+        );
+        bar.set_position(r.step as u64);
+        if bar.is_hidden() && (r.step % every == 0 || r.step == args.steps) {
+            eprintln!("step {}/{}: {status}", r.step, args.steps);
+        }
+        bar.set_message(status);
         if args.save_every > 0 && r.step % args.save_every == 0 && r.step < args.steps {
             val = Some(tr.validate()?);
             let dir = args.out.join("checkpoints").join(format!("{:06}", r.step));

@@ -1,0 +1,103 @@
+//! `pact train` from the command line on a `pact record` dataset, off a terminal: progress
+//! lines instead of the hidden bar, every step's loss terms in `train_log.jsonl`, and
+//! `--image-size` recorded in the checkpoint's config.
+
+use std::path::Path;
+use std::process::Command;
+
+fn pact(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(args)
+        .output()
+        .expect("pact runs")
+}
+
+fn session(dir: &Path) -> String {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/sessions/sim-feeding.toml"
+    ))
+    .unwrap()
+    .replace("realtime = true", "realtime = false")
+    .replace("episode_time_s = 30.0", "episode_time_s = 2.0");
+    let p = dir.join("session.toml");
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let root_s = root.to_str().unwrap();
+    let s = session(dir.path());
+    let o = pact(&[
+        "record",
+        "--session",
+        &s,
+        "--episodes",
+        "2",
+        "--root",
+        root_s,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("model");
+    let o = pact(&[
+        "train",
+        "--root",
+        root_s,
+        "--arch",
+        "pact",
+        "--dim",
+        "32",
+        "--steps",
+        "20",
+        "--batch",
+        "2",
+        "--chunk",
+        "5",
+        "--encoder-layers",
+        "1",
+        "--image-size",
+        "48x64",
+        "--save-every",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("step 1/20: loss") && err.contains("step 20/20: loss"),
+        "{err}"
+    );
+    assert!(err.contains("camera frames resized to 48x64"), "{err}");
+    let log = std::fs::read_to_string(out.join("train_log.jsonl")).unwrap();
+    let rows: Vec<serde_json::Value> = log
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 20);
+    assert_eq!(rows[19]["step"], 20);
+    assert!(rows
+        .iter()
+        .all(|r| r["loss"].as_f64().unwrap().is_finite() && r["kl"].as_f64().unwrap() >= 0.0));
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        cfg["input_features"]["observation.images.top"]["shape"],
+        serde_json::json!([3, 48, 64])
+    );
+    // A misspelled size is refused before anything is loaded.
+    let o = pact(&[
+        "train",
+        "--root",
+        root_s,
+        "--image-size",
+        "48",
+        "--out",
+        "x",
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("HEIGHTxWIDTH"));
+}
