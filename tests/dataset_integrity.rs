@@ -341,3 +341,39 @@ fn info_checks_what_it_reports() {
     let (ok, _, err) = pact(&["dataset", "info", r]);
     assert!(ok, "{err}");
 }
+
+#[test]
+fn repair_keeps_the_counted_rows_of_a_file_shared_with_uncounted_episodes() {
+    // LeRobot writes many episodes per data and episodes file: rolling back to the episodes
+    // info.json counts rewrites those files without the other episodes' rows
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/lerobot_datasets/image");
+    for (name, bytes) in files(&src) {
+        let rel = Path::new(&name).strip_prefix(&src).unwrap().to_path_buf();
+        let dst = root.join(rel);
+        std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+        std::fs::write(dst, bytes).unwrap();
+    }
+    let r = DatasetReader::open(&root).unwrap();
+    assert_eq!(r.num_episodes(), 3);
+    let (a, b) = (r.episode_len(0).unwrap(), r.episode_len(1).unwrap());
+    let second = r.load_episode_numeric(1).unwrap();
+    set_info(&root, "total_episodes", 2.into());
+    set_info(&root, "total_frames", ((a + b) as u64).into());
+    let report = repair(&root).unwrap();
+    assert_eq!(
+        (report.kept_episodes, report.kept_frames),
+        (2, (a + b) as u64)
+    );
+    let text = report.to_string();
+    assert!(
+        text.contains("row(s) of dropped episodes from")
+            && text.contains("dropped 1 unsaved episode row(s)"),
+        "{text}"
+    );
+    assert!(validate(&root).is_empty(), "{:?}", validate(&root));
+    let r = DatasetReader::open(&root).unwrap();
+    assert_eq!((r.num_episodes(), r.num_frames()), (2, a + b));
+    assert_eq!(r.load_episode_numeric(1).unwrap().actions, second.actions);
+}
