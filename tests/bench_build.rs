@@ -40,7 +40,8 @@ fn real_session(backend: &str, follower: &str, leader: Option<&str>, dir: &Path)
 /// Connect follower and leader, check they read the calibrated emulators, drive the follower.
 fn exercise(bench: &mut Bench) {
     bench.follower.connect().expect("follower connects");
-    assert!(bench.follower.torque_enabled());
+    assert!(!bench.follower.torque_enabled(), "connects limp (DISARMED)");
+    bench.follower.set_torque(true).expect("torque on");
     let obs = bench.follower.read().expect("follower reads");
     assert!(obs.position.iter().all(|v| v.is_finite()));
     let leader = bench.leader.as_mut().expect("leader built");

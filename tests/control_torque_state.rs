@@ -298,3 +298,69 @@ fn a_bus_that_goes_bad_gets_torque_off_within_150_ms() {
         );
     }
 }
+
+/// The simulated follower with its torque state visible to the test.
+struct Spy {
+    inner: Box<dyn Follower>,
+    torque: Arc<Mutex<bool>>,
+}
+
+impl Spy {
+    fn note(&self) {
+        *self.torque.lock().unwrap() = self.inner.torque_enabled();
+    }
+}
+
+impl Follower for Spy {
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+    fn connect(&mut self) -> Result<(), RobotError> {
+        let r = self.inner.connect();
+        self.note();
+        r
+    }
+    fn read(&mut self) -> Result<pact::robot::Observation, RobotError> {
+        self.inner.read()
+    }
+    fn send_action(&mut self, goal: &Joints) -> Result<Joints, RobotError> {
+        self.inner.send_action(goal)
+    }
+    fn set_torque(&mut self, enabled: bool) -> Result<(), RobotError> {
+        let r = self.inner.set_torque(enabled);
+        self.note();
+        r
+    }
+    fn torque_enabled(&self) -> bool {
+        self.inner.torque_enabled()
+    }
+    fn limits(&self) -> [pact::robot::JointLimit; 6] {
+        self.inner.limits()
+    }
+    fn disconnect(&mut self) -> Result<(), RobotError> {
+        self.inner.disconnect()
+    }
+}
+
+#[test]
+fn the_simulated_bench_is_limp_while_disarmed_too() {
+    let session = Session::load(Path::new("sessions/sim-feeding.toml")).unwrap();
+    let mut b = pact::robot::sim::build_bench(&session).unwrap();
+    let torque = Arc::new(Mutex::new(true));
+    b.follower = Box::new(Spy {
+        inner: b.follower,
+        torque: torque.clone(),
+    });
+    let mut lp = ControlLoop::new(b, session).unwrap();
+    assert_eq!(lp.snapshot().safety, SafetyState::Disarmed);
+    assert!(
+        !*torque.lock().unwrap(),
+        "DISARMED at start is limp (the sim world starts powered)"
+    );
+    lp.handle(Command::Arm(ArmedMode::Teleop));
+    assert!(lp.snapshot().safety.is_armed());
+    assert!(*torque.lock().unwrap());
+    lp.handle(Command::estop_now());
+    assert!(!*torque.lock().unwrap());
+    lp.close();
+}

@@ -175,6 +175,13 @@ impl ControlLoop {
         follower
             .connect()
             .map_err(|e| ControlError::Connect(follower.describe(), e))?;
+        // The loop starts DISARMED, and DISARMED is a limp arm on every backend (real drivers
+        // connect that way already; the simulator's world starts powered).
+        if follower.torque_enabled() {
+            follower
+                .set_torque(false)
+                .map_err(|e| ControlError::Connect(follower.describe(), e))?;
+        }
         if let Some(l) = leader.as_mut() {
             l.connect()
                 .map_err(|e| ControlError::Connect(l.describe(), e))?;
