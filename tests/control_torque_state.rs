@@ -133,16 +133,30 @@ fn drivers_connect_with_torque_off_and_enable_it_holding_the_present_pose() {
             "{protocol:?}: connect leaves torque off"
         );
         assert!(!arm.torque_enabled(), "{protocol:?}");
-        emu.with_servo(3, |s| s.move_by_hand(1800.0));
+        // Shafts somewhere inside their calibrated ranges (the firmware clamps goals to them,
+        // so a shaft outside would move once driven). Feetech reads actual − offset,
+        // Dynamixel actual + offset.
+        let cal = if protocol == Protocol::Feetech {
+            SO_CAL
+        } else {
+            KOCH_CAL
+        };
+        for (i, (off, lo, hi)) in cal.iter().enumerate() {
+            let present = lo + (hi - lo) * (i as i64 + 1) / 8;
+            let actual = match protocol {
+                Protocol::Feetech => present + off,
+                Protocol::Dynamixel => present - off,
+            };
+            emu.with_servo(i as u8 + 1, |s| s.move_by_hand(actual as f64));
+        }
         arm.set_torque(true).unwrap();
         assert_eq!(torque_over_the_bus(&mut arm, torque_addr), vec![1; 6]);
         for id in 1..=6 {
             let s = emu.servo(id).unwrap();
-            // The shaft settles by a step once it is driven; it must not be sent anywhere.
-            let (goal, present) = (s.get("Goal_Position"), s.get("Present_Position"));
-            assert!(
-                (goal - present).abs() <= 2,
-                "{protocol:?} servo {id}: goal {goal} = present {present} before torque on"
+            assert_eq!(
+                s.get("Goal_Position"),
+                s.get("Present_Position"),
+                "{protocol:?} servo {id}: goal = present before torque on"
             );
         }
         arm.set_torque(false).unwrap();

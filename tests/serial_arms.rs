@@ -51,7 +51,12 @@ fn so101_follower_configures_moves_and_reads() {
     assert!(!arm.torque_enabled());
     // Torque on holds the present pose: every goal register is set to the present position
     // before Torque_Enable goes to 1.
-    emu.with_servo(2, |s| s.move_by_hand(2500.0));
+    // Put every shaft somewhere inside its calibrated range (the firmware clamps goals to
+    // it, so a shaft outside would move once driven).
+    for (i, (off, lo, hi)) in SO_CAL.iter().enumerate() {
+        let present = lo + (hi - lo) * (i as i64 + 1) / 8;
+        emu.with_servo(i as u8 + 1, |s| s.move_by_hand((present + off) as f64));
+    }
     arm.set_torque(true).unwrap();
     assert!(arm.torque_enabled());
     for id in 1..=6 {

@@ -517,11 +517,14 @@ impl SerialArm {
     }
 
     /// A follower holding torque whose read or goal write failed (after the bus's retries) is
-    /// not driven blind: torque is cut at once. The caller sees the error and
-    /// [`Follower::torque_enabled`] turning false.
+    /// not driven blind: torque is cut at once with one SYNC_WRITE, which needs no reply. The
+    /// caller sees the error and [`Follower::torque_enabled`] turning false; its e-stop then
+    /// repeats the cut with per-joint confirmations ([`Follower::set_torque`]).
     fn track<T>(&mut self, r: Result<T, RobotError>) -> Result<T, RobotError> {
         if r.is_err() && self.spec.role == Role::Follower && self.torque {
-            let _ = self.broadcast_torque_off();
+            self.torque = false;
+            let reg = self.spec.regs.torque_enable;
+            let _ = self.sync_write_raw(reg, &[0; NUM_JOINTS]);
         }
         r
     }
