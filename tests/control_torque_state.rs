@@ -67,9 +67,23 @@ fn so101(emu: &EmulatorHandle) -> SerialArm {
     arm
 }
 
+/// A Koch follower on `emu` with the calibration in its EEPROM and the default bus timing.
+fn koch_follower(emu: &EmulatorHandle) -> SerialArm {
+    let spec = koch::follower(false);
+    let mut arm = SerialArm::new(spec, &emu.port(), 1_000_000, calibration(KOCH_CAL)).unwrap();
+    arm.set_bus_config(BusConfig::default());
+    arm.open().unwrap();
+    arm.write_calibration().unwrap();
+    arm
+}
+
 fn session(emu: &EmulatorHandle, dir: &Path) -> Session {
+    session_for("so101", emu, dir)
+}
+
+fn session_for(backend: &str, emu: &EmulatorHandle, dir: &Path) -> Session {
     let text = format!(
-        "[session]\nname = \"emu\"\nbackend = \"so101\"\nfps = 30\nteleop_fps = 30\n\
+        "[session]\nname = \"emu\"\nbackend = \"{backend}\"\nfps = 30\nteleop_fps = 30\n\
          episode_time_s = 5.0\nreset_time_s = 0\nepisodes = 1\n\
          [robot]\nport = \"{}\"\nid = \"emu\"\ncalibration_dir = \"{}\"\n\
          [safety]\nmax_relative_target = 10.0\narm_distance = 8.0\npark_time_s = 0.3\n",
@@ -231,29 +245,50 @@ enum Fault {
 }
 
 /// Emulator time of the first Torque_Enable = 0 write (WRITE or SYNC_WRITE) at or after `t`.
-fn first_torque_off_after(emu: &EmulatorHandle, t: f64) -> Option<f64> {
+fn first_torque_off_after(emu: &EmulatorHandle, protocol: Protocol, t: f64) -> Option<f64> {
+    // WRITE: address then data; SYNC_WRITE: address, length (1), then [id, data] items.
+    let (write, sync): (&[u8], &[u8]) = match protocol {
+        Protocol::Feetech => (&[40, 0], &[40, 1]),
+        Protocol::Dynamixel => (&[64, 0, 0], &[64, 0, 1, 0]),
+    };
     emu.observed()
         .into_iter()
         .filter(|p| p.at >= t)
         .find(|p| match p.instruction {
-            0x03 => p.params.first() == Some(&40) && p.params.get(1) == Some(&0),
+            0x03 => p.params == write,
             0x83 => {
-                p.params.first() == Some(&40)
-                    && p.params.get(1) == Some(&1)
-                    && p.params[2..].chunks(2).all(|c| c.get(1) == Some(&0))
+                p.params.starts_with(sync)
+                    && p.params[sync.len()..]
+                        .chunks(2)
+                        .all(|c| c.get(1) == Some(&0))
             }
             _ => false,
         })
         .map(|p| p.at)
 }
 
-fn torque_off_latency_after(fault: Fault) -> f64 {
+fn torque_off_latency_after(protocol: Protocol, fault: Fault) -> f64 {
     let dir = tempfile::tempdir().unwrap();
-    save_calibration(dir.path(), "emu", SO_CAL);
-    let emu = emulator(Protocol::Feetech, |c| c.seed = 7);
-    let arm = so101(&emu);
+    let (emu, arm, backend) = match protocol {
+        Protocol::Feetech => {
+            save_calibration(dir.path(), "emu", SO_CAL);
+            let emu = emulator(protocol, |c| c.seed = 7);
+            let arm = so101(&emu);
+            (emu, arm, "so101")
+        }
+        Protocol::Dynamixel => {
+            save_calibration(dir.path(), "emu", KOCH_CAL);
+            let emu = emulator(protocol, |c| {
+                c.seed = 7;
+                c.model_number = Some(1060);
+            });
+            let arm = koch_follower(&emu);
+            (emu, arm, "koch")
+        }
+    };
     let leader = Arc::new(Mutex::new([0.0f32; 6]));
-    let handle = spawn(bench(arm, &leader), session(&emu, dir.path())).unwrap();
+    let session = session_for(backend, &emu, dir.path());
+    let handle = spawn(bench(arm, &leader), session).unwrap();
     let mut rx = handle.snapshots.clone();
     *leader.lock().unwrap() = rx.borrow().joints.follower;
     let wait_for = |rx: &mut tokio::sync::watch::Receiver<Arc<Snapshot>>,
@@ -287,11 +322,14 @@ fn torque_off_latency_after(fault: Fault) -> f64 {
         unreachable!()
     };
     assert!(reason.contains("bus fault"), "{fault:?}: {reason}");
-    let off_at = first_torque_off_after(&emu, fault_at)
+    let off_at = first_torque_off_after(&emu, protocol, fault_at)
         .unwrap_or_else(|| panic!("{fault:?}: no torque-off write reached the bus"));
     // SYNC_WRITE needs no reply, so the servos obeyed it whatever they answer.
     std::thread::sleep(Duration::from_millis(100));
     assert_eq!(torque_registers(&emu), vec![0; 6], "{fault:?}");
+    // Heal the bus so the disconnect's retried torque-off writes are answered at once.
+    emu.set_faults(0.0, 0.0, 0);
+    emu.set_garbage_rate(0.0);
     handle.commands.send(Command::Shutdown).unwrap();
     handle.join().unwrap();
     off_at - fault_at
@@ -299,17 +337,19 @@ fn torque_off_latency_after(fault: Fault) -> f64 {
 
 #[test]
 fn a_bus_that_goes_bad_gets_torque_off_within_150_ms() {
-    for fault in [Fault::Silent, Fault::Garbage, Fault::BadChecksums] {
-        let latency = torque_off_latency_after(fault);
-        eprintln!(
-            "{fault:?}: torque-off write {:.1} ms after the fault",
-            latency * 1e3
-        );
-        assert!(
-            latency < 0.150,
-            "{fault:?}: torque off {:.1} ms after the bus went bad",
-            latency * 1e3
-        );
+    for protocol in [Protocol::Feetech, Protocol::Dynamixel] {
+        for fault in [Fault::Silent, Fault::Garbage, Fault::BadChecksums] {
+            let latency = torque_off_latency_after(protocol, fault);
+            eprintln!(
+                "{protocol:?} {fault:?}: torque-off write {:.1} ms after the fault",
+                latency * 1e3
+            );
+            assert!(
+                latency < 0.150,
+                "{protocol:?} {fault:?}: torque off {:.1} ms after the bus went bad",
+                latency * 1e3
+            );
+        }
     }
 }
 
