@@ -9,13 +9,15 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use pact::experiment::curve::{curve_path, run_curve, CurveEvent, CurvePlan, CurvePoint};
+use pact::experiment::curve::{
+    curve_path, merge_rows, rows_from_table, run_curve, CurveEvent, CurvePlan, CurvePoint,
+};
 use pact::experiment::policy_trainer::PolicyTrainer;
 use pact::experiment::runner::Worker;
 use pact::experiment::sim_stages::{SimEvaluator, SimRecorder};
 use pact::experiment::{run_bench, BenchEvent, BenchPlan, Profile, TeMode};
 use pact::report::line::{line_plot, Series};
-use pact::report::table::{Arch, VARIANTS};
+use pact::report::table::{read_results_json, Arch, VARIANTS};
 
 /// Arguments of `pact bench`.
 #[derive(clap::Args, Debug)]
@@ -158,6 +160,18 @@ fn curve(a: CurveArgs) -> anyhow::Result<()> {
             ),
         }
     };
+    // The table's final models, evaluated with the same trials, are points already.
+    let results = a.from.join("results.json");
+    if results.is_file() {
+        let cells = read_results_json(&results)?;
+        let n = merge_rows(
+            &curve_path(&a.from),
+            &rows_from_table(&cells, a.dim, a.trials),
+        )?;
+        if n > 0 {
+            println!("{n} points taken from {}", results.display());
+        }
+    }
     // Each point's rollouts in a folder of its own: OUT/curve/<steps>/rollouts/<cell>.
     let curve_dir = a.from.join("curve");
     let evaluator_for =

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::plan::{EvalJob, TeMode, TrainJob, EVAL_SEED_BASE, SEEDS_PER_SLOT};
 use super::stages::Evaluator;
 use super::ExperimentError;
-use crate::report::table::Arch;
+use crate::report::table::{Arch, BenchCell};
 
 /// One point: `successes` of `trials` for a model after `steps` training steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -140,6 +140,44 @@ impl CurvePlan {
         }
         Ok(points)
     }
+}
+
+/// The table's own cells as curve points: a final model evaluated with the curve's trial
+/// count is the curve's point at its step count (same checkpoint, same trial seeds), so it is
+/// not evaluated twice. Cells of other dims or trial counts are left out.
+pub fn rows_from_table(cells: &[BenchCell], dim: usize, trials: usize) -> Vec<CurveRow> {
+    cells
+        .iter()
+        .filter(|c| c.dim == dim && c.trials == trials)
+        .map(|c| CurveRow {
+            task: c.task.clone(),
+            arch: c.arch,
+            dim: c.dim,
+            te: c.te,
+            steps: c.train_steps,
+            trials: c.trials,
+            successes: c.successes,
+        })
+        .collect()
+}
+
+/// Add `extra` rows for points the curve file does not have yet.
+pub fn merge_rows(path: &Path, extra: &[CurveRow]) -> Result<usize, ExperimentError> {
+    let mut rows = read_rows(path)?;
+    let mut added = 0;
+    for r in extra {
+        let present = rows.iter().any(|x| {
+            (&x.task, x.arch, x.dim, x.te, x.steps) == (&r.task, r.arch, r.dim, r.te, r.steps)
+        });
+        if !present {
+            rows.push(r.clone());
+            added += 1;
+        }
+    }
+    if added > 0 {
+        write_rows(path, &rows)?;
+    }
+    Ok(added)
 }
 
 /// Rows of an earlier run of the curve (none when the file does not exist).
@@ -374,6 +412,45 @@ mod tests {
             .filter(|e| matches!(e, CurveEvent::Skipped(_)))
             .count();
         assert_eq!((started, skipped), (8, 16));
+    }
+
+    #[test]
+    fn the_tables_final_cells_are_taken_as_points_not_evaluated_again() {
+        let dir = tempfile::tempdir().unwrap();
+        for key in [
+            "feeding-act-64",
+            "feeding-pact-64",
+            "wiping-act-64",
+            "wiping-pact-64",
+        ] {
+            fake_model(dir.path(), key, &[1000], 2000);
+        }
+        let cells = vec![
+            BenchCell::new("feeding", Arch::Pact, 64, true, 5, 4, 2000, 7),
+            BenchCell::new("feeding", Arch::Pact, 32, true, 5, 1, 2000, 7),
+            BenchCell::new("wiping", Arch::Act, 64, false, 10, 1, 2000, 7),
+        ];
+        let rows = rows_from_table(&cells, 64, 5);
+        assert_eq!(rows.len(), 1);
+        let path = curve_path(dir.path());
+        assert_eq!(merge_rows(&path, &rows).unwrap(), 1);
+        assert_eq!(merge_rows(&path, &rows).unwrap(), 0);
+        let events = Mutex::new(Vec::new());
+        let log = |e: CurveEvent| events.lock().unwrap().push(e);
+        let all = run_curve(&plan(dir.path(), vec![1000, 2000]), 1, &|_| Fake, &log).unwrap();
+        assert_eq!(all.len(), 16);
+        let kept = all
+            .iter()
+            .find(|r| r.task == "feeding" && r.arch == Arch::Pact && r.te && r.steps == 2000)
+            .unwrap();
+        assert_eq!(kept.successes, 4, "the table's cell, not a re-evaluation");
+        let started = events
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|e| matches!(e, CurveEvent::Started(_)))
+            .count();
+        assert_eq!(started, 15);
     }
 
     #[test]
