@@ -4,7 +4,7 @@
 
 pub mod calibration;
 pub mod clamp;
-#[path = "loop.rs"]
+#[path = "loop/mod.rs"]
 pub mod control_loop;
 pub mod eval;
 pub mod events;
