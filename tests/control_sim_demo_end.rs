@@ -3,10 +3,9 @@
 //! rest: a start and an end at the same pose made ACT unable to tell "start" from "finished".
 //! `pad_episodes = true` keeps the padded recording for ablations.
 
-use pact::control::snapshot::{ArmedMode, Command, SafetyState};
-use pact::control::wiring::open_sink;
-use pact::control::{ControlLoop, ControlOptions};
-use pact::dataset::DatasetReader;
+mod common;
+
+use common::sim_demos;
 use pact::robot::sim::expert::builtin_session;
 use pact::session::TaskKind;
 
@@ -21,36 +20,12 @@ fn record(pad: bool, episodes: usize) -> (Vec<Vec<Vec<f32>>>, f64, u32) {
     let settle = sim.settle_s;
     s.session.episodes = episodes;
     s.session.reset_time_s = 0.0;
-    let fps = s.session.fps;
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
-    let opts = ControlOptions {
-        sink: Some(Box::new(open_sink(&s, Some(&root), true).unwrap())),
-        trials_path: Some(dir.path().join("t.jsonl")),
-        ..Default::default()
-    };
-    let mut lp = ControlLoop::with_options(bench, s.clone(), opts).unwrap();
-    lp.handle(Command::Arm(ArmedMode::Record));
-    assert!(lp.snapshot().safety.is_armed());
-    let limit = (s.session.episode_time_s * fps as f64) as usize * episodes + 100;
-    for _ in 0..limit {
-        lp.tick();
-        if lp.snapshot().safety == SafetyState::Disarmed {
-            break;
-        }
-    }
-    assert_eq!(
-        lp.snapshot().safety,
-        SafetyState::Disarmed,
-        "recording did not finish"
-    );
-    lp.close();
-    drop(lp);
-    let r = DatasetReader::open(&root).unwrap();
-    assert_eq!(r.num_episodes(), episodes);
-    let actions = (0..episodes)
-        .map(|k| r.load_episode(k).unwrap().actions)
+    sim_demos::record(&s, &root);
+    let actions = sim_demos::episodes(&root)
+        .into_iter()
+        .map(|e| e.actions)
         .collect();
-    (actions, settle, fps)
+    (actions, settle, s.session.fps)
 }
 
 /// Frames at the end of an episode within 0.5° of its last action on every joint.

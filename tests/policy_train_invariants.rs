@@ -19,7 +19,7 @@ use pact::policy::pact::phase_of;
 use pact::policy::train::data::SampleRef;
 use pact::policy::train::trainer::init_backbone_from;
 use pact::policy::train::{TrainOptions, Trainer};
-use pact::policy::{load_policy, PolicyInput};
+use pact::policy::{load_policy, Policy, PolicyInput};
 
 const H: u32 = 24;
 const W: u32 = 32;
@@ -186,6 +186,36 @@ fn backbone_tensors(tr: &Trainer) -> Vec<(String, Vec<f32>)> {
     v
 }
 
+/// Largest |deployed − trained| over the samples' action chunks, the deployed policy fed the
+/// samples' frames from `eps` (the cameras' frames, at whatever size they have there).
+fn largest_gap(
+    policy: &mut dyn Policy,
+    eps: &[EpisodeData],
+    samples: &[SampleRef],
+    trained: &[Vec<Vec<f32>>],
+    max_len: usize,
+) -> f32 {
+    let mut worst = 0f32;
+    for (s, want) in samples.iter().zip(trained) {
+        let ep = &eps[s.episode];
+        let input = PolicyInput {
+            state: ep.states[s.frame].clone(),
+            images: ep
+                .images
+                .iter()
+                .map(|(n, f)| (n.clone(), f[s.frame].clone()))
+                .collect(),
+            phase: phase_of(s.frame, max_len),
+        };
+        let got = policy.predict_chunk(&input).unwrap();
+        assert_eq!(got.len(), want.len(), "chunk length");
+        for (g, w) in got.iter().flatten().zip(want.iter().flatten()) {
+            worst = worst.max((g - w).abs());
+        }
+    }
+    worst
+}
+
 fn check(small_backbone: bool, pact: bool, cameras: usize, start: Start) {
     let what = format!(
         "{} {} {cameras} camera(s) {start:?}",
@@ -223,24 +253,7 @@ fn check(small_backbone: bool, pact: bool, cameras: usize, start: Start) {
         .map(|&(episode, frame)| SampleRef { episode, frame })
         .collect();
     let trained = tr.predict_eval(&samples).unwrap();
-    let mut worst = 0f32;
-    for (s, want) in samples.iter().zip(&trained) {
-        let ep = &eps[s.episode];
-        let input = PolicyInput {
-            state: ep.states[s.frame].clone(),
-            images: ep
-                .images
-                .iter()
-                .map(|(n, f)| (n.clone(), f[s.frame].clone()))
-                .collect(),
-            phase: phase_of(s.frame, max_len),
-        };
-        let got = policy.predict_chunk(&input).unwrap();
-        assert_eq!(got.len(), want.len(), "{what}: chunk length");
-        for (g, w) in got.iter().flatten().zip(want.iter().flatten()) {
-            worst = worst.max((g - w).abs());
-        }
-    }
+    let worst = largest_gap(policy.as_mut(), &eps, &samples, &trained, max_len);
     assert!(
         worst <= 1e-5,
         "{what}: training graph and deployed checkpoint differ by {worst:e}"
@@ -299,25 +312,8 @@ fn image_size_trained_model_runs_on_full_size_frames() {
             episode: 1,
             frame: 4,
         };
-        let want = tr.predict_eval(&[s]).unwrap().remove(0);
-        let ep = &full[s.episode];
-        let got = policy
-            .predict_chunk(&PolicyInput {
-                state: ep.states[s.frame].clone(),
-                images: ep
-                    .images
-                    .iter()
-                    .map(|(n, f)| (n.clone(), f[s.frame].clone()))
-                    .collect(),
-                phase: phase_of(s.frame, max_len),
-            })
-            .unwrap();
-        let worst = got
-            .iter()
-            .flatten()
-            .zip(want.iter().flatten())
-            .map(|(g, w)| (g - w).abs())
-            .fold(0f32, f32::max);
+        let want = tr.predict_eval(&[s]).unwrap();
+        let worst = largest_gap(policy.as_mut(), &full, &[s], &want, max_len);
         assert!(worst <= 1e-5, "small_backbone={small_backbone}: {worst:e}");
     }
 }

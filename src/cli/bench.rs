@@ -110,17 +110,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-fn curve(a: CurveArgs) -> anyhow::Result<()> {
-    let archs = a
-        .archs
+/// The `--archs` and `--te` flags of both bench commands.
+fn archs_and_te(archs: &[String], te: &str) -> anyhow::Result<(Vec<Arch>, TeMode)> {
+    let archs = archs
         .iter()
         .map(|s| {
             Arch::parse(s.trim()).with_context(|| format!("--archs: {s:?} is not act or pact"))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let Some(te) = TeMode::parse(a.te.trim()) else {
-        bail!("--te {:?}: use on, off or both", a.te);
+    let Some(te) = TeMode::parse(te.trim()) else {
+        bail!("--te {te:?}: use on, off or both");
     };
+    Ok((archs, te))
+}
+
+fn curve(a: CurveArgs) -> anyhow::Result<()> {
+    let (archs, te) = archs_and_te(&a.archs, &a.te)?;
     if a.jobs == 0 {
         bail!("--jobs must be at least 1");
     }
@@ -224,16 +229,7 @@ fn plan_from(a: &TableArgs) -> anyhow::Result<BenchPlan> {
     } else {
         Profile::Full
     };
-    let archs = a
-        .archs
-        .iter()
-        .map(|s| {
-            Arch::parse(s.trim()).with_context(|| format!("--archs: {s:?} is not act or pact"))
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let Some(te) = TeMode::parse(a.te.trim()) else {
-        bail!("--te {:?}: use on, off or both", a.te);
-    };
+    let (archs, te) = archs_and_te(&a.archs, &a.te)?;
     let tasks = a.tasks.iter().map(|t| t.trim().to_string()).collect();
     Ok(BenchPlan::new(
         tasks,

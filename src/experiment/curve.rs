@@ -356,6 +356,18 @@ mod tests {
         std::fs::write(m.join("pact_meta.json"), format!("{{\"steps\": {last}}}")).unwrap();
     }
 
+    /// The dim-64 models of [`plan`]'s tasks and archs.
+    fn fake_models(bench: &Path, periodic: &[usize], last: usize) {
+        for key in [
+            "feeding-act-64",
+            "feeding-pact-64",
+            "wiping-act-64",
+            "wiping-pact-64",
+        ] {
+            fake_model(bench, key, periodic, last);
+        }
+    }
+
     fn plan(bench: &Path, steps: Vec<usize>) -> CurvePlan {
         CurvePlan {
             bench: bench.to_path_buf(),
@@ -371,14 +383,7 @@ mod tests {
     #[test]
     fn evaluates_each_checkpoint_with_the_tables_seeds_and_resumes() {
         let dir = tempfile::tempdir().unwrap();
-        for key in [
-            "feeding-act-64",
-            "feeding-pact-64",
-            "wiping-act-64",
-            "wiping-pact-64",
-        ] {
-            fake_model(dir.path(), key, &[1000, 2000], 3000);
-        }
+        fake_models(dir.path(), &[1000, 2000], 3000);
         let p = plan(dir.path(), vec![1000, 3000]);
         let points = p.points().unwrap();
         assert_eq!(points.len(), 2 * 2 * 2 * 2);
@@ -417,14 +422,7 @@ mod tests {
     #[test]
     fn the_tables_final_cells_are_taken_as_points_not_evaluated_again() {
         let dir = tempfile::tempdir().unwrap();
-        for key in [
-            "feeding-act-64",
-            "feeding-pact-64",
-            "wiping-act-64",
-            "wiping-pact-64",
-        ] {
-            fake_model(dir.path(), key, &[1000], 2000);
-        }
+        fake_models(dir.path(), &[1000], 2000);
         let cells = vec![
             BenchCell::new("feeding", Arch::Pact, 64, true, 5, 4, 2000, 7),
             BenchCell::new("feeding", Arch::Pact, 32, true, 5, 1, 2000, 7),
