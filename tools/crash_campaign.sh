@@ -20,7 +20,7 @@
 # Also counted: kills whose raw state `validate` flagged (leftovers of the episode being saved,
 # which the reopen removes) and kills before the first episode (no dataset yet).
 #
-# Usage: tools/crash_campaign.sh [-n N] [-s SEED] [-m MAX_MS] [-b PACT_BINARY] [-k] [--video]
+# Usage: tools/crash_campaign.sh [-n N] [-s SEED] [-m MAX_MS] [-f FRESH_MS] [-b BINARY] [-k] [--video]
 #   -n N        kills (default 20)
 #   -s SEED     seed of the kill moments (default: from the clock; printed)
 #   -m MAX_MS   kill moments are uniform in [0, MAX_MS) ms after the start (default 3000)
@@ -51,7 +51,7 @@ while [ $# -gt 0 ]; do
     -b) BIN=$2; shift 2 ;;
     -k) KEEP=1; shift ;;
     --video) VIDEO=true; shift ;;
-    -h|--help) sed -n '2,30p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,/^# Exit status/p' "$0"; exit 0 ;;
     *) echo "unknown argument $1 (try --help)" >&2; exit 2 ;;
   esac
 done
