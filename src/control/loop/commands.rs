@@ -107,12 +107,20 @@ impl ControlLoop {
         );
     }
 
-    /// Cut torque first, then update the state and log the latency.
+    /// Latch the e-stop and carry out its effect (torque off) before anything else, then log
+    /// the latency from `issued`. The machine is pure, so applying it first costs nothing.
     pub(super) fn estop(&mut self, reason: String, issued: Instant) {
-        let result = self.follower.set_torque(false);
+        // Every state accepts an e-stop with EmergencyTorqueOff; should that ever change,
+        // an e-stop still cuts torque.
+        let effect = self
+            .safety
+            .apply(SafetyEvent::EStop(reason.clone()))
+            .unwrap_or(Effect::EmergencyTorqueOff);
+        let result = self
+            .carry_out(effect)
+            .unwrap_or_else(|| self.follower.set_torque(false));
         let latency_ms = issued.elapsed().as_secs_f64() * 1000.0;
         let t = self.now();
-        let _ = self.safety.apply(SafetyEvent::EStop(reason.clone()));
         self.estop_latency_ms = Some(latency_ms);
         match result {
             Ok(()) => self.events.error(
