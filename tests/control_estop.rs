@@ -43,7 +43,10 @@ fn estop_in_the_threaded_loop_cuts_torque_within_one_period_and_latches() {
     // Press e-stop at an arbitrary point mid-period.
     std::thread::sleep(Duration::from_millis(7));
     let pressed = Instant::now();
-    handle.commands.send(Command::EStopAt(pressed)).unwrap();
+    handle
+        .commands
+        .send(Command::EStop { at: Some(pressed) })
+        .unwrap();
     assert!(wait_until(&mut rx, |s| s.safety.is_estopped()));
     let period = Duration::from_secs_f64(1.0 / 30.0);
     let calls = calls(&st);
@@ -99,7 +102,11 @@ fn estop_is_handled_before_other_queued_commands() {
     lp.handle(Command::Arm(ArmedMode::Teleop));
     lp.tick();
     let before = calls(&st).len();
-    lp.handle_all(vec![Command::Park, Command::NextEpisode, Command::EStop]);
+    lp.handle_all(vec![
+        Command::Park,
+        Command::NextEpisode,
+        Command::EStop { at: None },
+    ]);
     let after = calls(&st);
     assert_eq!(
         after[before].1,
@@ -131,7 +138,7 @@ fn estop_from_every_armed_mode_and_parking_cuts_torque_and_stops_goals() {
         for _ in 0..5 {
             lp.tick();
         }
-        lp.handle(Command::EStop);
+        lp.handle(Command::EStop { at: None });
         let n = calls(&st).len();
         for _ in 0..10 {
             lp.tick();
@@ -151,7 +158,7 @@ fn estop_from_every_armed_mode_and_parking_cuts_torque_and_stops_goals() {
     lp.handle(Command::Park);
     lp.tick();
     assert_eq!(lp.snapshot().safety, SafetyState::Parking);
-    lp.handle(Command::EStop);
+    lp.handle(Command::EStop { at: None });
     assert!(lp.snapshot().safety.is_estopped());
     assert!(!st.lock().unwrap().torque);
 }

@@ -103,7 +103,10 @@ fn calibrating_the_follower_from_the_console_writes_the_recorded_ranges() {
         .events
         .iter()
         .any(|e| e.message.contains("calibration is in progress")));
-    assert_eq!(app.handle_key(Key::SPACE), vec![Command::EStop]);
+    assert_eq!(
+        app.handle_key(Key::SPACE),
+        vec![Command::EStop { at: None }]
+    );
     press(&mut app, &mut lp, Key::ch('8'));
 
     // 1. Homing: the middle pose (live ticks shown), Enter → that pose reads 2047.

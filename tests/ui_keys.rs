@@ -237,7 +237,11 @@ fn space_estops_from_every_screen_and_popup() {
         for snap in [demo_snapshot(1), disarmed(), estopped_snapshot(1)] {
             let mut a = app(snap);
             a.screen = screen;
-            assert_eq!(press(&mut a, "space"), vec![Command::EStop], "{screen:?}");
+            assert_eq!(
+                press(&mut a, "space"),
+                vec![Command::EStop { at: None }],
+                "{screen:?}"
+            );
             assert_eq!(a.screen, screen, "e-stop does not change the screen");
             assert!(!a.should_quit);
         }
@@ -246,7 +250,7 @@ fn space_estops_from_every_screen_and_popup() {
         a.screen = screen;
         assert_eq!(
             press(&mut a, "space"),
-            vec![Command::EStop],
+            vec![Command::EStop { at: None }],
             "{screen:?} popup"
         );
         // and while typing a note: Space is never text
@@ -256,7 +260,7 @@ fn space_estops_from_every_screen_and_popup() {
         type_text(&mut a, "ok");
         assert_eq!(
             press(&mut a, "space"),
-            vec![Command::EStop],
+            vec![Command::EStop { at: None }],
             "{screen:?} note"
         );
         match &a.popup {
@@ -291,7 +295,7 @@ fn ctrl_c_estops_then_exits_and_q_parks_then_exits() {
     let mut a = app(demo_snapshot(1));
     assert_eq!(
         press(&mut a, "ctrl-c"),
-        vec![Command::EStop, Command::Shutdown]
+        vec![Command::EStop { at: None }, Command::Shutdown]
     );
     assert!(a.should_quit);
     let mut a = app(demo_snapshot(1));

@@ -23,8 +23,9 @@ impl Drop for SignalGuard {
     }
 }
 
-/// Watch SIGTERM, SIGHUP and SIGINT: each sends `EStopAt(now)` then `Shutdown`. `on_signal`
-/// runs after the commands are sent (e.g. to restore the terminal); it gets the signal number.
+/// Watch SIGTERM, SIGHUP and SIGINT: each sends an e-stop stamped now, then `Shutdown`.
+/// `on_signal` runs after the commands are sent (e.g. to restore the terminal); it gets the
+/// signal number.
 pub fn install_signal_estop(
     commands: Sender<Command>,
     on_signal: impl Fn(i32) + Send + 'static,

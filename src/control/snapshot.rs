@@ -289,11 +289,12 @@ pub struct Snapshot {
 /// Requests a front end sends to the control loop.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
-    /// Cut torque now and latch. Never confirmed, always first.
-    EStop,
-    /// The same, carrying when the operator asked (key event time), so the loop can measure
-    /// the latency to the torque-off write. See [`Command::estop_now`].
-    EStopAt(std::time::Instant),
+    /// Cut torque now and latch. Never confirmed, always first. `at` is when the operator
+    /// asked (the key event's time) so the loop measures the latency to the torque-off write
+    /// from there; `None` measures from when the loop takes it. See [`Command::estop_now`].
+    EStop {
+        at: Option<std::time::Instant>,
+    },
     /// First step of leaving an e-stop: acknowledge the cause.
     AcknowledgeEStop,
     /// Second step: back to Disarmed (never straight into motion).
@@ -333,6 +334,8 @@ pub enum Command {
 impl Command {
     /// An e-stop stamped with the current instant (use this from key handlers and signals).
     pub fn estop_now() -> Command {
-        Command::EStopAt(std::time::Instant::now())
+        Command::EStop {
+            at: Some(std::time::Instant::now()),
+        }
     }
 }

@@ -53,10 +53,10 @@ impl App {
     pub fn update(&mut self, action: Action) -> Vec<Command> {
         let snap = self.snapshot.clone();
         match action {
-            Action::EStop => vec![Command::EStop],
+            Action::EStop => vec![Command::EStop { at: None }],
             Action::Interrupt => {
                 self.should_quit = true;
-                vec![Command::EStop, Command::Shutdown]
+                vec![Command::EStop { at: None }, Command::Shutdown]
             }
             Action::Quit => {
                 self.should_quit = true;

@@ -59,7 +59,7 @@ pub const PANIC_ESTOP_WAIT: Duration = Duration::from_millis(300);
 pub fn stamp_estops(cmds: Vec<Command>, at: Instant) -> Vec<Command> {
     cmds.into_iter()
         .map(|c| match c {
-            Command::EStop => Command::EStopAt(at),
+            Command::EStop { at: None } => Command::EStop { at: Some(at) },
             other => other,
         })
         .collect()
@@ -130,7 +130,7 @@ pub fn run_console(link: ConsoleLink, mut app: App, theme: &Theme) -> Result<(),
     };
     let signal: Arc<Mutex<Option<&'static str>>> = Arc::new(Mutex::new(None));
     let seen = signal.clone();
-    // The watcher sends EStopAt + Shutdown itself, at once; the loop below only exits.
+    // The watcher sends EStop + Shutdown itself, at once; the loop below only exits.
     let _signals = install_signal_estop(commands.clone(), move |sig| {
         if let Ok(mut s) = seen.lock() {
             *s = Some(signal_name(sig));
@@ -218,8 +218,11 @@ mod tests {
     #[test]
     fn estops_carry_the_key_instant_and_nothing_else_changes() {
         let at = Instant::now();
-        let out = stamp_estops(vec![Command::EStop, Command::Shutdown], at);
-        assert_eq!(out, vec![Command::EStopAt(at), Command::Shutdown]);
+        let out = stamp_estops(vec![Command::EStop { at: None }, Command::Shutdown], at);
+        assert_eq!(
+            out,
+            vec![Command::EStop { at: Some(at) }, Command::Shutdown]
+        );
     }
 
     #[test]
@@ -229,7 +232,7 @@ mod tests {
             commands: tx.clone(),
             armed: true,
         });
-        assert!(matches!(rx.try_recv(), Ok(Command::EStopAt(_))));
+        assert!(matches!(rx.try_recv(), Ok(Command::EStop { at: Some(_) })));
         drop(EStopOnDrop {
             commands: tx,
             armed: false,

@@ -62,7 +62,7 @@ fn install_panic_hook(estop: Sender<Command>) {
     let previous = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
         if let Ok(tx) = estop.lock() {
-            let _ = tx.send(Command::EStop);
+            let _ = tx.send(Command::EStop { at: None });
         }
         restore();
         previous(info);

@@ -19,8 +19,9 @@ impl ControlLoop {
     pub fn handle(&mut self, cmd: Command) {
         let t = self.now();
         match cmd {
-            Command::EStop => self.estop(estop_reason_operator(), Instant::now()),
-            Command::EStopAt(issued) => self.estop(estop_reason_operator(), issued),
+            Command::EStop { at } => {
+                self.estop(estop_reason_operator(), at.unwrap_or_else(Instant::now))
+            }
             Command::AcknowledgeEStop => {
                 self.safety_event(SafetyEvent::Acknowledge);
             }
@@ -60,7 +61,7 @@ impl ControlLoop {
     pub fn handle_all(&mut self, cmds: Vec<Command>) {
         let (stops, rest): (Vec<Command>, Vec<Command>) = cmds
             .into_iter()
-            .partition(|c| matches!(c, Command::EStop | Command::EStopAt(_)));
+            .partition(|c| matches!(c, Command::EStop { .. }));
         for c in stops.into_iter().chain(rest) {
             self.handle(c);
         }
