@@ -1,6 +1,7 @@
 //! Crash safety: a writer child process (this test binary re-executed in "writer mode") is
 //! SIGKILLed at random moments, again and again; after every kill the dataset reopens
-//! consistent, validates, and every episode the child reported saved is intact.
+//! consistent, validates, and every episode the child reported saved is intact; before the
+//! first save there is no dataset at all.
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
@@ -100,6 +101,19 @@ fn check_intact(root: &Path, s: &DatasetSpec, reported: usize) -> usize {
         DatasetWriter::open_or_create(root, "local/crash", s.clone()).expect("reopen after kill");
     drop(w);
     let v = validate(root);
+    if !root.join("meta/info.json").exists() {
+        // killed before its first save: a dataset exists only once an episode is saved
+        assert_eq!(
+            reported, 0,
+            "{reported} episodes were reported saved but no dataset exists"
+        );
+        assert!(
+            v.iter()
+                .any(|x| x.message.contains("not a LeRobot dataset")),
+            "{v:?}"
+        );
+        return 0;
+    }
     assert!(
         v.is_empty(),
         "invalid after kill:\n{}",

@@ -187,7 +187,15 @@ fn pact_record_exits_non_zero_when_the_folder_is_removed_mid_run() {
         10 - saved_lines
     );
     assert!(err.contains(&want), "expected `{want}` in:\n{err}");
-    assert!(err.contains("removed or replaced"), "{err}");
+    // removed between saves the writer names it; removed during a save, the write fails
+    assert!(
+        err.contains("removed or replaced") || err.contains("No such file"),
+        "{err}"
+    );
+    assert!(
+        !root.join("meta/info.json").exists(),
+        "no dataset may be committed in a removed folder"
+    );
 }
 
 #[test]

@@ -631,6 +631,8 @@ impl DatasetWriter {
                 }
             }
         }
+        // the folder may have gone while the files above were written: never commit there
+        self.check_root()?;
         write_bytes(&self.root.join(INFO_PATH), info.to_pretty().as_bytes())?;
         // committed
         if !self.created {
