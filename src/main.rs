@@ -87,16 +87,14 @@ fn is_closed_pipe_error(e: &anyhow::Error) -> bool {
 fn main() -> ExitCode {
     pact::alloc::tune();
     pact::threads::tune();
-    // A closed output pipe ends the command quietly. SIGPIPE stays ignored (so an ffmpeg
-    // child that exits is an error to report, not a silent kill), the print panic unwinds as
-    // any panic does — drop guards cut servo torque on the way — and is neither reported nor
-    // turned into exit 101 here.
-    let report = std::panic::take_hook();
-    std::panic::set_hook(Box::new(move |info| {
-        if !is_closed_pipe_panic(panic_message(info.payload())) {
-            report(info);
-        }
-    }));
+    // The one panic hook: it e-stops a running console's loop and restores its terminal
+    // first. A closed output pipe ends the command quietly. SIGPIPE stays ignored (so an
+    // ffmpeg child that exits is an error to report, not a silent kill), the print panic
+    // unwinds as any panic does — drop guards cut servo torque on the way — and is neither
+    // reported nor turned into exit 101 here.
+    pact::control::guard::install_panic_hook(|info| {
+        is_closed_pipe_panic(panic_message(info.payload()))
+    });
     let args = Cli::parse();
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(args))) {
         Ok(Ok(())) => ExitCode::SUCCESS,

@@ -1,9 +1,8 @@
 //! Process-level stops: SIGTERM, SIGHUP and SIGINT send an e-stop first, then a shutdown, to
-//! the control loop (a watcher thread via signal-hook); a panic hook that e-stops and waits
-//! briefly for the loop to confirm torque is off before the panic report continues.
+//! the control loop (a watcher thread via signal-hook). The panic hook is in `guard`.
 
 use std::sync::mpsc::Sender;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
@@ -57,25 +56,4 @@ pub fn wait_for_estop(snapshots: &mut watch::Receiver<Arc<Snapshot>>, timeout: D
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-}
-
-/// Install a panic hook that e-stops the loop and waits up to `wait` for the confirmation,
-/// then runs the previous hook (the report). Only the first panic e-stops.
-pub fn install_panic_estop(
-    commands: Sender<Command>,
-    snapshots: watch::Receiver<Arc<Snapshot>>,
-    wait: Duration,
-) {
-    let state = Mutex::new(Some((commands, snapshots)));
-    let previous = std::panic::take_hook();
-    std::panic::set_hook(Box::new(move |info| {
-        let taken = state.lock().ok().and_then(|mut s| s.take());
-        if let Some((tx, mut rx)) = taken {
-            let _ = tx.send(Command::estop_now());
-            if !wait_for_estop(&mut rx, wait) {
-                eprintln!("pact: panic: the control loop did not confirm the e-stop in {wait:?}");
-            }
-        }
-        previous(info);
-    }));
 }

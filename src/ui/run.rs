@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event};
 
-use crate::control::signals::{install_panic_estop, install_signal_estop};
+use crate::control::guard::arm_panic_stop;
+use crate::control::signals::install_signal_estop;
 use crate::control::snapshot::{Command, Snapshot};
 
 use super::app::App;
@@ -136,9 +137,14 @@ pub fn run_console(link: ConsoleLink, mut app: App, theme: &Theme) -> Result<(),
             *s = Some(signal_name(sig));
         }
     })?;
-    let mut term = TerminalGuard::enter(commands.clone())?;
-    // Installed after the terminal's hook so it runs first: e-stop, wait, then restore.
-    install_panic_estop(commands.clone(), snapshots.clone(), PANIC_ESTOP_WAIT);
+    let mut term = TerminalGuard::enter()?;
+    // A panic from here on: e-stop, wait for the confirmation, restore the terminal, report.
+    let _panic_stop = arm_panic_stop(
+        commands.clone(),
+        snapshots.clone(),
+        PANIC_ESTOP_WAIT,
+        super::terminal::restore,
+    );
     let stop_input = Arc::new(AtomicBool::new(false));
     let input = spawn_input_thread(stop_input.clone());
     let send = |cmds: Vec<Command>| {

@@ -1,9 +1,8 @@
 //! The terminal: raw mode + alternate screen on entry, always restored on exit, on drop
-//! (unwind) and from a panic hook that sends E-STOP to the control loop first.
+//! (unwind) and from the process's panic hook once it has e-stopped the loop
+//! (`control::guard::arm_panic_stop`, armed by `run`).
 
 use std::io::{self, Stdout};
-use std::sync::mpsc::Sender;
-use std::sync::Mutex;
 
 use crossterm::cursor::{Hide, Show};
 use crossterm::execute;
@@ -12,8 +11,6 @@ use crossterm::terminal::{
 };
 use ratatui::backend::CrosstermBackend;
 use ratatui::Terminal;
-
-use crate::control::snapshot::Command;
 
 /// The ratatui terminal the console draws on.
 pub type ConsoleTerminal = Terminal<CrosstermBackend<Stdout>>;
@@ -31,11 +28,8 @@ pub struct TerminalGuard {
 }
 
 impl TerminalGuard {
-    /// Enter raw mode and the alternate screen, and install the panic hook: on any panic the
-    /// hook sends [`Command::EStop`] through `estop`, restores the terminal, then runs the
-    /// previous hook (which prints the message).
-    pub fn enter(estop: Sender<Command>) -> io::Result<TerminalGuard> {
-        install_panic_hook(estop);
+    /// Enter raw mode and the alternate screen.
+    pub fn enter() -> io::Result<TerminalGuard> {
         enable_raw_mode()?;
         if let Err(e) = execute!(io::stdout(), EnterAlternateScreen, Hide) {
             restore();
@@ -55,16 +49,4 @@ impl Drop for TerminalGuard {
     fn drop(&mut self) {
         restore();
     }
-}
-
-fn install_panic_hook(estop: Sender<Command>) {
-    let estop = Mutex::new(estop);
-    let previous = std::panic::take_hook();
-    std::panic::set_hook(Box::new(move |info| {
-        if let Ok(tx) = estop.lock() {
-            let _ = tx.send(Command::EStop { at: None });
-        }
-        restore();
-        previous(info);
-    }));
 }

@@ -29,6 +29,8 @@ mod trial_book;
 mod trial_recording;
 mod trips;
 
+#[cfg(test)]
+pub(crate) use publish::empty_snapshot;
 pub use thread::{spawn, spawn_with, ControlHandle};
 
 use std::collections::VecDeque;

@@ -128,7 +128,7 @@ impl ControlLoop {
 }
 
 /// The snapshot before the first reading.
-pub(super) fn empty_snapshot(session: &Session) -> Snapshot {
+pub(crate) fn empty_snapshot(session: &Session) -> Snapshot {
     Snapshot {
         seq: 0,
         t: 0.0,
