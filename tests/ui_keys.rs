@@ -1,6 +1,7 @@
 //! Key-sequence tests in helix style: (state, keys, expected state + commands), no rendering.
 //! Cover mode changes, model selection, the TE toggle, trial scoring, the two-step e-stop
-//! reset, and Space → E-STOP from every screen and popup.
+//! reset, Space → E-STOP from every screen and popup whenever anything can move, and the
+//! trial note, which takes text (Space included) only while the arm is parked.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -8,8 +9,9 @@ use std::sync::Arc;
 use pact::control::snapshot::{ArmedMode, Command, PendingTrial, SafetyState, TrialOutcome};
 use pact::control::Snapshot;
 use pact::ui::app::Popup;
+use pact::ui::app::ARM_ANSWER_SNAPSHOTS;
 use pact::ui::fixture::{demo_snapshot, estopped_snapshot};
-use pact::ui::{App, Key, Keymap, ScreenId};
+use pact::ui::{Action, App, Key, Keymap, ScreenId};
 
 fn app(snapshot: Snapshot) -> App {
     App::new(Arc::new(snapshot), Keymap::defaults())
@@ -21,7 +23,7 @@ fn disarmed() -> Snapshot {
     s
 }
 
-/// Press space-separated key names (`space` is Space, `_` types a literal space-free `_`).
+/// Press space-separated key names (`space` is Space).
 fn press(app: &mut App, keys: &str) -> Vec<Command> {
     let mut out = Vec::new();
     for name in keys.split_whitespace() {
@@ -168,6 +170,113 @@ fn with_pending(auto: Option<TrialOutcome>) -> Snapshot {
     s
 }
 
+/// A trial waiting for its score while the safety state is `state`.
+fn armed_with_pending(state: SafetyState) -> Snapshot {
+    let mut s = with_pending(Some(TrialOutcome::Success));
+    s.safety = state;
+    s
+}
+
+fn note(a: &App) -> String {
+    match &a.popup {
+        Some(Popup::Scoring(p)) => p.note.clone(),
+        other => panic!("no scoring popup: {other:?}"),
+    }
+}
+
+const ESTOP: Command = Command::EStop { at: None };
+
+#[test]
+fn a_parked_arm_lets_the_note_take_spaces() {
+    // Disarmed (torque off) and e-stopped: nothing can move, so Space types.
+    let estopped = {
+        let mut s = estopped_snapshot(1);
+        s.pending_trial = with_pending(None).pending_trial;
+        s
+    };
+    for snap in [with_pending(Some(TrialOutcome::Fail)), estopped] {
+        let mut a = app(snap);
+        assert!(a.note_typeable());
+        assert!(press(&mut a, "6 n").is_empty());
+        assert!(
+            type_text(&mut a, "spoon missed bowl").is_empty(),
+            "no e-stops"
+        );
+        assert_eq!(note(&a), "spoon missed bowl");
+        // Letters that score outside the note are text here.
+        assert!(type_text(&mut a, " psf").is_empty());
+        assert_eq!(note(&a), "spoon missed bowl psf");
+        assert!(press(&mut a, "backspace backspace backspace backspace").is_empty());
+        let cmds = press(&mut a, "enter s enter");
+        assert_eq!(
+            cmds,
+            vec![Command::ScoreTrial {
+                outcome: TrialOutcome::Success,
+                note: "spoon missed bowl".into()
+            }]
+        );
+    }
+}
+
+#[test]
+fn while_the_arm_can_move_space_estops_and_the_note_is_read_only() {
+    for state in [
+        SafetyState::Armed(ArmedMode::Policy),
+        SafetyState::Arming(ArmedMode::Policy),
+        SafetyState::Parking,
+    ] {
+        let mut a = app(armed_with_pending(state.clone()));
+        assert!(!a.note_typeable(), "{state:?}");
+        press(&mut a, "6 n");
+        let cmds = type_text(&mut a, "spoon missed bowl");
+        assert_eq!(cmds, vec![ESTOP, ESTOP], "{state:?}");
+        assert_eq!(note(&a), "", "{state:?}: read-only");
+        // Nothing typed scored the trial either; enter leaves the note, then submits.
+        assert_eq!(
+            press(&mut a, "enter enter"),
+            vec![Command::ScoreTrial {
+                outcome: TrialOutcome::Success,
+                note: String::new()
+            }],
+            "{state:?}"
+        );
+    }
+    // Parked while the note is open: from then on it takes text.
+    let mut a = app(armed_with_pending(SafetyState::Parking));
+    press(&mut a, "n");
+    assert_eq!(press(&mut a, "space"), vec![ESTOP]);
+    let mut parked = with_pending(Some(TrialOutcome::Success));
+    parked.seq += 1;
+    a.set_snapshot(Arc::new(parked));
+    assert!(type_text(&mut a, "ok then").is_empty());
+    assert_eq!(note(&a), "ok then");
+    // Typed text arriving as actions is refused while moving, however it is sent.
+    a.set_snapshot(Arc::new(armed_with_pending(SafetyState::Armed(
+        ArmedMode::Policy,
+    ))));
+    assert!(a.update(Action::NoteChar('x')).is_empty());
+    assert!(a.update(Action::NoteBackspace).is_empty());
+    assert_eq!(note(&a), "ok then");
+}
+
+#[test]
+fn an_unanswered_arm_request_keeps_space_the_estop() {
+    let mut a = app(disarmed());
+    assert_eq!(press(&mut a, "6 a"), vec![Command::Arm(ArmedMode::Policy)]);
+    // The popup opens from a snapshot published before the loop saw the request.
+    a.set_snapshot(Arc::new(with_pending(Some(TrialOutcome::Success))));
+    assert!(a.motion_possible(), "the arm may be starting to move");
+    assert_eq!(press(&mut a, "n space"), vec![ESTOP]);
+    assert_eq!(note(&a), "");
+    // The loop's answer: still disarmed (pre-flight refused) a few snapshots later.
+    let mut answered = with_pending(Some(TrialOutcome::Success));
+    answered.seq += ARM_ANSWER_SNAPSHOTS;
+    a.set_snapshot(Arc::new(answered));
+    assert!(a.note_typeable());
+    assert!(press(&mut a, "space").is_empty());
+    assert_eq!(note(&a), " ");
+}
+
 #[test]
 fn scoring_popup_opens_for_a_finished_trial_and_sends_the_score() {
     let mut a = app(disarmed());
@@ -176,9 +285,9 @@ fn scoring_popup_opens_for_a_finished_trial_and_sends_the_score() {
     assert!(a.scoring().is_some(), "popup opens when a trial ends");
     // override the detector, write a note with a backspace, submit
     let mut cmds = press(&mut a, "f n");
-    cmds.extend(type_text(&mut a, "spilled_a_bitx"));
+    cmds.extend(type_text(&mut a, "spilled a_bitx"));
     match &a.popup {
-        Some(Popup::Scoring(p)) => assert_eq!(p.note, "spilled a bitx", "`_` types a space"),
+        Some(Popup::Scoring(p)) => assert_eq!(p.note, "spilled a_bitx", "disarmed: Space types"),
         other => panic!("{other:?}"),
     }
     cmds.extend(press(&mut a, "backspace enter enter"));
@@ -186,7 +295,7 @@ fn scoring_popup_opens_for_a_finished_trial_and_sends_the_score() {
         cmds,
         vec![Command::ScoreTrial {
             outcome: TrialOutcome::Fail,
-            note: "spilled a bit".into()
+            note: "spilled a_bit".into()
         }]
     );
     assert!(a.popup.is_none());
@@ -253,18 +362,13 @@ fn space_estops_from_every_screen_and_popup() {
             vec![Command::EStop { at: None }],
             "{screen:?} popup"
         );
-        // and while typing a note: Space is never text
-        let mut a = app(with_pending(Some(TrialOutcome::Success)));
+        // and in the note editor while the arm can move: Space is never text
+        let mut a = app(armed_with_pending(SafetyState::Armed(ArmedMode::Policy)));
         a.screen = screen;
         press(&mut a, "n");
-        type_text(&mut a, "ok");
-        assert_eq!(
-            press(&mut a, "space"),
-            vec![Command::EStop { at: None }],
-            "{screen:?} note"
-        );
+        assert_eq!(press(&mut a, "space"), vec![ESTOP], "{screen:?} note");
         match &a.popup {
-            Some(Popup::Scoring(p)) => assert_eq!(p.note, "ok"),
+            Some(Popup::Scoring(p)) => assert_eq!(p.note, ""),
             None => panic!("popup closed by e-stop"),
         }
     }

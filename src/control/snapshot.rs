@@ -185,9 +185,12 @@ pub enum Level {
 /// A line in the console's event log (watchdog trips, saves, errors).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LogEvent {
+    /// Bench time of the latest occurrence.
     pub t: f64,
     pub level: Level,
     pub message: String,
+    /// Consecutive occurrences folded into this line (1: once; see `control::events`).
+    pub count: u32,
 }
 
 /// A checkpoint found on disk, for the models screen.

@@ -156,7 +156,9 @@ impl Action {
             Action::Park => "Controlled stop: ramp to the rest pose, then torque off.",
             Action::NextEpisode => "End the episode early and move on.",
             Action::ReRecord => "Discard the episode in progress and record it again.",
-            Action::StopRecording => "Stop the recording session (saves finished episodes).",
+            Action::StopRecording => {
+                "Stop recording: save the episode in progress (if it has frames), then park."
+            }
             Action::MarkFailed => "Mark the episode in progress as a failed demonstration.",
             Action::DiscardEpisode => "Discard the episode in progress without saving it.",
             Action::ToggleTemporalEnsemble => "Switch temporal ensembling on or off.",

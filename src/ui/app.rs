@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use crate::control::snapshot::{Snapshot, TrialOutcome};
+use crate::control::snapshot::{SafetyState, Snapshot, TrialOutcome};
 
 use super::keymap::Keymap;
 
@@ -99,6 +99,10 @@ pub enum Popup {
 /// Longest trial note accepted.
 pub const MAX_NOTE_CHARS: usize = 200;
 
+/// Snapshots after an arm request by which the loop has answered it: it publishes one right
+/// after handling a command, and up to two more may already be on their way.
+pub const ARM_ANSWER_SNAPSHOTS: u64 = 3;
+
 /// The console's whole state.
 #[derive(Debug, Clone)]
 pub struct App {
@@ -117,6 +121,9 @@ pub struct App {
     pub should_quit: bool,
     /// The last trial whose popup was opened (so a dismissed popup does not reopen).
     pub(super) last_prompted_trial: Option<usize>,
+    /// Sequence number of the snapshot shown when this console last asked to arm, until the
+    /// loop's answer arrives (the arm may be starting to move although the snapshot is older).
+    pub(super) pending_arm: Option<u64>,
 }
 
 impl App {
@@ -133,6 +140,7 @@ impl App {
             camera_names: Vec::new(),
             should_quit: false,
             last_prompted_trial: None,
+            pending_arm: None,
         };
         app.set_snapshot(snapshot);
         app
@@ -141,6 +149,13 @@ impl App {
     /// Take the newest snapshot: opens the scoring popup for a new pending trial, closes it
     /// once the trial is scored, keeps cursors inside their lists.
     pub fn set_snapshot(&mut self, snapshot: Arc<Snapshot>) {
+        if let Some(seq) = self.pending_arm {
+            if snapshot.seq >= seq + ARM_ANSWER_SNAPSHOTS
+                || snapshot.safety != SafetyState::Disarmed
+            {
+                self.pending_arm = None;
+            }
+        }
         match &snapshot.pending_trial {
             Some(p) if self.last_prompted_trial != Some(p.trial) => {
                 self.last_prompted_trial = Some(p.trial);
@@ -174,6 +189,22 @@ impl App {
             .get(i)
             .cloned()
             .unwrap_or_else(|| format!("camera {i}"))
+    }
+
+    /// Anything can move: torque may be on (armed, arming, parking) or an arm request is
+    /// unanswered. Only a disarmed or e-stopped arm has torque off and nothing commanded.
+    pub fn motion_possible(&self) -> bool {
+        self.pending_arm.is_some()
+            || !matches!(
+                self.snapshot.safety,
+                SafetyState::Disarmed | SafetyState::EStopped { .. }
+            )
+    }
+
+    /// The trial note takes typed text, Space included: only while nothing can move, so
+    /// Space is the e-stop whenever it could be needed.
+    pub fn note_typeable(&self) -> bool {
+        !self.motion_possible()
     }
 
     pub fn scoring(&self) -> Option<&ScoringPopup> {

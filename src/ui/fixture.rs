@@ -157,16 +157,19 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
             t: 0.0,
             level: Level::Info,
             message: "session sim-feeding: bench sim so101, 2 cameras".into(),
+            count: 1,
         },
         LogEvent {
             t: 2.1,
             level: Level::Info,
             message: "episode 2 saved (1200 frames)".into(),
+            count: 1,
         },
         LogEvent {
             t: 8.7,
             level: Level::Warn,
             message: "elbow_flex temperature 58.0 °C (limit 65.0)".into(),
+            count: 1,
         },
     ]);
 
@@ -315,6 +318,60 @@ pub fn estopped_snapshot(seed: u64) -> Snapshot {
     };
     s.stats.estop_latency_ms = Some(1.8);
     s.joints.goal = None;
+    s
+}
+
+/// The fixture late in an operator's day (t = 124 s), just e-stopped: a long event log
+/// whose older entries wrap onto two or three rows, a flood of inference overruns folded by
+/// the log into one "×12" entry, then a trial end and the e-stop as the newest events.
+pub fn busy_day_snapshot(seed: u64) -> Snapshot {
+    use crate::control::events::EventLog;
+    let mut s = estopped_snapshot(seed);
+    s.t = 124.0;
+    let mut log = EventLog::new();
+    log.info(0.0, "session sim-feeding: bench sim so101, 2 cameras");
+    log.warn(
+        1.2,
+        "pre-flight refused to arm Policy: camera `wrist`: model expects it | bench has no such camera (have: top, side)",
+    );
+    log.info(
+        3.0,
+        "loaded policy pact-d64-feeding (PACT d=64, chunk 100, TE on)",
+    );
+    for k in 0..4 {
+        let t0 = 5.0 + 24.0 * k as f64;
+        log.info(t0, "armed: Policy at 30 fps");
+        log.warn(
+            t0 + 6.5,
+            "watchdog StaleFrame: camera `side`: newest frame is 412 ms old (limit 200 ms): holding",
+        );
+        log.info(
+            t0 + 18.0,
+            format!("trial {k} ended (Success) after 540 frames; auto score Some(Success)"),
+        );
+        log.info(t0 + 18.1, "parking (mode finished)");
+        log.info(t0 + 20.0, "parked: torque off");
+        log.info(
+            t0 + 22.0,
+            format!("trial {k} scored Success by the operator: spoon reached the mouth, a little spilled"),
+        );
+    }
+    log.info(101.0, "armed: Policy at 30 fps");
+    for i in 0..12 {
+        log.warn(
+            110.3 + 0.1 * i as f64,
+            "watchdog InferenceOverrun: inference slower than the control period: reusing the ensemble",
+        );
+    }
+    log.info(
+        123.2,
+        "trial 4 ended (OperatorStopped) after 662 frames; auto score Some(Fail)",
+    );
+    log.error(
+        124.0,
+        "E-STOP (operator pressed Space): torque off in 1.80 ms",
+    );
+    s.events = log.shared();
     s
 }
 

@@ -1,7 +1,9 @@
 //! The reducer: keys → actions (through the keymap) → state changes and the [`Command`]s to
 //! send to the control loop. The only place [`App`] state changes in response to input.
-//! Space resolves to E-STOP before any other routing, including while a note is typed; in a
-//! note, `_` types a space instead.
+//! Ctrl-C is routed first, then the trial-note editor, then Space (E-STOP), then the keymap.
+//! The note takes text only while nothing can move (disarmed or e-stopped, torque off, no arm
+//! request unanswered): then Space types a space. Otherwise the note is read-only and Space
+//! is the e-stop, as everywhere.
 
 use crate::control::snapshot::{ArmedMode, CalibrationArm, Command, SafetyState, TrialOutcome};
 use crate::robot::NUM_JOINTS;
@@ -9,9 +11,6 @@ use crate::robot::NUM_JOINTS;
 use super::action::Action;
 use super::app::{App, Popup, ScreenId, MAX_NOTE_CHARS};
 use super::keymap::{Key, KeyCodeOrd};
-
-/// The key that types a space in a trial note (Space itself is always the e-stop).
-pub const NOTE_SPACE_KEY: char = '_';
 
 impl App {
     /// Route a key press and apply the resulting action.
@@ -22,31 +21,39 @@ impl App {
         }
     }
 
-    /// The action a key means right now (reserved keys first, then the note editor, then
-    /// the keymap layers).
+    /// The action a key means right now: Ctrl-C, then the note editor, then Space, then the
+    /// keymap layers.
     pub fn action_for(&self, key: Key) -> Option<Action> {
-        if key == Key::SPACE {
-            return Some(Action::EStop);
-        }
         if key == Key::CTRL_C {
             return Some(Action::Interrupt);
         }
-        if let Some(p) = self.scoring() {
-            if p.editing_note {
-                return match key.code {
-                    KeyCodeOrd::Enter | KeyCodeOrd::Esc => Some(Action::EditNote),
-                    KeyCodeOrd::Backspace => Some(Action::NoteBackspace),
-                    // Space is the e-stop even here: `_` types the note's spaces.
-                    KeyCodeOrd::Char(NOTE_SPACE_KEY) if !key.ctrl && !key.alt => {
-                        Some(Action::NoteChar(' '))
-                    }
-                    KeyCodeOrd::Char(c) if !key.ctrl && !key.alt => Some(Action::NoteChar(c)),
-                    _ => None,
-                };
-            }
+        if self.scoring().is_some_and(|p| p.editing_note) {
+            return self.note_key(key);
+        }
+        if key == Key::SPACE {
+            return Some(Action::EStop);
         }
         self.keymap
             .resolve(self.screen, self.scoring().is_some(), key)
+    }
+
+    /// A key while the note is being edited. Every key is taken (so typing never scores or
+    /// parks by accident); while anything can move the note is read-only and Space e-stops.
+    fn note_key(&self, key: Key) -> Option<Action> {
+        let typeable = self.note_typeable();
+        if key == Key::SPACE && !typeable {
+            return Some(Action::EStop);
+        }
+        if key.ctrl || key.alt {
+            return None;
+        }
+        match key.code {
+            KeyCodeOrd::Enter | KeyCodeOrd::Esc => Some(Action::EditNote),
+            _ if !typeable => None,
+            KeyCodeOrd::Backspace => Some(Action::NoteBackspace),
+            KeyCodeOrd::Char(c) => Some(Action::NoteChar(c)),
+            _ => None,
+        }
     }
 
     /// Apply one action; returns the commands for the control loop, in order.
@@ -145,6 +152,7 @@ impl App {
                     ScreenId::Run => ArmedMode::Policy,
                     _ => return Vec::new(),
                 };
+                self.pending_arm = Some(snap.seq);
                 vec![Command::Arm(mode)]
             }
             Action::Park => match snap.safety {
@@ -205,6 +213,8 @@ impl App {
                 }
                 Vec::new()
             }
+            // Typed text is refused while anything can move (however the action arrived).
+            Action::NoteChar(_) | Action::NoteBackspace if !self.note_typeable() => Vec::new(),
             Action::NoteChar(c) => {
                 if let Some(Popup::Scoring(p)) = &mut self.popup {
                     if p.note.chars().count() < MAX_NOTE_CHARS {

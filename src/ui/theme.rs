@@ -343,6 +343,40 @@ mod tests {
         }
     }
 
+    /// WCAG contrast ratio of an RGB colour against white.
+    fn contrast_on_white(r: u8, g: u8, b: u8) -> f64 {
+        let lin = |c: u8| {
+            let c = c as f64 / 255.0;
+            if c <= 0.04045 {
+                c / 12.92
+            } else {
+                ((c + 0.055) / 1.055).powf(2.4)
+            }
+        };
+        let l = 0.2126 * lin(r) + 0.7152 * lin(g) + 0.0722 * lin(b);
+        1.05 / (l + 0.05)
+    }
+
+    #[test]
+    fn light_theme_text_without_a_background_reads_on_white() {
+        // Palette-independent: RGB with WCAG AA contrast, or black and the dark ANSI hues.
+        let t = Theme::builtin("light").unwrap();
+        for role in Role::ALL {
+            let s = t.style(role);
+            if s.bg.is_some() {
+                continue;
+            }
+            match s.fg {
+                Some(Color::Rgb(r, g, b)) => {
+                    let c = contrast_on_white(r, g, b);
+                    assert!(c >= 4.5, "{}: contrast {c:.2} on white", role.name());
+                }
+                Some(Color::Black | Color::Blue | Color::Magenta) => {}
+                other => panic!("{}: {other:?} may vanish on a light terminal", role.name()),
+            }
+        }
+    }
+
     #[test]
     fn user_theme_overrides_only_named_fields() {
         let t = Theme::from_user_toml(

@@ -56,6 +56,8 @@ pub struct RecordMode {
     saved: usize,
     failures: usize,
     done: bool,
+    /// The stop has been handled (and logged).
+    stopped: bool,
     /// Why the recording stopped early, losing episodes.
     lost: Option<String>,
     /// The sink's open-time notices (crash recovery) have been logged.
@@ -78,6 +80,7 @@ impl RecordMode {
             saved: 0,
             failures: 0,
             done: false,
+            stopped: false,
             lost: None,
             noticed: false,
             success_tick: None,
@@ -226,7 +229,10 @@ impl RecordMode {
                 ctx.t,
                 "the last episode is already saved; re-record works while an episode is recording",
             ),
+            // `x` stops, then the park that follows stops again (finish_mode): log it once.
+            (RecordControl::Stop, _) if self.stopped => {}
             (RecordControl::Stop, _) => {
+                self.stopped = true;
                 self.save(ctx);
                 self.done = true;
                 ctx.events.info(

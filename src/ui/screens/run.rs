@@ -90,7 +90,13 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         Paragraph::new(policy_lines(snap, theme)).block(panel("Policy", theme)),
         pol,
     );
-    counters::draw(f, count, &snap.episode, theme);
+    counters::draw(
+        f,
+        count,
+        &snap.episode,
+        counters::recording_live(snap),
+        theme,
+    );
     phase_clock::draw(f, phase, &snap.phase, snap.stats.nominal_hz, theme);
     if rest.height < 4 {
         return;

@@ -1,13 +1,14 @@
 //! The trial-scoring popup, opened when a trial ends: the sim detector's verdict, the stages
-//! reached, s / p / f to choose, n to type a note (`_` types a space: Space is always the
-//! e-stop), Enter to submit, Esc to score later.
+//! reached, s / p / f to choose, n to type a note, Enter to submit, Esc to score later. The
+//! note says whether it takes text: only with the arm parked (torque off), when Space types a
+//! space; while anything can move it is read-only and Space is the e-stop.
 
 use ratatui::layout::Rect;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Clear, Paragraph, Wrap};
 use ratatui::Frame;
 
-use crate::control::snapshot::TrialOutcome;
+use crate::control::snapshot::{SafetyState, TrialOutcome};
 use crate::ui::app::{App, ScoringPopup};
 use crate::ui::theme::{Role, Theme};
 use crate::ui::widgets::panel::panel;
@@ -45,17 +46,28 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
         }
         None => Span::styled("choose s / p / f", theme.style(Role::Warn)),
     };
-    let note_style = if p.editing_note {
-        theme.style(Role::Focus)
-    } else {
-        t
+    let typeable = app.note_typeable();
+    let note_style = match (p.editing_note, typeable) {
+        (true, true) => theme.style(Role::Focus),
+        _ => t,
     };
-    let note = if p.note.is_empty() && !p.editing_note {
-        "(none, n to write one)".to_string()
-    } else if p.editing_note {
+    let note = if p.editing_note && typeable {
         format!("{}▏", p.note)
+    } else if p.note.is_empty() {
+        "(none, n to write one)".to_string()
     } else {
         p.note.clone()
+    };
+    let (hint, hint_role) = match (p.editing_note, typeable) {
+        (true, true) => (
+            "arm parked — type freely (space types a space) · enter ends the note".to_string(),
+            Role::Muted,
+        ),
+        (true, false) => (read_only_reason(&app.snapshot.safety), Role::Warn),
+        (false, _) => (
+            "s success · p partial · f fail · n note · enter ok · esc later".to_string(),
+            Role::Muted,
+        ),
     };
     let lines = vec![
         Line::from(vec![Span::styled("sim detector: ", m), auto]),
@@ -76,14 +88,7 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
             Span::styled(note, note_style),
         ]),
         Line::raw(""),
-        Line::styled(
-            if p.editing_note {
-                "typing a note · _ types a space · enter ends it · Space is E-STOP"
-            } else {
-                "s success · p partial · f fail · n note · enter ok · esc later"
-            },
-            m,
-        ),
+        Line::styled(hint, theme.style(hint_role)),
     ];
     f.render_widget(
         Paragraph::new(lines)
@@ -91,4 +96,13 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
             .block(panel(&format!("Score trial {}", p.trial + 1), theme)),
         r,
     );
+}
+
+/// Why the note is read-only now (the arm can move) and what lets the operator type.
+fn read_only_reason(state: &SafetyState) -> String {
+    let why = match state {
+        SafetyState::Parking => "read-only: the arm is parking; type once torque is off",
+        _ => "read-only while the arm can move: park it (esc, p) to type",
+    };
+    format!("{why} · Space is E-STOP · enter leaves the note")
 }

@@ -6,13 +6,19 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::Paragraph;
 use ratatui::Frame;
 
-use crate::control::snapshot::{EpisodeView, RecordPhase};
+use crate::control::snapshot::{ArmedMode, EpisodeView, RecordPhase, SafetyState, Snapshot};
 use crate::ui::theme::{Role, Theme};
 
 use super::panel::panel;
 
-/// The counter lines.
-pub fn lines<'a>(e: &EpisodeView, theme: &Theme) -> Vec<Line<'a>> {
+/// A recording is running: armed in record mode. The loop keeps the last episode view after
+/// a recording ends (stopped, parked, e-stopped), so its record phase alone is stale.
+pub fn recording_live(snap: &Snapshot) -> bool {
+    snap.safety == SafetyState::Armed(ArmedMode::Record) && snap.episode.record_phase.is_some()
+}
+
+/// The counter lines; the REC / RESET countdown only while the recording is `live`.
+pub fn lines<'a>(e: &EpisodeView, live: bool, theme: &Theme) -> Vec<Line<'a>> {
     let m = theme.style(Role::Muted);
     let t = theme.style(Role::Text);
     let mut out = vec![Line::from(vec![
@@ -26,7 +32,7 @@ pub fn lines<'a>(e: &EpisodeView, theme: &Theme) -> Vec<Line<'a>> {
         Span::styled(" · ", m),
         Span::styled(format!("{:.1} s", e.elapsed_s), t),
     ])];
-    if let Some(phase) = e.record_phase {
+    if let Some(phase) = e.record_phase.filter(|_| live) {
         let (name, role) = match phase {
             RecordPhase::Episode => (" REC ", Role::Recording),
             RecordPhase::Reset => (" RESET ", Role::Warn),
@@ -57,9 +63,9 @@ pub fn lines<'a>(e: &EpisodeView, theme: &Theme) -> Vec<Line<'a>> {
     out
 }
 
-pub fn draw(f: &mut Frame, area: Rect, e: &EpisodeView, theme: &Theme) {
+pub fn draw(f: &mut Frame, area: Rect, e: &EpisodeView, live: bool, theme: &Theme) {
     f.render_widget(
-        Paragraph::new(lines(e, theme)).block(panel("Session", theme)),
+        Paragraph::new(lines(e, live, theme)).block(panel("Session", theme)),
         area,
     );
 }

@@ -1,82 +1,216 @@
 //! The footer: key hints generated from the keymap for the current screen or popup, so they
-//! are always accurate; E-STOP first.
+//! are always accurate; E-STOP first. Each hint has a rank; when the row is too narrow the
+//! lesser hints go first, so E-STOP, quit and the screen's primary actions stay at 80 columns.
 
 use ratatui::layout::Rect;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::Paragraph;
 use ratatui::Frame;
 
+use crate::control::snapshot::SafetyState;
 use crate::ui::action::Action;
-use crate::ui::app::App;
+use crate::ui::app::{App, ScreenId};
 use crate::ui::keymap::{Key, Layer};
 use crate::ui::theme::{Role, Theme};
+use crate::ui::widgets::counters::recording_live;
 
-/// (key, label) hints in display order.
-pub fn hints(app: &App) -> Vec<(String, &'static str)> {
-    let mut out = vec![(Key::SPACE.to_string(), Action::EStop.label())];
-    let layer = if app.scoring().is_some() {
-        Layer::Scoring
-    } else {
-        Layer::Screen(app.screen)
-    };
-    if let Some(p) = app.scoring() {
-        if p.editing_note {
-            out.push(("enter".into(), "end note"));
-            out.push(("backspace".into(), "delete"));
-            return out;
+/// Always shown (the e-stop, or what Space does in a note).
+pub const RANK_ALWAYS: u8 = 0;
+/// Kept at 80 columns: quit, leaving an e-stop, parking, the screen's primary actions.
+pub const RANK_ESSENTIAL: u8 = 1;
+/// The screen's other keys.
+pub const RANK_SCREEN: u8 = 2;
+/// Navigation, dropped first.
+pub const RANK_NAV: u8 = 3;
+
+/// One key hint.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hint {
+    pub key: String,
+    pub label: &'static str,
+    pub rank: u8,
+    /// Drawn in the e-stop style.
+    pub estop: bool,
+}
+
+impl Hint {
+    fn new(key: impl ToString, label: &'static str, rank: u8) -> Hint {
+        Hint {
+            key: key.to_string(),
+            label,
+            rank,
+            estop: false,
         }
     }
+
+    /// Columns the hint takes: " key label ".
+    pub fn width(&self) -> usize {
+        self.key.chars().count() + self.label.chars().count() + 3
+    }
+}
+
+/// The actions that are the point of `screen` in the current state.
+fn primary(app: &App) -> Vec<Action> {
+    let snap = &app.snapshot;
+    let armed = matches!(snap.safety, SafetyState::Armed(_) | SafetyState::Arming(_));
+    match app.screen {
+        ScreenId::Teleop if !armed => vec![Action::Arm],
+        ScreenId::Record if recording_live(snap) => {
+            vec![Action::StopRecording, Action::NextEpisode]
+        }
+        ScreenId::Record if !armed => vec![Action::Arm],
+        ScreenId::Replay => vec![Action::Arm, Action::Select],
+        ScreenId::Models => vec![Action::Select, Action::ToggleTemporalEnsemble],
+        ScreenId::Run => vec![Action::Arm, Action::OpenScoring],
+        ScreenId::Calibrate if snap.calibration.in_progress() => {
+            vec![Action::ConfirmCalibrationStep, Action::CancelCalibration]
+        }
+        ScreenId::Calibrate => vec![Action::CalibrateFollower, Action::CalibrateLeader],
+        _ => Vec::new(),
+    }
+}
+
+/// Keys that do nothing in this state: arming an armed arm, recording controls with no
+/// recording running.
+fn pointless(app: &App, a: Action) -> bool {
+    let snap = &app.snapshot;
+    match a {
+        Action::Arm => matches!(snap.safety, SafetyState::Armed(_) | SafetyState::Arming(_)),
+        Action::NextEpisode
+        | Action::ReRecord
+        | Action::StopRecording
+        | Action::MarkFailed
+        | Action::DiscardEpisode => !recording_live(snap),
+        _ => false,
+    }
+}
+
+/// Hints in display order, each with its rank.
+pub fn hints(app: &App) -> Vec<Hint> {
+    let mut estop = Hint::new(Key::SPACE, Action::EStop.label(), RANK_ALWAYS);
+    estop.estop = true;
+    if let Some(p) = app.scoring() {
+        if p.editing_note {
+            if app.note_typeable() {
+                return vec![
+                    Hint::new(Key::SPACE, "types a space (arm parked)", RANK_ALWAYS),
+                    Hint::new("enter", "end note", RANK_ESSENTIAL),
+                    Hint::new("backspace", "delete", RANK_ESSENTIAL),
+                ];
+            }
+            return vec![estop, Hint::new("enter", "leave note", RANK_ESSENTIAL)];
+        }
+    }
+    let mut out = vec![estop];
+    let (layer, primary) = if app.scoring().is_some() {
+        let popup = vec![Action::Select, Action::EditNote];
+        (Layer::Scoring, popup)
+    } else {
+        (Layer::Screen(app.screen), primary(app))
+    };
     let mut seen = Vec::new();
     for (k, a) in app.keymap.bindings(layer) {
-        if matches!(a, Action::CursorUp | Action::CursorDown) && seen.contains(&a) {
-            continue;
-        }
-        if seen.contains(&a) {
+        if seen.contains(&a) || pointless(app, a) {
             continue;
         }
         seen.push(a);
-        out.push((k.to_string(), a.label()));
+        let rank = if primary.contains(&a) {
+            RANK_ESSENTIAL
+        } else {
+            RANK_SCREEN
+        };
+        out.push(Hint::new(k, a.label(), rank));
     }
+    let safety = &app.snapshot.safety;
     let global = [
-        Action::AcknowledgeEStop,
-        Action::ResetEStop,
-        Action::Park,
-        Action::NextScreen,
-        Action::NextJoint,
-        Action::ShowHelp,
-        Action::Quit,
+        (Action::AcknowledgeEStop, RANK_ESSENTIAL),
+        (Action::ResetEStop, RANK_ESSENTIAL),
+        (Action::Park, RANK_ESSENTIAL),
+        (Action::NextScreen, RANK_NAV),
+        (Action::NextJoint, RANK_NAV),
+        (Action::ShowHelp, RANK_NAV),
+        (Action::Quit, RANK_ESSENTIAL),
     ];
-    let estopped = app.snapshot.safety.is_estopped();
-    for a in global {
-        if matches!(a, Action::AcknowledgeEStop | Action::ResetEStop) && !estopped {
-            continue;
-        }
-        if a == Action::Park && !(app.snapshot.safety.is_armed()) {
-            continue;
-        }
-        if seen.contains(&a) {
+    for (a, rank) in global {
+        let relevant = match a {
+            Action::AcknowledgeEStop => matches!(
+                safety,
+                SafetyState::EStopped {
+                    acknowledged: false,
+                    ..
+                }
+            ),
+            Action::ResetEStop => matches!(
+                safety,
+                SafetyState::EStopped {
+                    acknowledged: true,
+                    ..
+                }
+            ),
+            Action::Park => matches!(safety, SafetyState::Armed(_) | SafetyState::Arming(_)),
+            _ => true,
+        };
+        if !relevant || seen.contains(&a) {
             continue;
         }
         if let Some(k) = app.keymap.key_for(Layer::Global, a) {
-            out.push((k.to_string(), a.label()));
+            out.push(Hint::new(k, a.label(), rank));
         }
     }
     out
 }
 
-/// Draw the hints into a one-row area, dropping those that do not fit.
+/// The hints that fit `width` columns: by rank (lesser ones dropped first), shown in order.
+pub fn fitting(hints: Vec<Hint>, width: usize) -> Vec<Hint> {
+    let mut order: Vec<usize> = (0..hints.len()).collect();
+    order.sort_by_key(|&i| hints[i].rank);
+    let mut keep = vec![false; hints.len()];
+    let mut used = 0;
+    for i in order {
+        let w = hints[i].width();
+        if used + w <= width {
+            used += w;
+            keep[i] = true;
+        }
+    }
+    hints
+        .into_iter()
+        .zip(keep)
+        .filter_map(|(h, k)| k.then_some(h))
+        .collect()
+}
+
+/// Draw the hints into a one-row area.
 pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     let mut spans = Vec::new();
-    let mut used = 0usize;
-    for (i, (k, label)) in hints(app).into_iter().enumerate() {
-        let w = k.chars().count() + label.chars().count() + 3;
-        if used + w > area.width as usize {
-            break;
-        }
-        used += w;
-        let key_role = if i == 0 { Role::EStop } else { Role::Focus };
-        spans.push(Span::styled(format!(" {k} "), theme.style(key_role)));
-        spans.push(Span::styled(format!("{label} "), theme.style(Role::Muted)));
+    for h in fitting(hints(app), area.width as usize) {
+        let key_role = if h.estop { Role::EStop } else { Role::Focus };
+        spans.push(Span::styled(format!(" {} ", h.key), theme.style(key_role)));
+        spans.push(Span::styled(
+            format!("{} ", h.label),
+            theme.style(Role::Muted),
+        ));
     }
     f.render_widget(Paragraph::new(Line::from(spans)), area);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lesser_hints_are_dropped_first_and_order_is_kept() {
+        let h = |k: &str, l: &'static str, r| Hint::new(k, l, r);
+        let all = vec![
+            h("space", "E-STOP", RANK_ALWAYS),
+            h("a", "arm", RANK_SCREEN),
+            h("tab", "next screen", RANK_NAV),
+            h("x", "stop recording", RANK_ESSENTIAL),
+            h("q", "quit", RANK_ESSENTIAL),
+        ];
+        let kept: Vec<&str> = fitting(all.clone(), 48).iter().map(|h| h.label).collect();
+        assert_eq!(kept, ["E-STOP", "arm", "stop recording", "quit"]);
+        let kept: Vec<&str> = fitting(all, 40).iter().map(|h| h.label).collect();
+        assert_eq!(kept, ["E-STOP", "stop recording", "quit"]);
+    }
 }

@@ -10,4 +10,5 @@ pub mod panel;
 pub mod phase_clock;
 pub mod phase_saliency;
 pub mod status_line;
+pub mod text;
 pub mod traces;
