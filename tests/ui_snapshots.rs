@@ -276,3 +276,36 @@ fn help_shows_every_description_whole_at_80_columns() {
     // The last entry can be scrolled to.
     assert!(pages.last().unwrap().contains("unbinds."));
 }
+
+#[test]
+fn scoring_note_says_whether_it_takes_text() {
+    let theme = Theme::default();
+    let pending = |safety: SafetyState| {
+        let mut snap = demo_snapshot(7);
+        snap.safety = safety;
+        snap.pending_trial = Some(PendingTrial {
+            trial: 3,
+            auto_outcome: Some(TrialOutcome::Fail),
+            stages_reached: vec!["reach bowl".into(), "scoop".into()],
+        });
+        snap
+    };
+    for (safety, name, says) in [
+        (SafetyState::Disarmed, "parked", "arm parked — type freely"),
+        (SafetyState::Parking, "parking", "read-only"),
+        (
+            SafetyState::Armed(pact::control::snapshot::ArmedMode::Policy),
+            "armed",
+            "read-only while the arm can move",
+        ),
+    ] {
+        let mut app = app_on(pending(safety), ScreenId::Run);
+        for c in "nspoon missed".chars() {
+            app.handle_key(pact::ui::Key::ch(c));
+        }
+        let t = render(&app, &theme, 80, 24);
+        let text = rows_of(&t).join("\n");
+        assert!(text.contains(says), "{name}:\n{text}");
+        insta::assert_snapshot!(format!("scoring_note_{name}_80x24"), t.backend());
+    }
+}

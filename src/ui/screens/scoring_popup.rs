@@ -53,6 +53,8 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
     };
     let note = if p.editing_note && typeable {
         format!("{}▏", p.note)
+    } else if p.editing_note && p.note.is_empty() {
+        "(read-only)".to_string()
     } else if p.note.is_empty() {
         "(none, n to write one)".to_string()
     } else {
