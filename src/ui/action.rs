@@ -177,7 +177,9 @@ impl Action {
             Action::ScoreSuccess => "Score the trial a success.",
             Action::ScorePartial => "Score the trial a partial success.",
             Action::ScoreFail => "Score the trial a failure.",
-            Action::EditNote => "Type a note for the trial (Enter ends it).",
+            Action::EditNote => {
+                "Type a note for the trial (Enter ends it); with the arm parked, Space types a space."
+            }
             Action::NoteChar(_) => "Typed note text.",
             Action::NoteBackspace => "Delete the last note character.",
         }

@@ -86,10 +86,17 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         let [left, right] =
             Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)])
                 .areas(rest);
-        let [count, joints] =
-            Layout::vertical([Constraint::Length(6), Constraint::Min(0)]).areas(left);
+        let [count, joints, events] = Layout::vertical([
+            Constraint::Length(6),
+            Constraint::Length(9),
+            Constraint::Min(0),
+        ])
+        .areas(left);
         counters::draw(f, count, e, live, theme);
         joint_table::draw(f, joints, &snap.joints, app.selected_joint, true, theme);
+        if events.height >= 3 {
+            event_log::draw(f, events, &snap.events, theme);
+        }
         super::draw_cameras(f, right, app, theme);
     } else if rest.height >= 9 {
         let [count, events] =
