@@ -130,7 +130,9 @@ impl Action {
     /// One-sentence description for the help screen.
     pub fn description(&self) -> &'static str {
         match self {
-            Action::EStop => "Emergency stop: torque off at once, latched. Works everywhere.",
+            Action::EStop => {
+                "Emergency stop: torque off at once, latched. Works everywhere, except in a note typed with the arm parked (then it types a space)."
+            }
             Action::Interrupt => "E-stop, then leave the console.",
             Action::AcknowledgeEStop => "Acknowledge the e-stop cause (first of two reset steps).",
             Action::ResetEStop => "Reset an acknowledged e-stop to Disarmed (no motion).",
