@@ -101,6 +101,8 @@ pub struct ControlOptions {
     pub policy_dir: Option<PathBuf>,
 }
 
+/// The armed mode, if any. Parts take it out with `mem::replace` while it runs, so the mode
+/// can borrow the rest of the loop (its `ModeCtx`), and put it back after.
 enum Active {
     None,
     Teleop(TeleopMode),
