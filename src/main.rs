@@ -96,9 +96,27 @@ fn main() -> ExitCode {
         is_closed_pipe_panic(panic_message(info.payload()))
     });
     let args = Cli::parse();
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(args))) {
-        Ok(Ok(())) => ExitCode::SUCCESS,
+    // The console reports a signal itself; a headless command that a signal stopped exits
+    // 128 + signal (what a shell reports) with a line saying what was kept.
+    let kept_on_signal = args.command.as_ref().map(kept_on_signal);
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(args)));
+    let interrupted =
+        kept_on_signal.and_then(|k| pact::control::signals::received().map(|sig| (sig, k)));
+    match result {
         Ok(Err(e)) if is_closed_pipe_error(&e) => ExitCode::from(CLOSED_PIPE_EXIT),
+        Ok(r) if interrupted.is_some() => {
+            let (sig, kept) = interrupted.unwrap_or((0, ""));
+            match r {
+                // The command's own error already says what it kept.
+                Err(e) => eprintln!("error: {e:#}"),
+                Ok(()) => eprintln!(
+                    "interrupted by {}: {kept}",
+                    pact::control::signals::name(sig)
+                ),
+            }
+            ExitCode::from((128 + sig).clamp(0, 255) as u8)
+        }
+        Ok(Ok(())) => ExitCode::SUCCESS,
         Ok(Err(e)) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -107,6 +125,19 @@ fn main() -> ExitCode {
             ExitCode::from(CLOSED_PIPE_EXIT)
         }
         Err(payload) => std::panic::resume_unwind(payload),
+    }
+}
+
+/// What a headless command leaves behind when a signal stops it.
+fn kept_on_signal(cmd: &Cmd) -> &'static str {
+    match cmd {
+        Cmd::Record(_) => {
+            "recording stopped; the episodes finished before it are saved, the one in progress was dropped"
+        }
+        Cmd::Replay(_) => "replay stopped part-way (e-stopped)",
+        Cmd::Train(_) => "training stopped",
+        Cmd::Eval(_) => "evaluation stopped; the trials finished before it are in the rollout dataset",
+        _ => "stopped",
     }
 }
 

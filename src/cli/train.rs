@@ -2,15 +2,19 @@
 //! periodic checkpoints (`OUT/checkpoints/<step>/`) and the final model in `OUT/`.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use pact::camera::resize::parse_image_size;
+use pact::control::signals;
 use pact::dataset::reader::DatasetReader;
+use pact::policy::checkpoint;
+use pact::policy::registry::describe_checkpoint;
 use pact::policy::train::data::resize_episode_images;
+use pact::policy::train::trainer::TRAINING_STATE;
 use pact::policy::train::{TrainOptions, Trainer};
 
 /// Arguments of `pact train`.
@@ -67,6 +71,9 @@ pub struct Args {
     /// Continue the run saved in --out.
     #[arg(long)]
     pub resume: bool,
+    /// Replace a model already in --out (and its run's checkpoints, log and optimizer state).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     /// Output checkpoint directory.
     #[arg(long)]
     pub out: PathBuf,
@@ -82,7 +89,67 @@ fn parse_dim(s: &str) -> Result<usize, String> {
 /// The per-step loss log written beside the model (JSON lines: step, loss, l1, kl, grad_norm).
 pub const TRAIN_LOG: &str = "train_log.jsonl";
 
+/// What `--force` removes from --out: the old model and everything of its run, so nothing
+/// stale (another arch's checkpoints, its loss log) is left beside the new one.
+const OLD_RUN_FILES: &[&str] = &[
+    checkpoint::CONFIG,
+    checkpoint::MODEL,
+    checkpoint::META,
+    checkpoint::PRE_JSON,
+    checkpoint::POST_JSON,
+    checkpoint::PRE_STATS,
+    checkpoint::POST_STATS,
+    TRAINING_STATE,
+    TRAIN_LOG,
+];
+
+/// True when `dir` already holds a model (either file of one is enough to protect it).
+fn holds_model(dir: &Path) -> bool {
+    dir.join(checkpoint::CONFIG).exists() || dir.join(checkpoint::MODEL).exists()
+}
+
+/// Refuse to train over an existing model unless told how: LeRobot's `--resume` rule.
+fn check_out(args: &Args) -> anyhow::Result<()> {
+    if args.resume || args.force || !holds_model(&args.out) {
+        return Ok(());
+    }
+    let info = describe_checkpoint(&args.out);
+    let arch = info.arch.to_uppercase();
+    let article = if arch.starts_with('A') { "an" } else { "a" };
+    let on = if info.dataset.is_empty() {
+        String::new()
+    } else {
+        format!(" on {}", info.dataset)
+    };
+    bail!(
+        "{} holds {article} {arch} model trained {} steps{on}; use --resume to continue it, \
+         --force to replace it, or another --out",
+        args.out.display(),
+        info.steps
+    )
+}
+
+/// `--force`: remove the old run's files (only those, not the directory: it may hold more).
+fn remove_old_run(out: &Path) -> anyhow::Result<()> {
+    let ck = out.join("checkpoints");
+    if ck.exists() {
+        std::fs::remove_dir_all(&ck).with_context(|| format!("removing {}", ck.display()))?;
+    }
+    for f in OLD_RUN_FILES {
+        let p = out.join(f);
+        match std::fs::remove_file(&p) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("removing {}", p.display())),
+        }
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
+    check_out(&args)?;
+    // Ctrl-C stops between steps (a step is never cut half-way) and says what was kept.
+    let _signals = signals::install_stop_flag().context("installing the signal handler")?;
     let reader = DatasetReader::open(&args.root)
         .with_context(|| format!("opening dataset {}", args.root.display()))?;
     let n = reader.num_episodes();
@@ -156,6 +223,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_position(tr.step_count() as u64);
+    // Only now, with the dataset read and the model built, is the old model removed: a
+    // failed start leaves it in place.
+    if args.force && holds_model(&args.out) {
+        remove_old_run(&args.out)?;
+        eprintln!("replacing the model in {}", args.out.display());
+    }
     // Every step's loss terms, for learning curves and comparisons with LeRobot's log; a
     // resumed run appends to the log of the steps before it.
     std::fs::create_dir_all(&args.out)
@@ -173,7 +246,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     let first = tr.step_count();
     let mut val = tr.last_val;
+    // The newest state a later `--resume` continues from: (step, checkpoint directory).
+    let mut saved: Option<(usize, PathBuf)> =
+        (args.resume && first > 0).then(|| (first, args.out.clone()));
     while tr.step_count() < args.steps {
+        if let Some(sig) = signals::received() {
+            bar.abandon();
+            let kept = match &saved {
+                Some((step, dir)) => format!(
+                    "kept the last saved checkpoint, {} (step {step}; also in {}): continue with --resume",
+                    dir.display(),
+                    args.out.display()
+                ),
+                None => "no checkpoint had been saved yet (--save-every sets how often)".into(),
+            };
+            bail!(
+                "training interrupted by {} at step {} of {}; {kept}",
+                signals::name(sig),
+                tr.step_count(),
+                args.steps
+            );
+        }
         let r = tr.step()?;
         let done = r.step - first;
         let sps = (done * args.batch) as f64 / started.elapsed().as_secs_f64().max(1e-9);
@@ -200,6 +293,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let dir = args.out.join("checkpoints").join(format!("{:06}", r.step));
             tr.save(&dir)?;
             tr.save(&args.out)?;
+            if bar.is_hidden() {
+                eprintln!("checkpoint saved to {}", dir.display());
+            } else {
+                bar.println(format!("checkpoint saved to {}", dir.display()));
+            }
+            saved = Some((r.step, dir));
         }
     }
     bar.finish();

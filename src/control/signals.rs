@@ -1,6 +1,7 @@
 //! Process-level stops: SIGTERM, SIGHUP and SIGINT send an e-stop first, then a shutdown, to
 //! the control loop (a watcher thread via signal-hook). The panic hook is in `guard`.
 
+use std::sync::atomic::{AtomicI32, Ordering};
 use std::sync::mpsc::Sender;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -10,6 +11,43 @@ use signal_hook::iterator::Signals;
 use tokio::sync::watch;
 
 use super::snapshot::{Command, Snapshot};
+
+/// The last stop signal a watcher saw (0: none). Headless commands end normally after one
+/// (the loop shuts down cleanly), so the binary reads this to exit 128 + signal and say so.
+static LAST_SIGNAL: AtomicI32 = AtomicI32::new(0);
+
+/// The stop signal received since the process started, if any.
+pub fn received() -> Option<i32> {
+    match LAST_SIGNAL.load(Ordering::SeqCst) {
+        0 => None,
+        s => Some(s),
+    }
+}
+
+/// The signal's name for messages.
+pub fn name(sig: i32) -> &'static str {
+    match sig {
+        SIGTERM => "SIGTERM",
+        SIGHUP => "SIGHUP",
+        SIGINT => "SIGINT",
+        _ => "a signal",
+    }
+}
+
+/// Watch SIGTERM, SIGHUP and SIGINT for a command with no control loop (training): each is
+/// only recorded ([`received`]); the command polls it and stops at its next safe point.
+pub fn install_stop_flag() -> std::io::Result<SignalGuard> {
+    let mut signals = Signals::new([SIGTERM, SIGHUP, SIGINT])?;
+    let handle = signals.handle();
+    std::thread::Builder::new()
+        .name("pact-signals".into())
+        .spawn(move || {
+            for sig in signals.forever() {
+                LAST_SIGNAL.store(sig, Ordering::SeqCst);
+            }
+        })?;
+    Ok(SignalGuard { handle })
+}
 
 /// Stops the signal watcher thread when dropped.
 pub struct SignalGuard {
@@ -35,6 +73,7 @@ pub fn install_signal_estop(
         .name("pact-signals".into())
         .spawn(move || {
             for sig in signals.forever() {
+                LAST_SIGNAL.store(sig, Ordering::SeqCst);
                 let _ = commands.send(Command::estop_now());
                 let _ = commands.send(Command::Shutdown);
                 tracing::error!(target: "pact::control", "signal {sig}: e-stop and shutdown");

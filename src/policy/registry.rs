@@ -60,7 +60,8 @@ fn header_parameters(path: &Path) -> Result<usize, String> {
     Ok(total)
 }
 
-fn describe(dir: &Path) -> CheckpointInfo {
+/// What one checkpoint directory holds, as `pact models` lists it.
+pub fn describe_checkpoint(dir: &Path) -> CheckpointInfo {
     let mut info = CheckpointInfo {
         path: dir.to_path_buf(),
         arch: "?".into(),
@@ -121,7 +122,7 @@ fn is_checkpoint(dir: &Path) -> bool {
 
 fn scan(dir: &Path, depth: usize, out: &mut Vec<CheckpointInfo>) {
     if is_checkpoint(dir) {
-        out.push(describe(dir));
+        out.push(describe_checkpoint(dir));
     }
     if depth == 0 {
         return;
