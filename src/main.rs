@@ -108,7 +108,7 @@ fn main() -> ExitCode {
             let (sig, kept) = interrupted.unwrap_or((0, ""));
             match r {
                 // The command's own error already says what it kept.
-                Err(e) => eprintln!("error: {e:#}"),
+                Err(e) => eprintln!("error: {}", error_text(&e)),
                 Ok(()) => eprintln!(
                     "interrupted by {}: {kept}",
                     pact::control::signals::name(sig)
@@ -118,7 +118,7 @@ fn main() -> ExitCode {
         }
         Ok(Ok(())) => ExitCode::SUCCESS,
         Ok(Err(e)) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_text(&e));
             ExitCode::FAILURE
         }
         Err(payload) if is_closed_pipe_panic(panic_message(payload.as_ref())) => {
@@ -126,6 +126,23 @@ fn main() -> ExitCode {
         }
         Err(payload) => std::panic::resume_unwind(payload),
     }
+}
+
+/// The error and its causes, `: `-joined as anyhow's `{:#}` does, but without a cause that
+/// the message before it already quotes (an error that prints its source, e.g. the OS error
+/// of a session file, would otherwise show it twice).
+fn error_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if text.is_empty() {
+            text = c;
+        } else if !text.contains(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
 }
 
 /// What a headless command leaves behind when a signal stops it.
