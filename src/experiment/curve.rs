@@ -1,5 +1,5 @@
-//! The learning curve of a bench run: success vs training steps. The trainer saves a
-//! checkpoint every few hundred steps (`models/<task>-<arch>-<dim>/checkpoints/<step>/`), so
+//! The learning curve of a bench run: success vs training steps. The bench's trainer keeps a
+//! checkpoint every 250 steps (`models/<task>-<arch>-<dim>/checkpoints/<step>/`), so
 //! the curve evaluates those of one dim, with the table's trial seeds, and shows whether a
 //! cell is limited by its training budget or by the method. Rows are written to
 //! `learning_curve.json` after each point, so an interrupted run resumes.

@@ -86,6 +86,8 @@ impl Trainer for PolicyTrainer {
             progress(r.step, job.steps);
             if self.save_every > 0 && r.step % self.save_every == 0 && r.step < job.steps {
                 tr.save(out)?;
+                // Kept for `pact bench curve`: the model as it was at this step.
+                tr.save(&out.join("checkpoints").join(format!("{:06}", r.step)))?;
             }
         }
         let val = tr.validate()?;
@@ -192,6 +194,10 @@ mod tests {
             (policy.spec().arch.as_str(), policy.spec().dim),
             ("pact", 32)
         );
+        // The model at step 1 is kept for the learning curve; the final one is `out` itself.
+        let at_1 = out.join("checkpoints").join("000001");
+        assert!(crate::policy::load_policy(&at_1).is_ok());
+        assert!(!out.join("checkpoints").join("000002").exists());
         // A longer run of the same job continues from step 2 instead of starting over.
         job.steps = 3;
         let mut seen = Vec::new();
