@@ -112,6 +112,8 @@ pub enum EvalError {
     OutExists(String),
     #[error("trial {trial}: did not end within {ticks} ticks")]
     Stuck { trial: usize, ticks: usize },
+    #[error("trial {trial}: interrupted by {}; the rollout in progress was dropped", super::signals::name(*signal))]
+    Interrupted { trial: usize, signal: i32 },
 }
 
 /// The rollout directory used when `--out` is not given.
@@ -203,6 +205,10 @@ pub fn evaluate(
             }
             let mut ticks = 0;
             loop {
+                // A stop signal `pact eval` watches for (none is watched elsewhere).
+                if let Some(signal) = super::signals::received() {
+                    return Err(EvalError::Interrupted { trial, signal });
+                }
                 let t0 = Instant::now();
                 lp.tick();
                 let snap = lp.snapshot();
