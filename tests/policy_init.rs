@@ -13,7 +13,10 @@ use pact::policy::train::{TrainOptions, Trainer};
 use serde_json::Value;
 
 fn fixture() -> Value {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/act/init_stats.json");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/act/init_stats.json"
+    );
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
@@ -88,11 +91,17 @@ fn initialisation_matches_lerobot_act_tensor_by_tensor() {
         .collect();
 
     let tensors = fx["tensors"].as_array().unwrap();
-    let mut theirs: Vec<&str> = tensors.iter().map(|t| t["name"].as_str().unwrap()).collect();
+    let mut theirs: Vec<&str> = tensors
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect();
     let mut names: Vec<&str> = ours.keys().map(String::as_str).collect();
     theirs.sort_unstable();
     names.sort_unstable();
-    assert_eq!(names, theirs, "the state dict's tensor names differ from LeRobot's");
+    assert_eq!(
+        names, theirs,
+        "the state dict's tensor names differ from LeRobot's"
+    );
 
     let mut failures = Vec::new();
     for t in tensors {
@@ -102,7 +111,10 @@ fn initialisation_matches_lerobot_act_tensor_by_tensor() {
         let rule = init_rule(name, &shape, |w| shapes.get(w).cloned());
         let want_rule = t["rule"].as_str().unwrap();
         if rule.name() != want_rule {
-            failures.push(format!("{name}: rule {} where LeRobot uses {want_rule}", rule.name()));
+            failures.push(format!(
+                "{name}: rule {} where LeRobot uses {want_rule}",
+                rule.name()
+            ));
             continue;
         }
         let (mean, std) = stats(&ours[name]);
@@ -144,7 +156,10 @@ fn initialisation_matches_lerobot_act_tensor_by_tensor() {
                     failures.push(format!("{name}: mean {mean:.5} is off zero"));
                 }
                 if let Some(b) = t["bound"].as_f64() {
-                    if ours[name].iter().any(|&x| (x as f64).abs() > b * (1.0 + 1e-6)) {
+                    if ours[name]
+                        .iter()
+                        .any(|&x| (x as f64).abs() > b * (1.0 + 1e-6))
+                    {
                         failures.push(format!("{name}: a value outside ±{b}"));
                     }
                 }
