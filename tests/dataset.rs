@@ -1,6 +1,9 @@
 //! LeRobotDataset v3.0 writer/reader/validator: round trips (image and video), appending,
 //! compatibility checks, crash leftovers, bad input and the `pact dataset` CLI.
 
+#[path = "common/ffmpeg.rs"]
+mod ffmpeg;
+
 use std::path::Path;
 use std::process::Command;
 use std::sync::Arc;
@@ -91,10 +94,6 @@ fn assert_valid(root: &Path) {
     );
 }
 
-fn ffmpeg() -> bool {
-    pact::dataset::video::ffmpeg_available()
-}
-
 #[test]
 fn image_dataset_round_trips_exactly() {
     let dir = tempfile::tempdir().unwrap();
@@ -178,8 +177,7 @@ fn image_dataset_round_trips_exactly() {
 
 #[test]
 fn video_dataset_round_trips_through_ffmpeg() {
-    if !ffmpeg() {
-        eprintln!("skipped: ffmpeg not installed");
+    if !ffmpeg::required("video_dataset_round_trips_through_ffmpeg") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();

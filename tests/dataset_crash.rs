@@ -3,6 +3,9 @@
 //! consistent, validates, and every episode the child reported saved is intact; before the
 //! first save there is no dataset at all.
 
+#[path = "common/ffmpeg.rs"]
+mod ffmpeg;
+
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -69,12 +72,18 @@ fn frame(s: &DatasetSpec, k: usize, i: usize) -> FrameRecord {
     }
 }
 
-/// Writer mode: record episodes until killed, reporting each one saved on stdout.
+/// Writer mode: record episodes until killed, reporting each one saved on stdout. Not a test
+/// of its own: `kill_loop` runs it in a child process (`--ignored --exact crash_writer_child`)
+/// with `PACT_CRASH_CHILD_ROOT` set; run any other way it fails rather than pass vacuously.
 #[test]
+#[ignore = "child process of the sigkill_* crash tests, run by kill_loop with --ignored --exact"]
 fn crash_writer_child() {
-    let Some(root) = std::env::var_os(ROOT_VAR) else {
-        return; // only runs as the child of the crash tests
-    };
+    let root = std::env::var_os(ROOT_VAR).unwrap_or_else(|| {
+        panic!(
+            "crash_writer_child is the writer child of the sigkill_* tests in this file and runs \
+             only as their child process ({ROOT_VAR} unset): run those tests instead"
+        )
+    });
     let s = spec(std::env::var_os(VIDEO_VAR).is_some());
     let mut w =
         DatasetWriter::open_or_create(Path::new(&root), "local/crash", s.clone()).expect("open");
@@ -184,6 +193,7 @@ fn kill_loop(video: bool, rounds: usize) {
     for round in 0..rounds {
         let mut cmd = Command::new(std::env::current_exe().unwrap());
         cmd.args([
+            "--ignored",
             "--exact",
             "crash_writer_child",
             "--nocapture",
@@ -253,8 +263,7 @@ fn sigkill_during_image_recording_never_loses_saved_episodes() {
 
 #[test]
 fn sigkill_during_video_recording_never_loses_saved_episodes() {
-    if !pact::dataset::video::ffmpeg_available() {
-        eprintln!("skipped: ffmpeg not installed");
+    if !ffmpeg::required("sigkill_during_video_recording_never_loses_saved_episodes") {
         return;
     }
     kill_loop(true, 10);

@@ -2,6 +2,9 @@
 //! tools/interop/make_lerobot_datasets.py) are read here with LeRobot's own counts, indices,
 //! vectors and decoded pixels (`<kind>.lerobot.json`, `<kind>.frames.safetensors`).
 
+#[path = "common/ffmpeg.rs"]
+mod ffmpeg;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -159,7 +162,7 @@ fn lerobot_image_dataset_reads_with_lerobots_counts_and_pixels() {
 #[test]
 fn lerobot_video_dataset_reads_with_lerobots_counts_and_pixels() {
     check_counts("video");
-    if pact::dataset::video::ffmpeg_available() {
+    if ffmpeg::required("lerobot_video_dataset_reads_with_lerobots_counts_and_pixels") {
         check_items("video", 0);
     }
 }
@@ -167,7 +170,7 @@ fn lerobot_video_dataset_reads_with_lerobots_counts_and_pixels() {
 #[test]
 fn lerobot_multifile_video_dataset_over_chunk_dirs() {
     check_counts("video_multifile");
-    if pact::dataset::video::ffmpeg_available() {
+    if ffmpeg::required("lerobot_multifile_video_dataset_over_chunk_dirs") {
         check_items("video_multifile", 0);
     }
 }
