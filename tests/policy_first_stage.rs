@@ -96,7 +96,7 @@ fn a_trained_policy_moves_the_sim_arm_through_the_first_stage() {
 /// and 600 steps reaches the bottle. Slow (two to three minutes):
 /// `cargo test --test policy_first_stage -- --ignored --nocapture`.
 #[test]
-#[ignore]
+#[ignore = "slow (two to three minutes): 24 trainings; the seed-robustness check of the main test"]
 fn the_first_stage_is_reached_for_every_training_seed_and_step_count() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");

@@ -211,46 +211,4 @@ mod tests {
             .to_string();
         assert!(err.contains("missing"), "{err}");
     }
-
-    /// Sizing for `Profile::train_steps`: seconds per step (batch 8) at each dim with the
-    /// sim's two 96x128 cameras. Slow (about a minute): run with
-    /// `cargo test --lib sizing_train_step_seconds -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn sizing_train_step_seconds() {
-        let dir = tempfile::tempdir().unwrap();
-        let data = dir.path().join("ds");
-        dataset(&data, &[("top", 96, 128), ("side", 96, 128)], 3, 60);
-        for dim in [32usize, 128, 512] {
-            let out = dir.path().join(format!("m{dim}"));
-            let job = TrainJob {
-                task: "feeding".into(),
-                arch: Arch::Pact,
-                dim,
-                steps: 4,
-                batch: 8,
-                lr: 1e-4,
-                seed: 1,
-            };
-            let mut t = PolicyTrainer {
-                save_every: 0,
-                chunk: 50,
-            };
-            let mut times = Vec::new();
-            let mut last = Instant::now();
-            t.train(&job, &data, &out, &mut |_, _| {
-                times.push(last.elapsed().as_secs_f64());
-                last = Instant::now();
-            })
-            .unwrap();
-            // The first step includes warm-up; report the median of the rest.
-            let mut rest = times[1..].to_vec();
-            rest.sort_by(f64::total_cmp);
-            println!(
-                "dim {dim}: {:.3} s/step (batch 8), first step {:.3} s",
-                rest[rest.len() / 2],
-                times[0]
-            );
-        }
-    }
 }
