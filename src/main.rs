@@ -107,8 +107,15 @@ fn main() -> ExitCode {
         Ok(r) if interrupted.is_some() => {
             let (sig, kept) = interrupted.unwrap_or((0, ""));
             match r {
-                // The command's own error already says what it kept.
-                Err(e) => eprintln!("error: {}", error_text(&e)),
+                // A command that reports the interruption itself says what it kept.
+                Err(e) if error_text(&e).contains("interrupted by") => {
+                    eprintln!("error: {}", error_text(&e))
+                }
+                Err(e) => eprintln!(
+                    "error: {}\ninterrupted by {}: {kept}",
+                    error_text(&e),
+                    pact::control::signals::name(sig)
+                ),
                 Ok(()) => eprintln!(
                     "interrupted by {}: {kept}",
                     pact::control::signals::name(sig)

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
 
 use pact::control::modes::replay::EpisodeSource;
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
@@ -46,13 +47,18 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
     }
     // Read the episode before anything moves: a damaged data file is reported with its
     // path and what is wrong with it, not as a refusal to arm.
-    if let Err(e) = src.load(args.episode) {
-        bail!(
+    let frames = match src.load(args.episode) {
+        Ok(_) => src
+            .episodes()
+            .iter()
+            .find(|(i, _)| *i == args.episode)
+            .map_or(0, |(_, len)| *len),
+        Err(e) => bail!(
             "cannot replay episode {} of {}: {e}",
             args.episode,
             args.root.display()
-        );
-    }
+        ),
+    };
     let bench = pact::robot::sim::build_bench(&s)?;
     let opts = ControlOptions {
         replay: Some(Box::new(src)),
@@ -66,12 +72,28 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
     handle.commands.send(Command::Arm(ArmedMode::Replay))?;
     let mut rx = handle.snapshots.clone();
     let mut armed = false;
+    // A bar on a terminal; off one (CI, a log) a line every 10 % of the episode.
+    let bar = ProgressBar::new(frames as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} frame {pos}/{len}  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut reported = 0;
     let mut result = Ok(());
     loop {
         if rx.has_changed().is_err() {
             break;
         }
         let snap = rx.borrow_and_update().clone();
+        if matches!(snap.safety, SafetyState::Armed(_)) && frames > 0 {
+            let k = snap.episode.frame.min(frames);
+            bar.set_position(k as u64);
+            let tenth = k * 10 / frames;
+            if bar.is_hidden() && tenth > reported {
+                reported = tenth;
+                eprintln!("replay: frame {k} of {frames} ({} %)", tenth * 10);
+            }
+        }
         match &snap.safety {
             SafetyState::Armed(_) | SafetyState::Parking => armed = true,
             SafetyState::EStopped { reason, .. } => {
@@ -92,7 +114,16 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
     }
     let _ = handle.commands.send(Command::Shutdown);
     handle.join()?;
+    bar.abandon();
     let snap = rx.borrow().clone();
+    if let Some(sig) = signals::received() {
+        bail!(
+            "replay of episode {} interrupted by {} at frame {} of {frames}; the arm was e-stopped",
+            args.episode,
+            signals::name(sig),
+            snap.episode.frame.min(frames)
+        );
+    }
     result?;
     println!(
         "replayed episode {} ({} frames) from {}",
