@@ -129,7 +129,7 @@ fn eval_prints_a_trial_table_and_where_its_outputs_went_and_json_on_request() {
 fn sigint_during_eval_exits_130_with_the_trials_done() {
     let dir = tempfile::tempdir().unwrap();
     let m = model(dir.path());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_pact"))
+    let child = Command::new(env!("CARGO_BIN_EXE_pact"))
         .args([
             "eval",
             "--policy",
