@@ -174,7 +174,7 @@ fn run(args: Cli) -> anyhow::Result<()> {
         Some(Cmd::Dataset(a)) => cli::dataset::run(a),
         Some(Cmd::Train(a)) => cli::train::run(a),
         Some(Cmd::Policy(a)) => cli::policy::run(a),
-        Some(Cmd::Models(a)) => cli::models::run(a),
+        Some(Cmd::Models(a)) => cli::models::run(a, args.session),
         Some(Cmd::Eval(a)) => cli::eval::run(a),
         Some(Cmd::Saliency(a)) => cli::saliency::run(a, args.session),
         Some(Cmd::Bench(a)) => cli::bench::run(a),

@@ -1,4 +1,5 @@
-//! `pact models`: list checkpoint directories with what model selection needs.
+//! `pact models`: list checkpoint directories with what model selection needs. It searches
+//! where the console's Models screen does (the session's `[policy] search`) unless told.
 
 use std::path::PathBuf;
 
@@ -10,34 +11,40 @@ pub struct Args {
     /// Print one JSON array instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Directories to search (default: ./models, ./outputs and ./checkpoints).
-    #[arg(long = "root")]
+    /// Directory to search, repeatable (default: the session's `[policy] search`, as the
+    /// console's Models screen).
+    #[arg(long = "models", visible_alias = "root", value_name = "DIR")]
     pub roots: Vec<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let roots = if args.roots.is_empty() {
-        vec![
-            PathBuf::from("models"),
-            PathBuf::from("outputs"),
-            PathBuf::from("checkpoints"),
-        ]
+pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
+    let (roots, from) = if args.roots.is_empty() {
+        let s = super::console::load_session(session)?;
+        let from = format!("{} [policy] search", s.source.display());
+        (s.policy.search, from)
     } else {
-        args.roots
+        (args.roots, "--models".to_string())
     };
     let list = list_checkpoints(&roots);
     if args.json {
         println!("{}", serde_json::to_string(&list)?);
         return Ok(());
     }
-    if list.is_empty() {
-        println!(
-            "no checkpoints under {} (train one with `pact train --out DIR`)",
+    let searched = if roots.is_empty() {
+        format!("nothing: {from} is empty (pass --models DIR)")
+    } else {
+        format!(
+            "{} ({from})",
             roots
                 .iter()
                 .map(|r| r.display().to_string())
                 .collect::<Vec<_>>()
                 .join(", ")
+        )
+    };
+    if list.is_empty() {
+        println!(
+            "no checkpoints found (train one with `pact train --out DIR`); searched {searched}"
         );
         return Ok(());
     }
@@ -62,5 +69,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             m.problem.map(|p| format!("  ({p})")).unwrap_or_default()
         );
     }
+    println!("searched {searched}");
     Ok(())
 }
