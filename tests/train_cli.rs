@@ -88,6 +88,56 @@ fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
         cfg["input_features"]["observation.images.top"]["shape"],
         serde_json::json!([3, 48, 64])
     );
+    // An interrupted run logged steps past its last checkpoint (here the model at step 20);
+    // a resumed run redoes them, so the log keeps each step once.
+    let mut log = std::fs::OpenOptions::new()
+        .append(true)
+        .open(out.join("train_log.jsonl"))
+        .unwrap();
+    for step in 21..=23 {
+        use std::io::Write;
+        writeln!(
+            log,
+            "{{\"step\": {step}, \"loss\": 9.0, \"l1\": 1.0, \"kl\": 0.5}}"
+        )
+        .unwrap();
+    }
+    drop(log);
+    let o = pact(&[
+        "train",
+        "--root",
+        root_s,
+        "--arch",
+        "pact",
+        "--dim",
+        "32",
+        "--steps",
+        "25",
+        "--batch",
+        "2",
+        "--chunk",
+        "5",
+        "--encoder-layers",
+        "1",
+        "--image-size",
+        "48x64",
+        "--save-every",
+        "0",
+        "--resume",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let steps: Vec<u64> = std::fs::read_to_string(out.join("train_log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(steps, (1..=25).collect::<Vec<u64>>());
     // A misspelled size is refused before anything is loaded.
     let o = pact(&[
         "train",

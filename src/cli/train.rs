@@ -103,6 +103,27 @@ const OLD_RUN_FILES: &[&str] = &[
     TRAIN_LOG,
 ];
 
+/// Cut the loss log back to the steps up to `step`, where a resumed run continues: an
+/// interrupted run logged steps past its last checkpoint, which the resumed run redoes.
+fn keep_logged_steps(path: &Path, step: usize) -> anyhow::Result<()> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let kept: String = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v["step"].as_u64())
+                .is_some_and(|s| s as usize <= step)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(path, kept).with_context(|| format!("rewriting {}", path.display()))
+}
+
 /// True when `dir` already holds a model (either file of one is enough to protect it).
 fn holds_model(dir: &Path) -> bool {
     dir.join(checkpoint::CONFIG).exists() || dir.join(checkpoint::MODEL).exists()
@@ -234,6 +255,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let log_path = args.out.join(TRAIN_LOG);
+    if args.resume {
+        keep_logged_steps(&log_path, tr.step_count())?;
+    }
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .write(true)
