@@ -33,9 +33,13 @@ fn recorded(dir: &Path) -> String {
 }
 
 fn replay(dir: &Path, root: &str) -> std::process::Child {
+    replay_paced(dir, root, true)
+}
+
+fn replay_paced(dir: &Path, root: &str, realtime: bool) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_pact"))
         .args(["replay", "--root", root, "--episode", "0"])
-        .args(["--session", &session(dir, "play.toml", true)])
+        .args(["--session", &session(dir, "play.toml", realtime)])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -83,4 +87,26 @@ fn sigint_during_replay_exits_130_saying_where_it_stopped() {
         err.contains("replay of episode 0 interrupted by SIGINT at frame"),
         "{err}"
     );
+}
+
+/// An unpaced sim replays the episode faster than the command polls: it still ends.
+#[test]
+fn an_unpaced_replay_ends() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = recorded(dir.path());
+    let mut child = replay_paced(dir.path(), &root, false);
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("an unpaced replay of a 2 s episode did not end within 60 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let out = child.wait_with_output().unwrap();
+    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("replayed episode 0"));
 }

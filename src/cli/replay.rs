@@ -101,6 +101,15 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
                 break;
             }
             SafetyState::Disarmed if armed => break,
+            // An unpaced sim can arm, replay, park and disarm between two polls; the loop keeps
+            // the finished replay's view (its last frame, and the episode length as the total).
+            SafetyState::Disarmed
+                if frames > 1
+                    && snap.episode.total == frames
+                    && snap.episode.frame + 1 >= frames =>
+            {
+                break
+            }
             SafetyState::Disarmed if !snap.preflight_failures.is_empty() => {
                 result = Err(anyhow::anyhow!(
                     "refused to arm:\n  {}",
