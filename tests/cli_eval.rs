@@ -1,28 +1,17 @@
 //! `pact eval` for a person: a per-trial table, a summary line and where the rollouts and the
 //! trials log went (`--json` keeps the JSON); Ctrl-C exits 130 saying what was kept.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn pact(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_pact"))
-        .args(args)
-        .output()
-        .expect("pact runs")
-}
+use common::cli::{pact, short_sim_session};
 
 /// A tiny PACT trained 3 steps on two 2 s sim demonstrations.
 fn model(dir: &Path) -> String {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/sessions/sim-feeding.toml"
-    ))
-    .unwrap()
-    .replace("realtime = true", "realtime = false")
-    .replace("episode_time_s = 30.0", "episode_time_s = 2.0");
-    let s = dir.join("session.toml");
-    std::fs::write(&s, text).unwrap();
+    let s = short_sim_session(dir);
     let root = dir.join("ds");
     let root = root.to_str().unwrap();
     let o = pact(&[

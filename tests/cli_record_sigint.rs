@@ -1,20 +1,16 @@
 //! Ctrl-C during `pact record` exits 130 (not 0) and says what was kept.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
+
+use common::cli::short_sim_session;
 
 #[test]
 fn sigint_during_record_exits_130_saying_what_was_kept() {
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/sessions/sim-feeding.toml"
-    ))
-    .unwrap()
-    .replace("realtime = true", "realtime = false")
-    .replace("episode_time_s = 30.0", "episode_time_s = 2.0");
-    let s = dir.path().join("session.toml");
-    std::fs::write(&s, text).unwrap();
+    let s = short_sim_session(dir.path());
     let root = dir.path().join("ds");
     let mut child = Command::new(env!("CARGO_BIN_EXE_pact"))
         .args([

@@ -2,29 +2,18 @@
 //! named, replaced cleanly with `--force`, continued with `--resume`; and Ctrl-C during
 //! training exits 130 naming the last saved checkpoint.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn pact(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_pact"))
-        .args(args)
-        .output()
-        .expect("pact runs")
-}
+use common::cli::{pact, short_sim_session};
 
 /// A two-episode dataset recorded on the unpaced sim (2 s episodes).
 fn dataset(dir: &Path) -> String {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/sessions/sim-feeding.toml"
-    ))
-    .unwrap()
-    .replace("realtime = true", "realtime = false")
-    .replace("episode_time_s = 30.0", "episode_time_s = 2.0");
-    let s = dir.join("session.toml");
-    std::fs::write(&s, text).unwrap();
+    let s = short_sim_session(dir);
     let root = dir.join("ds");
     let o = pact(&[
         "record",

@@ -2,27 +2,14 @@
 //! lines instead of the hidden bar, every step's loss terms in `train_log.jsonl`, and
 //! `--image-size` recorded in the checkpoint's config.
 
-use std::path::Path;
-use std::process::Command;
+mod common;
 
-fn pact(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_pact"))
-        .args(args)
-        .output()
-        .expect("pact runs")
-}
+use std::path::Path;
+
+use common::cli::{pact, short_sim_session};
 
 fn session(dir: &Path) -> String {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/sessions/sim-feeding.toml"
-    ))
-    .unwrap()
-    .replace("realtime = true", "realtime = false")
-    .replace("episode_time_s = 30.0", "episode_time_s = 2.0");
-    let p = dir.join("session.toml");
-    std::fs::write(&p, text).unwrap();
-    p.to_str().unwrap().to_string()
+    short_sim_session(dir).to_str().unwrap().to_string()
 }
 
 #[test]

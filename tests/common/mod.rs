@@ -4,6 +4,7 @@
 //! [`sim_demos`]: sim demonstrations recorded through the control loop and a tiny policy trained on them.
 #![allow(dead_code)]
 
+pub mod cli;
 pub mod emulated;
 pub mod sim_demos;
 

@@ -1,0 +1,27 @@
+//! The `pact` binary from integration tests: run it to completion, and the short unpaced sim
+//! session the CLI tests record and train on.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Run `pact` with `args` to completion.
+pub fn pact(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(args)
+        .output()
+        .expect("pact runs")
+}
+
+/// `sessions/sim-feeding.toml` unpaced with 2 s episodes, written to `dir/session.toml`.
+pub fn short_sim_session(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/sessions/sim-feeding.toml"
+    ))
+    .unwrap()
+    .replace("realtime = true", "realtime = false")
+    .replace("episode_time_s = 30.0", "episode_time_s = 2.0");
+    let path = dir.join("session.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
