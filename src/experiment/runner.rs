@@ -657,6 +657,7 @@ mod tests {
         let (mut t1, mut e1) = (FakeTrainer::default(), FakeEvaluator::default());
         let (mut t2, mut e2) = (FakeTrainer::default(), FakeEvaluator::default());
         let mut finished = 0;
+        let mut started: Vec<String> = Vec::new();
         let cells = run_bench(
             &p,
             &mut r,
@@ -670,10 +671,12 @@ mod tests {
                     evaluator: &mut e2,
                 },
             ],
-            &mut |ev| {
-                if matches!(ev, BenchEvent::Finished { .. }) {
-                    finished += 1
+            &mut |ev| match ev {
+                BenchEvent::Finished { .. } => finished += 1,
+                BenchEvent::Started { what, .. } if what.starts_with("train ") => {
+                    started.push(what)
                 }
+                _ => {}
             },
         )
         .unwrap();
@@ -685,8 +688,24 @@ mod tests {
         assert_eq!(trained, want);
         assert_eq!(e1.calls.len() + e2.calls.len(), 16);
         assert_eq!(finished, p.total_units());
-        // Largest models first: the first model each worker took has the largest dim.
-        assert_eq!(t1.calls.first().map(|k| k.ends_with("-128")), Some(true));
+        // Largest models first: in the order they were handed out (whichever worker took
+        // them), a task's dim-128 models all start before its dim-32 ones.
+        assert!(started[0].contains("dim 128"), "{started:?}");
+        for task in ["feeding", "wiping"] {
+            let at = |dim: &str| {
+                started
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, w)| w.contains(task) && w.contains(dim))
+                    .map(|(i, _)| i)
+                    .collect::<Vec<_>>()
+            };
+            let (wide, narrow) = (at("dim 128 "), at("dim 32 "));
+            assert!(
+                wide.len() == 2 && narrow.len() == 2 && wide.iter().max() < narrow.iter().min(),
+                "{task}: {started:?}"
+            );
+        }
         // The same table as a sequential run.
         let seq_dir = tempfile::tempdir().unwrap();
         let sp = plan(&seq_dir.path().join("results"));
