@@ -172,7 +172,12 @@ fn pact_record_exits_non_zero_when_the_folder_is_removed_mid_run() {
         if line.starts_with("saved episode ") {
             saved_lines += 1;
             if saved_lines == 1 {
-                std::fs::remove_dir_all(&root).unwrap();
+                // Renamed away in one step, then deleted: a remove_dir_all racing the writer's
+                // next file can fail with "directory not empty"; to the writer both are the
+                // folder gone.
+                let gone = dir.path().join("ds-removed");
+                std::fs::rename(&root, &gone).unwrap();
+                let _ = std::fs::remove_dir_all(&gone);
             }
         }
     }
