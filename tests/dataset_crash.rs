@@ -106,8 +106,20 @@ fn crash_writer_child() {
 
 fn check_intact(root: &Path, s: &DatasetSpec, reported: usize) -> usize {
     // reopening recovers; then the dataset must be valid as it stands
-    let w =
-        DatasetWriter::open_or_create(root, "local/crash", s.clone()).expect("reopen after kill");
+    // A video writer killed while it was starting an ffmpeg child can leave that child
+    // between fork and exec, sharing the lock until its exec closes it: the lock must come
+    // free within moments, not stay held.
+    let t0 = std::time::Instant::now();
+    let w = loop {
+        match DatasetWriter::open_or_create(root, "local/crash", s.clone()) {
+            Err(pact::dataset::DatasetError::Locked { .. })
+                if t0.elapsed() < Duration::from_secs(5) =>
+            {
+                std::thread::sleep(Duration::from_millis(50))
+            }
+            other => break other.expect("reopen after kill"),
+        }
+    };
     drop(w);
     let v = validate(root);
     if !root.join("meta/info.json").exists() {
