@@ -14,3 +14,4 @@ pub mod robot;
 pub mod session;
 pub mod threads;
 pub mod ui;
+pub mod utc;
