@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::cli::{pact, short_sim_session};
+use common::cli::{pact, short_sim_session, TINY_MODEL};
 
 /// A tiny PACT trained 3 steps on two 2 s sim demonstrations.
 fn model(dir: &Path) -> String {
@@ -26,27 +26,14 @@ fn model(dir: &Path) -> String {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = dir.join("model");
     let out = out.to_str().unwrap();
-    let o = pact(&[
-        "train",
-        "--root",
-        root,
-        "--dim",
-        "32",
-        "--steps",
-        "3",
-        "--batch",
-        "2",
-        "--chunk",
-        "5",
-        "--encoder-layers",
-        "1",
-        "--image-size",
-        "48x64",
-        "--save-every",
-        "0",
-        "--out",
-        out,
-    ]);
+    let o = pact(
+        &[
+            &["train", "--root", root, "--dim", "32", "--steps", "3"],
+            TINY_MODEL,
+            &["--save-every", "0", "--out", out],
+        ]
+        .concat(),
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out.to_string()
 }

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::cli::{pact, short_sim_session};
+use common::cli::{pact, short_sim_session, TINY_MODEL};
 
 /// A two-episode dataset recorded on the unpaced sim (2 s episodes).
 fn dataset(dir: &Path) -> String {
@@ -30,27 +30,14 @@ fn dataset(dir: &Path) -> String {
 
 /// A tiny, fast training run's arguments.
 fn train_args<'a>(root: &'a str, out: &'a str, arch: &'a str, steps: &'a str) -> Vec<&'a str> {
-    vec![
-        "train",
-        "--root",
-        root,
-        "--arch",
-        arch,
-        "--dim",
-        "32",
-        "--steps",
-        steps,
-        "--batch",
-        "2",
-        "--chunk",
-        "5",
-        "--encoder-layers",
-        "1",
-        "--image-size",
-        "48x64",
-        "--out",
-        out,
+    [
+        &[
+            "train", "--root", root, "--arch", arch, "--dim", "32", "--steps", steps,
+        ],
+        TINY_MODEL,
+        &["--out", out],
     ]
+    .concat()
 }
 
 fn config_type(out: &Path) -> String {

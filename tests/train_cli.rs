@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use common::cli::{pact, short_sim_session};
+use common::cli::{pact, short_sim_session, TINY_MODEL};
 
 fn session(dir: &Path) -> String {
     short_sim_session(dir).to_str().unwrap().to_string()
@@ -29,29 +29,16 @@ fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = dir.path().join("model");
-    let o = pact(&[
-        "train",
-        "--root",
-        root_s,
-        "--arch",
-        "pact",
-        "--dim",
-        "32",
-        "--steps",
-        "20",
-        "--batch",
-        "2",
-        "--chunk",
-        "5",
-        "--encoder-layers",
-        "1",
-        "--image-size",
-        "48x64",
-        "--save-every",
-        "0",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = pact(
+        &[
+            &[
+                "train", "--root", root_s, "--arch", "pact", "--dim", "32", "--steps", "20",
+            ],
+            TINY_MODEL,
+            &["--save-every", "0", "--out", out.to_str().unwrap()],
+        ]
+        .concat(),
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(
@@ -90,30 +77,22 @@ fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
         .unwrap();
     }
     drop(log);
-    let o = pact(&[
-        "train",
-        "--root",
-        root_s,
-        "--arch",
-        "pact",
-        "--dim",
-        "32",
-        "--steps",
-        "25",
-        "--batch",
-        "2",
-        "--chunk",
-        "5",
-        "--encoder-layers",
-        "1",
-        "--image-size",
-        "48x64",
-        "--save-every",
-        "0",
-        "--resume",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = pact(
+        &[
+            &[
+                "train", "--root", root_s, "--arch", "pact", "--dim", "32", "--steps", "25",
+            ],
+            TINY_MODEL,
+            &[
+                "--save-every",
+                "0",
+                "--resume",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let steps: Vec<u64> = std::fs::read_to_string(out.join("train_log.jsonl"))
         .unwrap()

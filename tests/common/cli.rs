@@ -4,6 +4,19 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// `pact train` flags of the tiny model the CLI tests train (two 48×64 cameras, one encoder
+/// layer, chunk 5, batch 2), for `[&[...], TINY_MODEL, &[...]].concat()`.
+pub const TINY_MODEL: &[&str] = &[
+    "--batch",
+    "2",
+    "--chunk",
+    "5",
+    "--encoder-layers",
+    "1",
+    "--image-size",
+    "48x64",
+];
+
 /// Run `pact` with `args` to completion.
 pub fn pact(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pact"))
