@@ -1,6 +1,7 @@
 //! `pact train` from the command line on a `pact record` dataset, off a terminal: progress
 //! lines instead of the hidden bar, every step's loss terms in `train_log.jsonl`, and
-//! `--image-size` recorded in the checkpoint's config.
+//! `--image-size` recorded in the checkpoint's config, and PACT's phase denominator taken from
+//! the maximum episode length the recording noted.
 
 mod common;
 
@@ -28,6 +29,15 @@ fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
         root_s,
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The recording notes the session's maximum episode length (2 s × 30 fps); training takes
+    // it as PACT's phase denominator, not the longest episode: the note is raised to 90 here
+    // to tell the two apart.
+    let info_path = root.join("meta/info.json");
+    let mut info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&info_path).unwrap()).unwrap();
+    assert_eq!(info["max_episode_frames"], 60);
+    info["max_episode_frames"] = serde_json::json!(90);
+    std::fs::write(&info_path, serde_json::to_string_pretty(&info).unwrap()).unwrap();
     let out = dir.path().join("model");
     let o = pact(
         &[
@@ -46,6 +56,10 @@ fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
         "{err}"
     );
     assert!(err.contains("camera frames resized to 48x64"), "{err}");
+    assert!(
+        err.contains("PACT phase denominator: 90 frames (the recording session's maximum"),
+        "{err}"
+    );
     let log = std::fs::read_to_string(out.join("train_log.jsonl")).unwrap();
     let rows: Vec<serde_json::Value> = log
         .lines()
@@ -62,6 +76,7 @@ fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
         cfg["input_features"]["observation.images.top"]["shape"],
         serde_json::json!([3, 48, 64])
     );
+    assert_eq!(cfg["max_episode_length"], 90);
     // An interrupted run logged steps past its last checkpoint (here the model at step 20);
     // a resumed run redoes them, so the log keeps each step once.
     let mut log = std::fs::OpenOptions::new()

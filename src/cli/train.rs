@@ -63,9 +63,9 @@ pub struct Args {
     /// records the size and the runtime resizes camera frames to it with the same filter.
     #[arg(long, value_parser = parse_image_size)]
     pub image_size: Option<(u32, u32)>,
-    /// PACT's phase denominator in frames: the recording session's episode_time_s × fps
-    /// (default: the longest episode). Demonstrations that end when the task is done are
-    /// shorter than the session's maximum.
+    /// PACT's phase denominator in frames (default: the recording session's episode_time_s ×
+    /// fps, which `pact record` notes in info.json as `max_episode_frames`, else the longest
+    /// episode). Demonstrations that end when the task is done are shorter than the maximum.
     #[arg(long)]
     pub max_episode_length: Option<usize>,
     /// Continue the run saved in --out.
@@ -208,9 +208,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         n_encoder_layers: args.encoder_layers.max(1),
         n_vae_encoder_layers: args.encoder_layers.max(1),
         dataset: args.root.display().to_string(),
-        max_episode_length: args.max_episode_length,
+        max_episode_length: args
+            .max_episode_length
+            .or(reader.info().max_episode_frames()),
         ..TrainOptions::default()
     };
+    if opts.pact {
+        let longest = episodes.iter().map(|e| e.len()).max().unwrap_or(0);
+        let (n, from) = match (args.max_episode_length, reader.info().max_episode_frames()) {
+            (Some(n), _) => (n, "--max-episode-length"),
+            (None, Some(n)) => (n, "the recording session's maximum, info.json"),
+            (None, None) => (longest, "the longest episode"),
+        };
+        eprintln!("PACT phase denominator: {} frames ({from})", n.max(longest));
+    }
     let mut tr = Trainer::new(&episodes, opts).context("building the model")?;
     if let Some(p) = &args.backbone_init {
         let k = pact::policy::train::trainer::init_backbone_from(&tr.varmap, p)?;

@@ -112,7 +112,15 @@ pub fn open_sink(
         .map(|d| d.repo_id.clone())
         .unwrap_or_else(|| "local/pact".into());
     let video = ds.is_some_and(|d| d.video);
-    DatasetWriter::open_or_create(&root, &repo_id, dataset_spec(session, video, with_stage))
+    let mut w =
+        DatasetWriter::open_or_create(&root, &repo_id, dataset_spec(session, video, with_stage))?;
+    w.note_max_episode_frames(max_episode_frames(session));
+    Ok(w)
+}
+
+/// The longest episode the session allows, in frames: `episode_time_s × fps`.
+pub fn max_episode_frames(session: &Session) -> usize {
+    (session.session.episode_time_s * session.session.fps as f64).round() as usize
 }
 
 /// Checkpoints under `roots`, as the models screen lists them.

@@ -98,6 +98,9 @@ impl Feature {
     }
 }
 
+/// `info.json` key of [`Info::max_episode_frames`].
+pub const MAX_EPISODE_FRAMES_KEY: &str = "max_episode_frames";
+
 /// The parsed `meta/info.json`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Info {
@@ -176,6 +179,23 @@ impl Info {
             features: features_for_spec(spec),
             raw: Map::new(),
         }
+    }
+
+    /// The longest episode the recording session allowed, in frames (`episode_time_s × fps`),
+    /// when pact recorded it: PACT's phase denominator. Demonstrations that end when the task
+    /// is done are shorter, so the longest recorded episode is not it. LeRobot ignores the key.
+    pub fn max_episode_frames(&self) -> Option<usize> {
+        self.raw
+            .get(MAX_EPISODE_FRAMES_KEY)
+            .and_then(Value::as_u64)
+            .map(|n| n as usize)
+    }
+
+    /// Record [`Self::max_episode_frames`], keeping the larger of it and any value already there
+    /// (a dataset recorded by sessions with different limits keeps the longest).
+    pub fn note_max_episode_frames(&mut self, frames: usize) {
+        let n = self.max_episode_frames().unwrap_or(0).max(frames);
+        self.raw.insert(MAX_EPISODE_FRAMES_KEY.into(), json!(n));
     }
 
     pub fn feature(&self, name: &str) -> Option<&Feature> {
