@@ -1,7 +1,7 @@
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use pact_fuzz::robot::dynamixel::packet::{encode_instruction, encode_status, parse};
-use pact_fuzz::robot::frame::Direction;
+use servo_wire::dynamixel::packet::{encode_instruction, encode_status, parse};
+use pact_fuzz::Direction;
 
 fuzz_target!(|data: &[u8]| {
     pact_fuzz::walk(data, parse, |f, dir| match dir {

@@ -1,9 +1,9 @@
 //! The two servo protocols behind one enum, so the serial bus and the emulator share one
 //! transaction engine: instruction codes, parameter layouts, framing and status parsing.
 
-use super::dynamixel::packet as dxl;
-use super::feetech::packet as ft;
-use super::frame::{Direction, Parse};
+use crate::dynamixel::packet as dxl;
+use crate::feetech::packet as ft;
+use crate::frame::{Direction, Parse};
 
 /// A servo-bus protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -4,7 +4,7 @@
 
 use super::crc::crc16;
 use super::stuffing::{stuff, unstuff};
-use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
+use crate::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
 
 /// Packet header including the reserved byte.
 pub const HEADER: [u8; 4] = [0xFF, 0xFF, 0xFD, 0x00];

@@ -1,7 +1,7 @@
 //! The X-series control table (XL430-W250, XL330-M288/M077) as data: addresses, sizes, access
 //! and two's-complement registers, with the model numbers and baud-rate register values.
 
-use crate::robot::feetech::table::{Access, Register};
+use crate::feetech::table::{Access, Register};
 
 use Access::{EpromRead as ER, EpromReadWrite as EW, SramRead as SR, SramReadWrite as SW};
 
@@ -184,7 +184,7 @@ mod tests {
         ] {
             assert_eq!((r.name, r.addr), (name, addr));
         }
-        crate::robot::feetech::table::assert_rows_do_not_overlap(X_SERIES);
+        crate::feetech::table::assert_rows_do_not_overlap(X_SERIES);
     }
 
     #[test]

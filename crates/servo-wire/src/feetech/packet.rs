@@ -1,7 +1,7 @@
 //! Feetech packet layout `FF FF | ID | LEN | INSTR/ERROR | params | CHK`, the checksum, the
 //! instruction builders and a parser that resynchronises on the next `FF FF` header.
 
-use crate::robot::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
+use crate::frame::{locate, push_sync_write_items, Direction, Frame, Parse};
 
 /// Packet header.
 pub const HEADER: [u8; 2] = [0xFF, 0xFF];
@@ -102,7 +102,7 @@ fn len_ok(len: u8) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::robot::feetech::table::{sign_magnitude_decode, sign_magnitude_encode, ByteOrder};
+    use crate::feetech::table::{sign_magnitude_decode, sign_magnitude_encode, ByteOrder};
 
     fn hex(s: &str) -> Vec<u8> {
         s.split_whitespace()

@@ -35,7 +35,7 @@ pub enum Direction {
 
 /// Index of the first occurrence of `pat` in `buf`, or where a partial match starts at the end.
 /// Returns `(index, full_match)`.
-pub(crate) fn find_header(buf: &[u8], pat: &[u8]) -> Option<(usize, bool)> {
+pub fn find_header(buf: &[u8], pat: &[u8]) -> Option<(usize, bool)> {
     if buf.len() >= pat.len() {
         if let Some(i) = buf.windows(pat.len()).position(|w| w == pat) {
             return Some((i, true));
@@ -49,7 +49,7 @@ pub(crate) fn find_header(buf: &[u8], pat: &[u8]) -> Option<(usize, bool)> {
 }
 
 /// Skip to the next possible header, or ask for more bytes.
-pub(crate) fn locate(buf: &[u8], pat: &[u8]) -> Result<(), Parse> {
+pub fn locate(buf: &[u8], pat: &[u8]) -> Result<(), Parse> {
     match find_header(buf, pat) {
         Some((0, true)) => Ok(()),
         Some((0, false)) => Err(Parse::Incomplete),
@@ -141,7 +141,7 @@ impl FrameReader {
     /// are dropped on the way.
     pub fn next(
         &mut self,
-        protocol: super::protocol::Protocol,
+        protocol: crate::protocol::Protocol,
         dir: Direction,
     ) -> Option<Result<Frame, u8>> {
         loop {
@@ -189,7 +189,7 @@ impl FrameReader {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::robot::protocol::Protocol;
+    use crate::protocol::Protocol;
     use std::time::{Duration, Instant};
 
     #[test]
