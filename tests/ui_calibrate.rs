@@ -15,7 +15,7 @@ use std::path::Path;
 use common::emulated::{calibrated_emulator, save_calibration, SO_CAL};
 use pact::control::snapshot::{ArmedMode, CalibrationArm, Command};
 use pact::control::ControlLoop;
-use pact::robot::calibrate::Step;
+use pact::robot::calibration::procedure::Step;
 use pact::robot::calibration::Calibration;
 use pact::robot::emulator::EmulatorHandle;
 use pact::robot::protocol::Protocol;

@@ -1,7 +1,7 @@
 //! `pact calibrate`: LeRobot's calibration procedure in a plain terminal — live raw ticks per
 //! joint, half-turn homing, range recording, a direction check — then the calibration is
 //! written into the motors and saved where LeRobot looks for it. The procedure itself is
-//! `robot::calibrate::Procedure`, the same one the console's Calibrate screen runs; this file
+//! `robot::calibration::procedure::Procedure`, the same one the console's Calibrate screen runs; this file
 //! only reads ENTER presses and prints.
 
 use std::io::{BufRead, Write};
@@ -10,7 +10,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use anyhow::Context;
-use pact::robot::calibrate::{build, calibration_path, Procedure, ProcedureView, Step};
+use pact::robot::calibration::procedure::{build, calibration_path, Procedure, ProcedureView, Step};
 use pact::robot::serial_arm::{ArmSpec, SerialArm};
 use pact::robot::{koch, so_arm, JOINT_NAMES};
 

@@ -2,7 +2,6 @@
 //! (teleop, record, replay, policy), pre-flight checks, trial scoring and the console's
 //! calibration procedure.
 
-pub mod calibration;
 pub mod clamp;
 #[path = "loop/mod.rs"]
 pub mod control_loop;

@@ -242,7 +242,7 @@ pub struct CalibrationView {
     /// Arms of this bench that can be calibrated (none on the simulated bench).
     pub arms: Vec<CalibrationArm>,
     /// The procedure in progress (or just finished) and its arm.
-    pub procedure: Option<(CalibrationArm, crate::robot::calibrate::ProcedureView)>,
+    pub procedure: Option<(CalibrationArm, crate::robot::calibration::procedure::ProcedureView)>,
 }
 
 impl CalibrationView {
@@ -250,7 +250,7 @@ impl CalibrationView {
     pub fn in_progress(&self) -> bool {
         self.procedure
             .as_ref()
-            .is_some_and(|(_, p)| p.step != crate::robot::calibrate::Step::Done)
+            .is_some_and(|(_, p)| p.step != crate::robot::calibration::procedure::Step::Done)
     }
 }
 

@@ -7,7 +7,6 @@
 pub mod bench;
 pub mod build;
 pub mod bus;
-pub mod calibrate;
 pub mod calibration;
 pub use servo_wire::{dynamixel, feetech, frame, protocol};
 pub mod emulator;
@@ -171,7 +170,7 @@ pub trait Follower: Send {
     }
     /// The arm's servo bus for the calibration procedure; None where there is nothing to
     /// calibrate (the simulator).
-    fn calibration_bus(&mut self) -> Option<&mut dyn calibrate::CalibrationBus> {
+    fn calibration_bus(&mut self) -> Option<&mut dyn calibration::procedure::CalibrationBus> {
         None
     }
 }
@@ -184,7 +183,7 @@ pub trait Leader: Send {
     fn read(&mut self) -> Result<Joints, RobotError>;
     fn disconnect(&mut self) -> Result<(), RobotError>;
     /// As [`Follower::calibration_bus`].
-    fn calibration_bus(&mut self) -> Option<&mut dyn calibrate::CalibrationBus> {
+    fn calibration_bus(&mut self) -> Option<&mut dyn calibration::procedure::CalibrationBus> {
         None
     }
 }

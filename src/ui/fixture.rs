@@ -379,7 +379,7 @@ pub fn busy_day_snapshot(seed: u64) -> Snapshot {
 /// calibration at the direction check when `mid_procedure`, or idle otherwise.
 pub fn calibrating_snapshot(seed: u64, mid_procedure: bool) -> Snapshot {
     use crate::control::snapshot::{CalibrationArm, CalibrationView};
-    use crate::robot::calibrate::{DirectionCheck, ProcedureView, Step};
+    use crate::robot::calibration::procedure::{DirectionCheck, ProcedureView, Step};
     let mut s = demo_snapshot(seed);
     s.backend = "so101".to_string();
     s.safety = SafetyState::Disarmed;

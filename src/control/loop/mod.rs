@@ -40,7 +40,7 @@ use std::time::Duration;
 
 use self::parking::Parking;
 use self::trial_book::TrialBook;
-use super::calibration::Calibrator;
+use calibrate::Calibrator;
 use super::clamp::GoalClamp;
 use super::events::EventLog;
 use super::guard::TorqueGuard;

@@ -11,7 +11,7 @@ use ratatui::widgets::{Paragraph, Row, Table, Wrap};
 use ratatui::Frame;
 
 use crate::control::snapshot::CalibrationArm;
-use crate::robot::calibrate::{ProcedureView, Step};
+use crate::robot::calibration::procedure::{ProcedureView, Step};
 use crate::robot::{JOINT_NAMES, NUM_JOINTS};
 use crate::ui::app::App;
 use crate::ui::theme::{Role, Theme};

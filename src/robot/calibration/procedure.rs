@@ -9,13 +9,13 @@
 
 use std::path::{Path, PathBuf};
 
-use super::calibration::{
+use crate::robot::calibration::{
     self, half_turn_offset_dynamixel, half_turn_offset_feetech, Calibration, CalibrationError,
     MotorCalibration,
 };
-use super::protocol::Protocol;
-use super::serial_arm::{ArmSpec, SerialArm};
-use super::{RobotError, JOINT_NAMES, NUM_JOINTS};
+use crate::robot::protocol::Protocol;
+use crate::robot::serial_arm::{ArmSpec, SerialArm};
+use crate::robot::{RobotError, JOINT_NAMES, NUM_JOINTS};
 
 /// Joints LeRobot treats as full-turn (range forced to 0..4095) for an arm kind.
 pub fn full_turn_joints(kind: &str) -> &'static [usize] {

@@ -8,93 +8,32 @@
 //! sets every goal to the present position. While torque is on, each status read must succeed
 //! within [`TORQUE_ON_READ_BUDGET`] (fast retries of garbled replies included): the first read
 //! that does not cuts torque at once with a broadcast that needs no reply, so a bus that starts
-//! answering garbage, nothing or bad checksums leaves the arm unpowered, not driven blind. The arm-specific parts (ids, models, registers, configure values) come from an
-//! [`ArmSpec`] defined in `so_arm.rs` and `koch.rs`.
+//! answering garbage, nothing or bad checksums leaves the arm unpowered, not driven blind.
+//!
+//! The arm-specific parts (ids, models, registers, configure values) come from an [`ArmSpec`]
+//! (`spec.rs`) defined in `so_arm.rs` and `koch.rs`; connect, the calibration check and
+//! disconnect are in `lifecycle.rs`, the servo error bits in `status_bits.rs`.
 
 // Joint loops index several parallel per-joint arrays at once.
 #![allow(clippy::needless_range_loop)]
 
 use std::time::Duration;
 
-use super::bus::{Bus, BusConfig};
-use super::calibration::{self, Calibration, DeviceKind, MotorCalibration, NormMode};
-use super::feetech::table::{ByteOrder, Register};
-use super::protocol::Protocol;
-use super::{
-    Follower, JointLimit, Joints, Leader, MotorHealth, Observation, RobotError, ServoErrorBits,
-    JOINT_NAMES, NUM_JOINTS,
+mod lifecycle;
+mod spec;
+mod status_bits;
+
+pub use spec::{ArmRegisters, ArmSpec, ConfigWrite, Role, StatusBlock};
+pub use status_bits::{dynamixel_hardware_bits, unified_error_bits};
+
+use crate::robot::bus::{Bus, BusConfig};
+use crate::robot::calibration::{self, Calibration, MotorCalibration};
+use crate::robot::feetech::table::{ByteOrder, Register};
+use crate::robot::protocol::Protocol;
+use crate::robot::{
+    Follower, JointLimit, Joints, Leader, MotorHealth, Observation, RobotError, JOINT_NAMES,
+    NUM_JOINTS,
 };
-
-/// Whether the arm is driven (follower) or read by hand (leader).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    Follower,
-    Leader,
-}
-
-/// One register write of a configure step: `(joint index or None for all, register, value)`.
-pub type ConfigWrite = (Option<usize>, &'static Register, i32);
-
-/// Everything that differs between the SO-100/101 and Koch arms.
-#[derive(Debug, Clone)]
-pub struct ArmSpec {
-    /// LeRobot type ("so101_follower", "koch_leader").
-    pub kind: &'static str,
-    /// Calibration folder names, newest LeRobot layout first.
-    pub calibration_classes: &'static [&'static str],
-    pub device: DeviceKind,
-    pub role: Role,
-    pub protocol: Protocol,
-    pub ids: [u8; NUM_JOINTS],
-    /// Accepted model numbers per joint.
-    pub models: [&'static [u16]; NUM_JOINTS],
-    pub norm: [NormMode; NUM_JOINTS],
-    /// Feetech applies drive_mode in normalisation; Dynamixel inverts in the servo.
-    pub apply_drive_mode: bool,
-    pub regs: ArmRegisters,
-    /// Writes done with torque off during connect, in order.
-    pub configure: Vec<ConfigWrite>,
-    /// Clear Phase bit 4 (multi-turn feedback) as LeRobot ≥ 0.6 does on the STS3215.
-    pub clear_phase_bit4: bool,
-    /// Leader joints whose torque is enabled at connect (the Koch gripper trigger). Ignored for
-    /// followers: they connect with torque off and enable it when armed.
-    pub torque_joints: Vec<usize>,
-}
-
-/// Registers the driver needs, from the servo's control table.
-#[derive(Debug, Clone, Copy)]
-pub struct ArmRegisters {
-    pub model: &'static Register,
-    pub firmware: &'static [&'static Register],
-    pub torque_enable: &'static Register,
-    /// Feetech's Lock register (EPROM write protection); none on Dynamixel.
-    pub lock: Option<&'static Register>,
-    pub homing_offset: &'static Register,
-    pub min_limit: &'static Register,
-    pub max_limit: &'static Register,
-    pub goal_position: &'static Register,
-    /// One block read per tick starting at this address covering position, velocity, load,
-    /// voltage, temperature.
-    pub status_block: StatusBlock,
-}
-
-/// Layout of the per-tick status read.
-#[derive(Debug, Clone, Copy)]
-pub struct StatusBlock {
-    pub addr: u16,
-    pub len: u16,
-    pub position: &'static Register,
-    pub velocity: &'static Register,
-    pub load: &'static Register,
-    pub voltage: &'static Register,
-    pub temperature: &'static Register,
-    /// Velocity register unit in degrees per second.
-    pub velocity_deg_s: f32,
-    /// Load register unit in percent of maximum.
-    pub load_pct: f32,
-    /// Voltage register unit in volts.
-    pub voltage_v: f32,
-}
 
 /// The longest a follower holding torque spends on one status read, retries included, before
 /// it gives up and cuts torque: two attempts of 30 ms (a 6-servo sync read takes about 1 ms
@@ -242,120 +181,6 @@ impl SerialArm {
         Ok(())
     }
 
-    /// Ping every motor, check model numbers and (Feetech) equal firmware.
-    fn handshake(&mut self) -> Result<(), RobotError> {
-        let regs = self.spec.regs;
-        let mut firmware: Option<(Vec<i32>, usize)> = None;
-        for j in 0..NUM_JOINTS {
-            let id = self.spec.ids[j];
-            self.bus()?.ping(id).map_err(|e| match e {
-                RobotError::Timeout { .. } => RobotError::Config(format!(
-                    "motor `{}` (id {id}) does not answer on {}: check power, cabling and that the id was set up",
-                    JOINT_NAMES[j], self.port
-                )),
-                other => other,
-            })?;
-            let model = self.read_reg(j, regs.model)? as u16;
-            if !self.spec.models[j].contains(&model) {
-                return Err(RobotError::Config(format!(
-                    "motor `{}` (id {id}) reports model {model}, expected {:?} for {}",
-                    JOINT_NAMES[j], self.spec.models[j], self.spec.kind
-                )));
-            }
-            let mut fw = Vec::new();
-            for r in regs.firmware {
-                fw.push(self.read_reg(j, r)?);
-            }
-            match &firmware {
-                None => firmware = Some((fw, j)),
-                Some((first, k)) if self.spec.protocol == Protocol::Feetech && *first != fw => {
-                    return Err(RobotError::Config(format!(
-                        "motor `{}` runs firmware {fw:?} but `{}` runs {first:?}; LeRobot requires the same firmware on every motor",
-                        JOINT_NAMES[j], JOINT_NAMES[*k]
-                    )))
-                }
-                _ => {}
-            }
-        }
-        Ok(())
-    }
-
-    /// Compare the motors' homing offsets and limits with the calibration file.
-    pub fn check_calibration(&mut self) -> Result<(), RobotError> {
-        let regs = self.spec.regs;
-        for j in 0..NUM_JOINTS {
-            let c = self.cal[j];
-            let off = self.read_reg(j, regs.homing_offset)? as i64;
-            let min = self.read_reg(j, regs.min_limit)? as i64;
-            let max = self.read_reg(j, regs.max_limit)? as i64;
-            let mut why = Vec::new();
-            if off != c.homing_offset {
-                why.push(format!(
-                    "Homing_Offset is {off}, file says {}",
-                    c.homing_offset
-                ));
-            }
-            if min != c.range_min {
-                why.push(format!(
-                    "Min_Position_Limit is {min}, file says range_min {}",
-                    c.range_min
-                ));
-            }
-            if max != c.range_max {
-                why.push(format!(
-                    "Max_Position_Limit is {max}, file says range_max {}",
-                    c.range_max
-                ));
-            }
-            if !why.is_empty() {
-                return Err(RobotError::Config(format!(
-                    "calibration does not match the arm: motor `{}` (id {}): {}; write the calibration (`pact calibrate`) or pick the right --id",
-                    JOINT_NAMES[j],
-                    self.spec.ids[j],
-                    why.join("; ")
-                )));
-            }
-        }
-        Ok(())
-    }
-
-    /// Push the calibration into the motors' EEPROM (Homing_Offset, Min/Max_Position_Limit),
-    /// with torque off and unlocked.
-    pub fn write_calibration(&mut self) -> Result<(), RobotError> {
-        let regs = self.spec.regs;
-        for j in 0..NUM_JOINTS {
-            self.torque_off_joint(j)?;
-            let c = self.cal[j];
-            self.write_reg(j, regs.homing_offset, c.homing_offset as i32)?;
-            self.write_reg(j, regs.min_limit, c.range_min as i32)?;
-            self.write_reg(j, regs.max_limit, c.range_max as i32)?;
-        }
-        self.torque = false;
-        Ok(())
-    }
-
-    /// Replace the calibration (after a calibration procedure).
-    pub fn set_calibration(&mut self, calibration: Calibration) -> Result<(), RobotError> {
-        let spec = self.spec.clone();
-        let fresh = SerialArm::new(spec, &self.port, self.baud, calibration)?;
-        self.cal = fresh.cal;
-        self.calibration = fresh.calibration;
-        Ok(())
-    }
-
-    /// Open the port and run the handshake only (calibration procedures).
-    pub fn open(&mut self) -> Result<(), RobotError> {
-        if self.bus.is_none() {
-            self.bus = Some(Bus::open(
-                &self.port,
-                self.baud,
-                self.spec.protocol,
-                self.bus_config,
-            )?);
-        }
-        self.handshake()
-    }
-
     /// Raw Present_Position of every joint (after the homing offset).
     pub fn read_raw_positions(&mut self) -> Result<[i32; NUM_JOINTS], RobotError> {
         let r = self.spec.regs.status_block.position;
@@ -366,50 +191,6 @@ impl SerialArm {
             *o = self.decode(r, &s.data)?;
         }
         Ok(out)
-    }
-
-    fn do_connect(&mut self) -> Result<(), RobotError> {
-        self.open()?;
-        self.check_calibration()?;
-        for j in 0..NUM_JOINTS {
-            self.torque_off_joint(j)?;
-        }
-        self.torque = false;
-        for (joint, reg, v) in self.spec.configure.clone() {
-            match joint {
-                Some(j) => self.write_reg(j, reg, v)?,
-                None => {
-                    for j in 0..NUM_JOINTS {
-                        self.write_reg(j, reg, v)?;
-                    }
-                }
-            }
-        }
-        if self.spec.clear_phase_bit4 {
-            let phase = super::feetech::table::regs::PHASE;
-            for j in 0..NUM_JOINTS {
-                let v = self.read_reg(j, phase)?;
-                if v & 0x10 != 0 {
-                    self.write_reg(j, phase, v & !0x10)?;
-                }
-            }
-        }
-        // A follower stays limp until it is armed; only a leader's trigger joints hold.
-        let hold = match self.spec.role {
-            Role::Follower => Vec::new(),
-            Role::Leader => self.spec.torque_joints.clone(),
-        };
-        if !hold.is_empty() {
-            // Hold the present pose: goal = present before torque comes on.
-            let present = self.read_raw_positions()?;
-            let goal = self.spec.regs.goal_position;
-            self.sync_write_raw(goal, &present)?;
-        }
-        for &j in &hold {
-            self.torque_on_joint(j)?;
-        }
-        self.torque = !hold.is_empty();
-        Ok(())
     }
 
     fn sync_write_raw(
@@ -528,79 +309,6 @@ impl SerialArm {
         }
         r
     }
-
-    /// Torque off on every joint in one SYNC_WRITE (no reply needed, so it gets through a bus
-    /// that answers garbage), then confirmed per joint with acknowledged writes (torque off,
-    /// unlock). The confirmations stop at the first joint that does not answer at all: the
-    /// bus is down and each further try would only hold up the control loop.
-    fn broadcast_torque_off(&mut self) -> Result<(), RobotError> {
-        self.torque = false;
-        let reg = self.spec.regs.torque_enable;
-        let broadcast = self.sync_write_raw(reg, &[0; NUM_JOINTS]);
-        let mut unconfirmed: Option<(usize, RobotError)> = None;
-        for j in 0..NUM_JOINTS {
-            match self.torque_off_joint(j) {
-                Ok(()) => {}
-                Err(e @ (RobotError::Timeout { .. } | RobotError::Disconnected(_))) => {
-                    unconfirmed.get_or_insert((j, e));
-                    break;
-                }
-                Err(e) => {
-                    unconfirmed.get_or_insert((j, e));
-                }
-            }
-        }
-        match (broadcast, unconfirmed) {
-            (Err(e), _) => Err(e),
-            (Ok(()), Some((j, e))) => Err(RobotError::Io(format!(
-                "torque-off broadcast sent, but `{}` did not confirm it: {e}",
-                JOINT_NAMES[j]
-            ))),
-            (Ok(()), None) => Ok(()),
-        }
-    }
-
-    fn do_disconnect(&mut self) -> Result<(), RobotError> {
-        if self.bus.is_none() {
-            return Ok(());
-        }
-        let mut failed = Vec::new();
-        for j in 0..NUM_JOINTS {
-            let mut ok = false;
-            let mut last = None;
-            for _ in 0..DISCONNECT_RETRIES {
-                match self.torque_off_joint(j) {
-                    Ok(()) => {
-                        ok = true;
-                        break;
-                    }
-                    Err(e @ RobotError::Disconnected(_)) => {
-                        last = Some(e);
-                        break;
-                    }
-                    Err(e) => last = Some(e),
-                }
-            }
-            if !ok {
-                failed.push(format!(
-                    "`{}`: {}",
-                    JOINT_NAMES[j],
-                    last.map(|e| e.to_string()).unwrap_or_default()
-                ));
-            }
-        }
-        self.torque = false;
-        self.bus = None;
-        if failed.is_empty() {
-            Ok(())
-        } else {
-            Err(RobotError::Io(format!(
-                "torque off failed on {}",
-                failed.join(", ")
-            )))
-        }
-    }
-
     /// Per-joint error counters of the bus.
     pub fn counters(&self) -> [u64; NUM_JOINTS] {
         let mut out = [0; NUM_JOINTS];
@@ -611,49 +319,6 @@ impl SerialArm {
         }
         out
     }
-}
-
-/// Map a status error byte onto [`ServoErrorBits`].
-pub fn unified_error_bits(protocol: Protocol, error: u8) -> u8 {
-    match protocol {
-        // Feetech: voltage 0x01, angle 0x02, overheat 0x04, over-current 0x08, overload 0x20.
-        Protocol::Feetech => {
-            let mut b = error
-                & (ServoErrorBits::VOLTAGE
-                    | ServoErrorBits::ANGLE
-                    | ServoErrorBits::OVERHEAT
-                    | ServoErrorBits::OVERLOAD);
-            if error & 0x08 != 0 {
-                b |= ServoErrorBits::OVERLOAD;
-            }
-            b
-        }
-        Protocol::Dynamixel => match error & 0x7F {
-            0 => 0,
-            2 => ServoErrorBits::INSTRUCTION,
-            3 => ServoErrorBits::CHECKSUM,
-            4 | 6 => ServoErrorBits::RANGE,
-            _ => ServoErrorBits::INSTRUCTION,
-        },
-    }
-}
-
-/// Map Dynamixel Hardware_Error_Status bits onto [`ServoErrorBits`].
-pub fn dynamixel_hardware_bits(hw: u8) -> u8 {
-    let mut b = 0;
-    if hw & 0x01 != 0 {
-        b |= ServoErrorBits::VOLTAGE;
-    }
-    if hw & 0x04 != 0 {
-        b |= ServoErrorBits::OVERHEAT;
-    }
-    if hw & 0x08 != 0 {
-        b |= ServoErrorBits::ANGLE;
-    }
-    if hw & 0x30 != 0 {
-        b |= ServoErrorBits::OVERLOAD;
-    }
-    b
 }
 
 impl Follower for SerialArm {
@@ -710,7 +375,7 @@ impl Follower for SerialArm {
     fn error_counters(&self) -> [u64; NUM_JOINTS] {
         self.counters()
     }
-    fn calibration_bus(&mut self) -> Option<&mut dyn super::calibrate::CalibrationBus> {
+    fn calibration_bus(&mut self) -> Option<&mut dyn crate::robot::calibration::procedure::CalibrationBus> {
         Some(self)
     }
 }
@@ -739,7 +404,7 @@ impl Leader for SerialArm {
     fn disconnect(&mut self) -> Result<(), RobotError> {
         self.do_disconnect()
     }
-    fn calibration_bus(&mut self) -> Option<&mut dyn super::calibrate::CalibrationBus> {
+    fn calibration_bus(&mut self) -> Option<&mut dyn crate::robot::calibration::procedure::CalibrationBus> {
         Some(self)
     }
 }

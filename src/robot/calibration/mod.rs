@@ -3,6 +3,8 @@
 //! in LeRobot's calibration directory, the raw ↔ normalised formulas (RANGE_M100_100,
 //! RANGE_0_100, DEGREES) exactly as LeRobot computes them, and half-turn homing.
 
+pub mod procedure;
+
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
