@@ -45,12 +45,13 @@ def tiny_config(**overrides) -> PACTConfig:
     return PACTConfig(**kwargs)
 
 
-def fake_meta(lengths: list[int], fps: int = 30) -> SimpleNamespace:
-    """The part of LeRobotDatasetMetadata the policy reads: the episode table and fps."""
+def fake_meta(lengths: list[int], fps: int = 30, max_episode_frames: int | None = None) -> SimpleNamespace:
+    """The part of LeRobotDatasetMetadata the policy reads: the episode table, fps and info.json."""
     starts = [sum(lengths[:i]) for i in range(len(lengths))]
     return SimpleNamespace(
         episodes={"episode_index": list(range(len(lengths))), "dataset_from_index": starts, "length": lengths},
         fps=fps,
+        info={"fps": fps} if max_episode_frames is None else {"fps": fps, "max_episode_frames": max_episode_frames},
     )
 
 

@@ -54,10 +54,18 @@ def test_training_phase_changes_the_loss():
     assert abs(losses[0] - losses[1]) > 1e-4
 
 
-def test_longer_given_length_is_kept_and_shorter_is_raised_to_the_longest_episode():
+def test_phase_length_is_given_else_the_sessions_maximum_and_at_least_the_longest_episode():
     meta = fake_meta([50, 70])
     assert PACTPolicy(tiny_config(max_episode_length=900), dataset_meta=meta).config.max_episode_length == 900
     assert PACTPolicy(tiny_config(max_episode_length=10), dataset_meta=meta).config.max_episode_length == 70
+    # `pact record` notes episode_time_s x fps in info.json; demonstrations that end early are shorter.
+    session = fake_meta([50, 70], max_episode_frames=300)
+    assert PACTPolicy(tiny_config(), dataset_meta=session).config.max_episode_length == 300
+    assert PACTPolicy(tiny_config(max_episode_length=120), dataset_meta=session).config.max_episode_length == 120
+    assert (
+        PACTPolicy(tiny_config(), dataset_meta=fake_meta([50, 70], max_episode_frames=60)).config.max_episode_length
+        == 70
+    )
 
 
 def test_training_without_a_frame_index_says_what_is_missing():

@@ -5,7 +5,8 @@ goes both ways without translation:
 
 - ``phase_fourier_features`` (F): the phase φ enters as ``[sin(kπφ), cos(kπφ)]`` for k = 1..F (2F inputs);
 - ``max_episode_length``: the frame count that maps to φ = 1 (φ = frame / max_episode_length, clamped to
-  [0, 1]); when training it becomes at least the longest episode of the dataset, as in ``pact train``;
+  [0, 1]); when training, as in ``pact train``: the value given, else the session maximum ``pact record`` notes
+  in info.json (``max_episode_frames``), and at least the longest episode of the dataset;
 - ``fps``: recorded from the dataset, informative;
 - ``small_backbone_channels``: with ``vision_backbone = "pact_small"``, pact's small CNN (3×3 stride-2
   convolutions with bias and ReLU, these output channels) instead of a torchvision ResNet.

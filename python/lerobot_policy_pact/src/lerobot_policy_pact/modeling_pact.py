@@ -208,6 +208,13 @@ def _episode_starts(dataset_meta) -> tuple[dict[int, int], int] | None:
     return starts, longest
 
 
+def _session_max_frames(dataset_meta) -> int | None:
+    """``max_episode_frames`` of info.json (episode_time_s × fps of the pact recording session), if any."""
+    info = getattr(dataset_meta, "info", None) or {}
+    value = info.get("max_episode_frames")
+    return int(value) if value else None
+
+
 class PACTPolicy(ACTPolicy):
     """ACT's policy (loss, optimiser groups, action queue, temporal ensembling) around the PACT network."""
 
@@ -227,8 +234,11 @@ class PACTPolicy(ACTPolicy):
             for ep, first in starts.items():
                 start[ep] = first
             self._episode_start = start
-            # As `pact train`: the phase denominator is at least the longest episode.
-            wanted = max(config.max_episode_length or 0, longest)
+            # As `pact train`: the phase denominator is the given length, else the recording session's
+            # maximum (`max_episode_frames`, which `pact record` writes in info.json), and at least the
+            # longest episode.
+            given = config.max_episode_length or _session_max_frames(dataset_meta)
+            wanted = max(given or 0, longest)
             if wanted != config.max_episode_length:
                 logging.info("PACT: max_episode_length %s -> %d (longest episode)", config.max_episode_length, wanted)
                 config.max_episode_length = wanted
