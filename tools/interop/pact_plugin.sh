@@ -4,7 +4,8 @@
 #      LeRobot must discover it at start-up (register_third_party_plugins → --policy.type=pact);
 #   2. the plugin's pytest, with the pact binary (round trips both ways, committed and live);
 #   3. `pact record` → `lerobot-train --policy.type=pact` for a few steps → that checkpoint in
-#      pact: `pact policy infer` against the plugin on dataset frames, max |Δ| ≤ 1e-4;
+#      pact: `pact policy infer` against the plugin on dataset frames, max |Δ| ≤ 1e-4, and one
+#      `pact eval` trial on the sim;
 #   4. the same training as 2 processes under `accelerate launch --multi_gpu` (on a machine
 #      without CUDA: DDP over gloo on the CPU), and that checkpoint in pact.
 #
@@ -99,6 +100,9 @@ ck=$work/lerobot-train/checkpoints/last/pretrained_model
 
 step "the lerobot-train checkpoint in pact"
 crosscheck "$ck" single
+# ... and in pact's control loop: one simulated trial driven by the LeRobot-trained PACT.
+"$pact" eval --policy "$ck" --session "$work/session.toml" --task feeding --trials 1 --episode-time 3 \
+    --te off --out "$work/eval"
 
 if [ "${DDP:-1}" = 1 ]; then
     # --multi_gpu is accelerate's torchrun launcher; without CUDA each process trains on the CPU
