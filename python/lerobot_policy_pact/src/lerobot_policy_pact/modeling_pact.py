@@ -240,7 +240,13 @@ class PACTPolicy(ACTPolicy):
             given = config.max_episode_length or _session_max_frames(dataset_meta)
             wanted = max(given or 0, longest)
             if wanted != config.max_episode_length:
-                logging.info("PACT: max_episode_length %s -> %d (longest episode)", config.max_episode_length, wanted)
+                logging.info(
+                    "PACT: max_episode_length %s -> %d (info.json max_episode_frames %s, longest episode %d)",
+                    config.max_episode_length,
+                    wanted,
+                    _session_max_frames(dataset_meta),
+                    longest,
+                )
                 config.max_episode_length = wanted
             if config.fps is None and getattr(dataset_meta, "fps", None) is not None:
                 config.fps = int(dataset_meta.fps)
