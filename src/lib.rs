@@ -12,6 +12,7 @@ pub mod policy;
 pub mod report;
 pub mod robot;
 pub mod session;
+pub mod stats;
 pub mod threads;
 pub mod ui;
 pub mod utc;

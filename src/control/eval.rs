@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::control_loop::{ControlError, ControlLoop, ControlOptions};
-use super::scoring::wilson_95;
+use crate::stats::wilson_95;
 use super::snapshot::{ArmedMode, Command, SafetyState, TrialOutcome};
 use super::wiring;
 use crate::dataset::DatasetError;

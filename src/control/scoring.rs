@@ -1,27 +1,11 @@
-//! Scoring statistics: Wilson 95 % intervals, per-(task, arch, dim, TE) tallies as
-//! [`ResultCell`]s, and the accuracy table in the paper's layout (one row per embedding dim,
+//! Scoring: per-(task, arch, dim, TE) tallies as [`ResultCell`]s (their intervals from
+//! [`crate::stats`]), and the accuracy table in the paper's layout (one row per embedding dim,
 //! per task the columns ACT, ACT+TE, PACT, PACT+TE; cells are success rates in percent).
 
 use std::collections::BTreeSet;
 
 use super::snapshot::{ResultCell, TrialOutcome};
-
-/// z for a two-sided 95 % interval.
-const Z95: f64 = 1.959_963_984_540_054;
-
-/// Wilson score interval for `successes` out of `trials` at 95 %; (0, 1) with no trials.
-pub fn wilson_95(successes: usize, trials: usize) -> (f64, f64) {
-    if trials == 0 {
-        return (0.0, 1.0);
-    }
-    let n = trials as f64;
-    let p = successes.min(trials) as f64 / n;
-    let z2 = Z95 * Z95;
-    let denom = 1.0 + z2 / n;
-    let centre = (p + z2 / (2.0 * n)) / denom;
-    let half = Z95 * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denom;
-    ((centre - half).max(0.0), (centre + half).min(1.0))
-}
+use crate::stats::wilson_95;
 
 impl ResultCell {
     /// Success rate in [0, 1] (partials do not count as successes).
@@ -164,18 +148,6 @@ fn capitalise(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wilson_matches_reference_values() {
-        // Reference: statsmodels proportion_confint(8, 10, method="wilson").
-        let (lo, hi) = wilson_95(8, 10);
-        assert!((lo - 0.4902).abs() < 1e-4, "{lo}");
-        assert!((hi - 0.9433).abs() < 1e-4, "{hi}");
-        let (lo, hi) = wilson_95(0, 20);
-        assert_eq!(lo, 0.0);
-        assert!((hi - 0.1611).abs() < 1e-4, "{hi}");
-        assert_eq!(wilson_95(0, 0), (0.0, 1.0));
-    }
 
     fn trial(arch: &str, dim: usize, te: bool, outcome: TrialOutcome) -> ScoredTrial {
         ScoredTrial {

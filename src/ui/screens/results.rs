@@ -9,6 +9,7 @@ use ratatui::widgets::{Paragraph, Row, Table};
 use ratatui::Frame;
 
 use crate::control::snapshot::ResultCell;
+use crate::stats::wilson_95;
 use crate::ui::app::App;
 use crate::ui::theme::{Role, Theme};
 use crate::ui::widgets::panel::panel;
@@ -33,20 +34,6 @@ pub fn tasks(cells: &[ResultCell]) -> Vec<String> {
         }
     }
     out
-}
-
-/// Wilson score interval (95 %) for `k` successes in `n` trials, as fractions.
-pub fn wilson95(k: usize, n: usize) -> Option<(f64, f64)> {
-    if n == 0 {
-        return None;
-    }
-    let z = 1.959_963_984_540_054_f64;
-    let n_f = n as f64;
-    let p = k as f64 / n_f;
-    let denom = 1.0 + z * z / n_f;
-    let centre = (p + z * z / (2.0 * n_f)) / denom;
-    let half = z * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt() / denom;
-    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
 }
 
 fn find<'a>(
@@ -147,9 +134,12 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     let lines: Vec<Line> = cells
         .iter()
         .map(|c| {
-            let ci = wilson95(c.successes, c.trials)
-                .map(|(lo, hi)| format!("95% CI {:.1}–{:.1}", lo * 100.0, hi * 100.0))
-                .unwrap_or_default();
+            let ci = if c.trials == 0 {
+                String::new()
+            } else {
+                let (lo, hi) = wilson_95(c.successes, c.trials);
+                format!("95% CI {:.1}–{:.1}", lo * 100.0, hi * 100.0)
+            };
             Line::from(vec![
                 Span::styled(
                     format!(
@@ -173,22 +163,4 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         })
         .collect();
     f.render_widget(Paragraph::new(lines).block(panel("Tallies", theme)), detail);
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn wilson_matches_known_values() {
-        // 9/10: 0.596..0.982 (standard Wilson 95 % interval)
-        let (lo, hi) = wilson95(9, 10).unwrap();
-        assert!(
-            (lo - 0.5958).abs() < 1e-3 && (hi - 0.9821).abs() < 1e-3,
-            "{lo} {hi}"
-        );
-        let (lo, hi) = wilson95(0, 5).unwrap();
-        assert!(lo == 0.0 && (hi - 0.4345).abs() < 1e-3, "{hi}");
-        assert_eq!(wilson95(0, 0), None);
-    }
 }
