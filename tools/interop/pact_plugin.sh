@@ -16,7 +16,8 @@
 #   BASE_SITE  site-packages of an environment that already holds LeRobot 0.4.4's dependencies
 #              (torch, …), e.g. /work/venv/lib/python3.11/site-packages: a .pth file puts it on the
 #              venv's path, so pip installs only lerobot itself and the plugin. Without it pip
-#              installs lerobot==0.4.4 with all its dependencies.
+#              installs lerobot==0.4.4 with all its dependencies (for CPU-only torch wheels:
+#              PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu).
 #   PACT       pact binary (default target/debug/pact, built with `cargo build --locked` if absent)
 #   STEPS      lerobot-train steps (default 20)
 #   BACKBONE   pact_small (default: pact's small CNN, trains in seconds) or resnet18
@@ -30,6 +31,7 @@ pact=${PACT:-$repo/target/debug/pact}
 steps=${STEPS:-20}
 backbone=${BACKBONE:-pact_small}
 step() { printf '\n== %s\n' "$*"; }
+since() { awk -v a="$1" -v b="$(date +%s.%N)" 'BEGIN { printf "%.1f", b - a }'; }
 
 rm -rf "$work"
 mkdir -p "$work"
@@ -93,7 +95,7 @@ step "lerobot-train --policy.type=pact ($backbone, $steps steps)"
 start=$(date +%s.%N)
 "$work/venv/bin/lerobot-train" "${train_args[@]}" "--output_dir=$work/lerobot-train" > "$work/lerobot-train.log" 2>&1 \
     || { tail -30 "$work/lerobot-train.log"; exit 1; }
-echo "lerobot-train wall time: $(echo "$(date +%s.%N) - $start" | bc) s"
+echo "lerobot-train wall time: $(since "$start") s"
 tr '\r' '\n' < "$work/lerobot-train.log" | grep -E 'step:|num_learnable_params|PACT:|End of training' | sed 's/^.*INFO/INFO/'
 
 ck=$work/lerobot-train/checkpoints/last/pretrained_model
@@ -113,7 +115,7 @@ if [ "${DDP:-1}" = 1 ]; then
         --mixed_precision no --dynamo_backend no -m lerobot.scripts.lerobot_train \
         "${train_args[@]}" "--output_dir=$work/lerobot-ddp" > "$work/lerobot-ddp.log" 2>&1 \
         || { tail -30 "$work/lerobot-ddp.log"; exit 1; }
-    echo "accelerate launch wall time: $(echo "$(date +%s.%N) - $start" | bc) s"
+    echo "accelerate launch wall time: $(since "$start") s"
     tr '\r' '\n' < "$work/lerobot-ddp.log" | grep -E 'step:|Effective batch size|End of training' | sed 's/^.*INFO/INFO/'
     if ! grep -q 'Effective batch size: 4 x 2 = 8' "$work/lerobot-ddp.log"; then
         echo "FAIL: accelerate did not run 2 processes (see $work/lerobot-ddp.log)"
