@@ -10,8 +10,8 @@ use std::time::Duration;
 use candle_core::{Device, Tensor};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 
-use pact::policy::act::conv::{ConvGeometry, FrozenConv};
-use pact::policy::act::pool::max_pool_3x3_s2;
+use pact::policy::bench_kernels::max_pool_3x3_s2;
+use pact::policy::bench_kernels::{ConvGeometry, FrozenConv};
 
 /// (name, in channels, out channels, kernel, stride, padding, input side divisor) of every
 /// distinct ResNet18 convolution; the input of a layer is the camera image / divisor.

@@ -181,7 +181,7 @@ fn train_step_resnet18(c: &mut Criterion) {
 /// convolution's multiply-adds.
 fn frozen_conv3x3(c: &mut Criterion) {
     use candle_core::{DType, Device, Tensor};
-    use pact::policy::act::conv::{ConvGeometry, FrozenConv};
+    use pact::policy::bench_kernels::{ConvGeometry, FrozenConv};
     let mut g = c.benchmark_group("frozen_conv3x3");
     g.sample_size(20).measurement_time(Duration::from_secs(4));
     for (ch, h, w) in [
@@ -212,7 +212,7 @@ fn frozen_conv3x3(c: &mut Criterion) {
 /// candle's matmul on the same transposed weight plus the bias. Throughput: multiply-adds.
 fn thin_linear(c: &mut Criterion) {
     use candle_core::{Device, Tensor};
-    use pact::policy::act::layers::Linear;
+    use pact::policy::bench_kernels::{Kernels, Linear};
     let mut g = c.benchmark_group("thin_linear");
     g.sample_size(30).measurement_time(Duration::from_secs(3));
     for (m, k, n) in [
@@ -227,7 +227,7 @@ fn thin_linear(c: &mut Criterion) {
         let w = Tensor::randn(0f32, 0.05, (n, k), &dev).expect("weight");
         let b = Tensor::randn(0f32, 0.05, n, &dev).expect("bias");
         let wt = w.t().expect("t").contiguous().expect("contiguous");
-        let linear = Linear::from_parts(w, b.clone()).expect("linear");
+        let linear = Linear::new(Kernels::Cpu, w, b.clone()).expect("linear");
         g.throughput(Throughput::Elements((m * k * n) as u64));
         g.bench_function(format!("{m}x{k}x{n}/packed"), |bn| {
             bn.iter(|| linear.forward(&x).expect("forward"))

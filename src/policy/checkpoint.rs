@@ -16,7 +16,8 @@ use serde_json::json;
 use super::act::config::{ActConfig, FeatureType};
 use super::act::model::ActModel;
 use super::act::normalize::{legacy_stats, Stats};
-use super::PolicyError;
+use super::kernels::Kernels;
+use super::{PolicyDevice, PolicyError};
 
 pub const CONFIG: &str = "config.json";
 pub const MODEL: &str = "model.safetensors";
@@ -297,7 +298,17 @@ impl SimpleBackend for CheckedBackend {
 
 /// Build the inference model from a checkpoint, rejecting unexpected tensors.
 pub fn build_inference_model(ck: &Checkpoint, dev: &Device) -> Result<ActModel, PolicyError> {
-    build_model(ck, &ck.cfg, dev, false)
+    let kernels = Kernels::select(dev, DType::F32);
+    build_model(ck, &ck.cfg, dev, false, kernels)
+}
+
+/// [`build_inference_model`] on `device` (its kernels: see [`PolicyDevice`]).
+pub fn build_inference_model_on(
+    ck: &Checkpoint,
+    device: PolicyDevice,
+) -> Result<ActModel, PolicyError> {
+    let (dev, kernels) = device.open()?;
+    build_model(ck, &ck.cfg, &dev, false, kernels)
 }
 
 /// The same weights with every kernel differentiable (unfolded backbone norms, composed
@@ -307,7 +318,7 @@ pub fn build_inference_model(ck: &Checkpoint, dev: &Device) -> Result<ActModel, 
 pub fn build_differentiable_model(ck: &Checkpoint, dev: &Device) -> Result<ActModel, PolicyError> {
     let mut cfg = ck.cfg.clone();
     cfg.use_vae = false;
-    build_model(ck, &cfg, dev, true)
+    build_model(ck, &cfg, dev, true, Kernels::select(dev, DType::F32))
 }
 
 fn build_model(
@@ -315,6 +326,7 @@ fn build_model(
     cfg: &ActConfig,
     dev: &Device,
     training: bool,
+    kernels: Kernels,
 ) -> Result<ActModel, PolicyError> {
     let model_path = ck.dir.join(MODEL);
     let backend = std::sync::Arc::new(CheckedBackend {
@@ -341,7 +353,8 @@ fn build_model(
         }
     }
     let vb = VarBuilder::from_backend(Box::new(Shared(backend.clone())), DType::F32, dev.clone());
-    let model = ActModel::new(vb, cfg, training).map_err(|e| err(&model_path, e))?;
+    let model =
+        ActModel::with_kernels(vb, cfg, training, kernels).map_err(|e| err(&model_path, e))?;
     let used = backend.used.lock().map(|u| u.clone()).unwrap_or_default();
     let mut unexpected: Vec<&String> = ck
         .tensors

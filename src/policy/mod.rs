@@ -3,7 +3,9 @@
 
 pub mod act;
 pub mod checkpoint;
+pub mod device;
 pub mod ensemble;
+pub(crate) mod kernels;
 pub mod pact;
 pub mod registry;
 pub mod runtime;
@@ -11,6 +13,7 @@ pub mod saliency;
 pub mod train;
 
 use crate::camera::Frame;
+pub use device::PolicyDevice;
 
 /// What a policy needs at one control tick.
 #[derive(Debug, Clone)]
@@ -54,6 +57,9 @@ pub enum PolicyError {
     Input(String),
     #[error("tensor error: {0}")]
     Tensor(String),
+    /// The requested device cannot run here (one line naming the fix).
+    #[error("{0}")]
+    Device(String),
 }
 
 impl From<candle_core::Error> for PolicyError {
@@ -71,5 +77,21 @@ pub trait Policy: Send {
 
 /// Load a checkpoint directory (LeRobot layout, ACT or PACT) as a ready-to-run policy.
 pub fn load_policy(dir: &std::path::Path) -> Result<Box<dyn Policy>, PolicyError> {
-    Ok(Box::new(runtime::ActPolicy::from_dir(dir)?))
+    load_policy_on(dir, PolicyDevice::Cpu)
+}
+
+/// [`load_policy`] on `device` (`--device`, the session's `[policy] device`).
+pub fn load_policy_on(
+    dir: &std::path::Path,
+    device: PolicyDevice,
+) -> Result<Box<dyn Policy>, PolicyError> {
+    Ok(Box::new(runtime::ActPolicy::from_dir_on(dir, device)?))
+}
+
+/// The kernels the benchmarks (`benches/conv.rs`, `benches/policy.rs`) time one by one; not
+/// an interface (the model reaches them through [`kernels::Kernels`]).
+#[doc(hidden)]
+pub mod bench_kernels {
+    pub use super::kernels::pool::max_pool_3x3_s2;
+    pub use super::kernels::{ConvGeometry, FrozenConv, Kernels, Linear};
 }

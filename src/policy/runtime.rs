@@ -10,8 +10,8 @@ use super::act::config::ActConfig;
 use super::act::layers::Ctx;
 use super::act::model::{ActModel, ModelInput};
 use super::act::normalize::{Affine, Normalizer};
-use super::checkpoint::{build_inference_model, count_parameters, read_checkpoint};
-use super::{Policy, PolicyError, PolicyInput, PolicySpec};
+use super::checkpoint::{build_inference_model_on, count_parameters, read_checkpoint};
+use super::{Policy, PolicyDevice, PolicyError, PolicyInput, PolicySpec};
 use crate::camera::resize::resize_frame;
 use crate::camera::Frame;
 
@@ -87,9 +87,14 @@ pub struct RawImage {
 
 impl ActPolicy {
     pub fn from_dir(dir: &Path) -> Result<ActPolicy, PolicyError> {
+        ActPolicy::from_dir_on(dir, PolicyDevice::Cpu)
+    }
+
+    /// [`ActPolicy::from_dir`] on `device` (`--device`).
+    pub fn from_dir_on(dir: &Path, device: PolicyDevice) -> Result<ActPolicy, PolicyError> {
         let ck = read_checkpoint(dir)?;
-        let device = Device::Cpu;
-        let model = build_inference_model(&ck, &device)?;
+        let model = build_inference_model_on(&ck, device)?;
+        let device = model.device().clone();
         let norm = Normalizer::from_stats(&ck.cfg, &ck.stats, &dir.display().to_string())?;
         let num_parameters = count_parameters(&ck.tensors);
         let spec = spec_of(&ck.cfg, num_parameters);

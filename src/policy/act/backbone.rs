@@ -1,17 +1,14 @@
 //! torchvision ResNet18 trunk (`conv1 … layer4`, no pooling head) with LeRobot's frozen batch
 //! norm. For inference every FrozenBatchNorm2d is folded into the preceding convolution at load
-//! (`W' = W·scale`, `b' = shift`) and the convolutions run as [`FrozenConv`] (im2col + gemm with
-//! bias, residual add and ReLU fused, on the CPU); for training the conv weights stay trainable
-//! and each convolution with its frozen norm (a constant per-channel scale and shift) and ReLU
-//! is one graph node with a hand-written backward ([`conv_affine_act`]), as are the residual
-//! add + ReLU ([`add_relu`]) and the stem max-pool ([`max_pool_3x3_s2_train`]).
+//! (`W' = W·scale`, `b' = shift`) and the convolutions run as [`FrozenConv`] (bias, residual
+//! add and ReLU fused); for training the conv weights stay trainable and each convolution runs
+//! with its frozen norm (a constant per-channel scale and shift) and ReLU as one operation
+//! ([`Kernels::conv_bn_act`]), as do the residual add + ReLU and the stem max-pool.
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::conv::{ConvGeometry, FrozenConv};
-use super::fused_conv::{add_relu, conv_affine_act};
-use super::pool::{max_pool_3x3_s2, max_pool_3x3_s2_train};
+use crate::policy::kernels::{ConvGeometry, FrozenConv, Kernels};
 
 /// A bias-free convolution followed by a frozen batch norm.
 #[derive(Debug, Clone)]
@@ -25,6 +22,7 @@ enum ConvBn {
         weight: Tensor,
         norm: FrozenNorm,
         geometry: ConvGeometry,
+        kernels: Kernels,
     },
 }
 
@@ -65,6 +63,7 @@ impl ConvBn {
         shape: (usize, usize, usize, usize),
         geometry: ConvGeometry,
         fold: bool,
+        kernels: Kernels,
     ) -> Result<ConvBn> {
         let weight = vb_conv.get(shape, "weight")?;
         let c = shape.0;
@@ -74,12 +73,13 @@ impl ConvBn {
             let fw = weight
                 .detach()
                 .broadcast_mul(&scale.reshape((c, 1, 1, 1))?)?;
-            Ok(ConvBn::Folded(FrozenConv::new(&fw, &shift, geometry)?))
+            Ok(ConvBn::Folded(kernels.frozen_conv(&fw, &shift, geometry)?))
         } else {
             Ok(ConvBn::Trainable {
                 weight,
                 norm,
                 geometry,
+                kernels,
             })
         }
     }
@@ -92,15 +92,16 @@ impl ConvBn {
                 weight,
                 norm,
                 geometry,
+                kernels: k,
             } => {
                 let (scale, shift) = norm.affine()?;
-                let (scale, shift) = (&scale, &shift);
+                let (scale, shift) = (Some(&scale), &shift);
                 match residual {
-                    None => conv_affine_act(x, weight, Some(scale), shift, *geometry, relu),
+                    None => k.conv_bn_act(x, weight, scale, shift, *geometry, relu),
                     Some(r) => {
-                        let y = conv_affine_act(x, weight, Some(scale), shift, *geometry, false)?;
+                        let y = k.conv_bn_act(x, weight, scale, shift, *geometry, false)?;
                         if relu {
-                            add_relu(&y, r)
+                            k.add_relu(&y, r)
                         } else {
                             y + r
                         }
@@ -125,6 +126,7 @@ impl BasicBlock {
         cout: usize,
         stride: usize,
         fold: bool,
+        k: Kernels,
     ) -> Result<BasicBlock> {
         let c1 = ConvBn::new(
             vb.pp("conv1"),
@@ -132,6 +134,7 @@ impl BasicBlock {
             (cout, cin, 3, 3),
             ConvGeometry::new(3, stride, 1),
             fold,
+            k,
         )?;
         let c2 = ConvBn::new(
             vb.pp("conv2"),
@@ -139,6 +142,7 @@ impl BasicBlock {
             (cout, cout, 3, 3),
             ConvGeometry::new(3, 1, 1),
             fold,
+            k,
         )?;
         let down = if stride != 1 || cin != cout {
             Some(ConvBn::new(
@@ -147,6 +151,7 @@ impl BasicBlock {
                 (cout, cin, 1, 1),
                 ConvGeometry::new(1, stride, 0),
                 fold,
+                k,
             )?)
         } else {
             None
@@ -171,42 +176,41 @@ pub struct Resnet18 {
     blocks: Vec<BasicBlock>,
     /// Use the max-pool with a backward pass.
     train: bool,
+    kernels: Kernels,
 }
 
 impl Resnet18 {
     /// `vb` points at `model.backbone`. `fold`: fold the frozen norms (inference).
-    pub fn new(vb: VarBuilder, fold: bool) -> Result<Resnet18> {
+    pub fn new(vb: VarBuilder, fold: bool, k: Kernels) -> Result<Resnet18> {
         let stem = ConvBn::new(
             vb.pp("conv1"),
             vb.pp("bn1"),
             (64, 3, 7, 7),
             ConvGeometry::new(7, 2, 3),
             fold,
+            k,
         )?;
         let mut blocks = Vec::new();
         let mut cin = 64;
         for (l, cout) in [(1usize, 64usize), (2, 128), (3, 256), (4, 512)] {
             let stride = if l == 1 { 1 } else { 2 };
             let layer = vb.pp(format!("layer{l}"));
-            blocks.push(BasicBlock::new(layer.pp("0"), cin, cout, stride, fold)?);
-            blocks.push(BasicBlock::new(layer.pp("1"), cout, cout, 1, fold)?);
+            blocks.push(BasicBlock::new(layer.pp("0"), cin, cout, stride, fold, k)?);
+            blocks.push(BasicBlock::new(layer.pp("1"), cout, cout, 1, fold, k)?);
             cin = cout;
         }
         Ok(Resnet18 {
             stem,
             blocks,
             train: !fold,
+            kernels: k,
         })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let x = self.stem.forward(x, None, true)?;
         // maxpool 3×3 / 2 / pad 1 of the post-ReLU stem output.
-        let mut x = if self.train {
-            max_pool_3x3_s2_train(&x)?
-        } else {
-            max_pool_3x3_s2(&x)?
-        };
+        let mut x = self.kernels.max_pool_3x3_s2(&x, self.train)?;
         for b in &self.blocks {
             x = b.forward(&x)?;
         }
@@ -237,7 +241,7 @@ mod tests {
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
         // Built before the variables are set, as the trainer does: the training graph must
         // see the values set afterwards.
-        let raw = Resnet18::new(vb.clone(), false).unwrap();
+        let raw = Resnet18::new(vb.clone(), false, Kernels::Cpu).unwrap();
         // Non-trivial frozen statistics.
         for (name, var) in vm.data().lock().unwrap().iter() {
             if name.ends_with("running_var") {
@@ -260,7 +264,7 @@ mod tests {
                     .unwrap();
             }
         }
-        let folded = Resnet18::new(vb, true).unwrap();
+        let folded = Resnet18::new(vb, true, Kernels::Cpu).unwrap();
         let x = Tensor::rand(0f32, 1f32, (1, 3, 40, 70), &dev).unwrap();
         let a = raw.forward(&x).unwrap();
         let b = folded.forward(&x).unwrap();
@@ -285,7 +289,7 @@ mod tests {
         let dev = Device::Cpu;
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
-        let net = Resnet18::new(vb, false).unwrap();
+        let net = Resnet18::new(vb, false, Kernels::Cpu).unwrap();
         let x = Tensor::rand(0f32, 1f32, (2, 3, 37, 45), &dev).unwrap();
         let y = net.forward(&x).unwrap();
         assert_eq!(y.dims(), &[2, 512, 2, 2]);

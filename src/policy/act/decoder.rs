@@ -11,8 +11,7 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ActConfig;
-use super::fused::broadcast_add;
-use super::layers::{Ctx, FeedForward, LayerNorm, Mha};
+use super::layers::{Ctx, FeedForward, Kernels, LayerNorm, Mha};
 use super::row_pack::RowPack;
 
 #[derive(Debug, Clone)]
@@ -24,6 +23,7 @@ pub struct DecoderLayer {
     norm2: LayerNorm,
     norm3: LayerNorm,
     pre_norm: bool,
+    kernels: Kernels,
 }
 
 /// The input-independent part of decoder layer 0 (batch 1).
@@ -36,35 +36,40 @@ pub struct Layer0Cache {
 }
 
 impl DecoderLayer {
-    pub fn new(vb: VarBuilder, cfg: &ActConfig) -> Result<DecoderLayer> {
+    pub fn new(vb: VarBuilder, cfg: &ActConfig, k: Kernels) -> Result<DecoderLayer> {
         let d = cfg.dim_model;
         Ok(DecoderLayer {
-            self_attn: Mha::new(vb.pp("self_attn"), d, cfg.n_heads)?,
-            multihead_attn: Mha::new(vb.pp("multihead_attn"), d, cfg.n_heads)?,
-            ff: FeedForward::new(&vb, d, cfg.dim_feedforward, cfg.activation)?,
-            norm1: LayerNorm::new(vb.pp("norm1"), d)?,
-            norm2: LayerNorm::new(vb.pp("norm2"), d)?,
-            norm3: LayerNorm::new(vb.pp("norm3"), d)?,
+            self_attn: Mha::new(vb.pp("self_attn"), d, cfg.n_heads, k)?,
+            multihead_attn: Mha::new(vb.pp("multihead_attn"), d, cfg.n_heads, k)?,
+            ff: FeedForward::new(&vb, d, cfg.dim_feedforward, cfg.activation, k)?,
+            norm1: LayerNorm::new(vb.pp("norm1"), d, k)?,
+            norm2: LayerNorm::new(vb.pp("norm2"), d, k)?,
+            norm3: LayerNorm::new(vb.pp("norm3"), d, k)?,
             pre_norm: cfg.pre_norm,
+            kernels: k,
         })
     }
 
     /// Self-attention block and the cross-attention query heads.
     fn self_block(&self, y: &Tensor, qpos: &Tensor, ctx: &mut Ctx) -> Result<(Tensor, Tensor)> {
-        let t = ctx.train;
+        let (t, k) = (ctx.train, self.kernels);
         if self.pre_norm {
             let n = self.norm1.forward(y, t)?;
-            let q = broadcast_add(&n, qpos)?;
+            let q = k.broadcast_add(&n, qpos)?;
             let a = self.self_attn.forward(&q, &q, &n, None, ctx)?;
-            let y = (y + ctx.dropout(&a)?)?;
+            let y = (y + ctx.dropout(k, &a, None)?)?;
             let n = self.norm2.forward(&y, t)?;
-            let qh = self.multihead_attn.queries(&broadcast_add(&n, qpos)?, t)?;
+            let qh = self
+                .multihead_attn
+                .queries(&k.broadcast_add(&n, qpos)?, t)?;
             Ok((y, qh))
         } else {
-            let q = broadcast_add(y, qpos)?;
+            let q = k.broadcast_add(y, qpos)?;
             let a = self.self_attn.forward(&q, &q, y, None, ctx)?;
-            let y = self.norm1.forward(&(y + ctx.dropout(&a)?)?, t)?;
-            let qh = self.multihead_attn.queries(&broadcast_add(&y, qpos)?, t)?;
+            let y = self.norm1.forward(&(y + ctx.dropout(k, &a, None)?)?, t)?;
+            let qh = self
+                .multihead_attn
+                .queries(&k.broadcast_add(&y, qpos)?, t)?;
             Ok((y, qh))
         }
     }
@@ -80,20 +85,24 @@ impl DecoderLayer {
         b: usize,
         ctx: &mut Ctx,
     ) -> Result<(Tensor, Tensor)> {
-        let t = ctx.train;
+        let (t, k) = (ctx.train, self.kernels);
         let zeros = qpos.zeros_like()?;
         if self.pre_norm {
             let n = self.norm1.forward(&zeros, t)?;
-            let q = broadcast_add(&n, qpos)?;
+            let q = k.broadcast_add(&n, qpos)?;
             let a = self.self_attn.forward_shared(&q, &q, &n, b, ctx)?;
-            let y = ctx.dropout(&a)?;
+            let y = ctx.dropout(k, &a, None)?;
             let n = self.norm2.forward(&y, t)?;
-            let qh = self.multihead_attn.queries(&broadcast_add(&n, qpos)?, t)?;
+            let qh = self
+                .multihead_attn
+                .queries(&k.broadcast_add(&n, qpos)?, t)?;
             Ok((y, qh))
         } else {
             let a = self.self_attn.forward_shared(qpos, qpos, &zeros, b, ctx)?;
-            let y = self.norm1.forward(&ctx.dropout(&a)?, t)?;
-            let qh = self.multihead_attn.queries(&broadcast_add(&y, qpos)?, t)?;
+            let y = self.norm1.forward(&ctx.dropout(k, &a, None)?, t)?;
+            let qh = self
+                .multihead_attn
+                .queries(&k.broadcast_add(&y, qpos)?, t)?;
             Ok((y, qh))
         }
     }
@@ -110,7 +119,7 @@ impl DecoderLayer {
         kept: Option<&RowPack>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
-        let t = ctx.train;
+        let (t, k) = (ctx.train, self.kernels);
         let b = mem.dim(0)?;
         let y = if y.dim(0)? != b {
             y.broadcast_as((b, y.dim(1)?, y.dim(2)?))?.contiguous()?
@@ -125,14 +134,14 @@ impl DecoderLayer {
             .multihead_attn
             .attend_kept(qh, mem_k, mem, None, kept, ctx)?;
         if self.pre_norm {
-            let y = (&y + ctx.dropout_in(&a, kept)?)?;
+            let y = (&y + ctx.dropout(k, &a, kept)?)?;
             let n = self.norm3.forward(&y, t)?;
             let f = self.ff.forward_packed(&n, kept, ctx)?;
-            y + ctx.dropout_in(&f, kept)?
+            y + ctx.dropout(k, &f, kept)?
         } else {
-            let y = self.norm2.forward(&(&y + ctx.dropout_in(&a, kept)?)?, t)?;
+            let y = self.norm2.forward(&(&y + ctx.dropout(k, &a, kept)?)?, t)?;
             let f = self.ff.forward_packed(&y, kept, ctx)?;
-            self.norm3.forward(&(&y + ctx.dropout_in(&f, kept)?)?, t)
+            self.norm3.forward(&(&y + ctx.dropout(k, &f, kept)?)?, t)
         }
     }
 }
@@ -142,17 +151,19 @@ pub struct Decoder {
     layers: Vec<DecoderLayer>,
     norm: LayerNorm,
     cache: Option<Layer0Cache>,
+    kernels: Kernels,
 }
 
 impl Decoder {
-    pub fn new(vb: VarBuilder, cfg: &ActConfig) -> Result<Decoder> {
+    pub fn new(vb: VarBuilder, cfg: &ActConfig, k: Kernels) -> Result<Decoder> {
         let layers = (0..cfg.n_decoder_layers)
-            .map(|i| DecoderLayer::new(vb.pp("layers").pp(i), cfg))
+            .map(|i| DecoderLayer::new(vb.pp("layers").pp(i), cfg, k))
             .collect::<Result<Vec<_>>>()?;
         Ok(Decoder {
             layers,
-            norm: LayerNorm::new(vb.pp("norm"), cfg.dim_model)?,
+            norm: LayerNorm::new(vb.pp("norm"), cfg.dim_model, k)?,
             cache: None,
+            kernels: k,
         })
     }
 
@@ -191,7 +202,7 @@ impl Decoder {
     ) -> Result<Tensor> {
         let kept = kept.filter(|p| ctx.train && p.drops_any());
         let b = mem.dim(0)?;
-        let mem_k = broadcast_add(mem, mem_pos)?;
+        let mem_k = self.kernels.broadcast_add(mem, mem_pos)?;
         let mut y: Option<Tensor> = None;
         for (i, layer) in self.layers.iter().enumerate() {
             let (sy, qh) = match (&self.cache, i, ctx.train) {
@@ -249,7 +260,7 @@ mod tests {
             let cfg = config(pre_norm, layers);
             let varmap = VarMap::new();
             let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-            let dec = Decoder::new(vb.pp("decoder"), &cfg).unwrap();
+            let dec = Decoder::new(vb.pp("decoder"), &cfg, Kernels::Cpu).unwrap();
             for v in varmap.data().lock().unwrap().values() {
                 v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
                     .unwrap();
@@ -294,7 +305,7 @@ mod tests {
             let cfg = config(pre_norm, 1);
             let varmap = VarMap::new();
             let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-            let layer = DecoderLayer::new(vb.pp("layer"), &cfg).unwrap();
+            let layer = DecoderLayer::new(vb.pp("layer"), &cfg, Kernels::Cpu).unwrap();
             for v in varmap.data().lock().unwrap().values() {
                 v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
                     .unwrap();

@@ -6,8 +6,7 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ActConfig;
-use super::fused::broadcast_add;
-use super::layers::{Ctx, FeedForward, LayerNorm, Mha};
+use super::layers::{Ctx, FeedForward, Kernels, LayerNorm, Mha};
 use super::row_pack::RowPack;
 
 /// One encoder layer (`layers.{i}`).
@@ -18,17 +17,19 @@ pub struct EncoderLayer {
     norm1: LayerNorm,
     norm2: LayerNorm,
     pre_norm: bool,
+    kernels: Kernels,
 }
 
 impl EncoderLayer {
-    pub fn new(vb: VarBuilder, cfg: &ActConfig) -> Result<EncoderLayer> {
+    pub fn new(vb: VarBuilder, cfg: &ActConfig, k: Kernels) -> Result<EncoderLayer> {
         let d = cfg.dim_model;
         Ok(EncoderLayer {
-            self_attn: Mha::new(vb.pp("self_attn"), d, cfg.n_heads)?,
-            ff: FeedForward::new(&vb, d, cfg.dim_feedforward, cfg.activation)?,
-            norm1: LayerNorm::new(vb.pp("norm1"), d)?,
-            norm2: LayerNorm::new(vb.pp("norm2"), d)?,
+            self_attn: Mha::new(vb.pp("self_attn"), d, cfg.n_heads, k)?,
+            ff: FeedForward::new(&vb, d, cfg.dim_feedforward, cfg.activation, k)?,
+            norm1: LayerNorm::new(vb.pp("norm1"), d, k)?,
+            norm2: LayerNorm::new(vb.pp("norm2"), d, k)?,
             pre_norm: cfg.pre_norm,
+            kernels: k,
         })
     }
 
@@ -105,24 +106,24 @@ impl EncoderLayer {
         row_pack: Option<&RowPack>,
         ctx: &mut Ctx,
     ) -> Result<Tensor> {
-        let t = ctx.train;
+        let (t, k) = (ctx.train, self.kernels);
         if self.pre_norm {
             let n = self.norm1.forward(x, t)?;
-            let qk = broadcast_add(&n, pos)?;
+            let qk = k.broadcast_add(&n, pos)?;
             let a = attn(&rows(&qk)?, &qk, &n, ctx)?;
-            let x = (rows(x)? + ctx.dropout_in(&a, row_pack)?)?;
+            let x = (rows(x)? + ctx.dropout(k, &a, row_pack)?)?;
             let n = self.norm2.forward(&x, t)?;
             let f = self.ff.forward_packed(&n, row_pack, ctx)?;
-            x + ctx.dropout_in(&f, row_pack)?
+            x + ctx.dropout(k, &f, row_pack)?
         } else {
-            let qk = broadcast_add(x, pos)?;
+            let qk = k.broadcast_add(x, pos)?;
             let a = attn(&rows(&qk)?, &qk, x, ctx)?;
             let x = self
                 .norm1
-                .forward(&(rows(x)? + ctx.dropout_in(&a, row_pack)?)?, t)?;
+                .forward(&(rows(x)? + ctx.dropout(k, &a, row_pack)?)?, t)?;
             let f = self.ff.forward_packed(&x, row_pack, ctx)?;
             self.norm2
-                .forward(&(&x + ctx.dropout_in(&f, row_pack)?)?, t)
+                .forward(&(&x + ctx.dropout(k, &f, row_pack)?)?, t)
         }
     }
 }
@@ -135,12 +136,12 @@ pub struct Encoder {
 }
 
 impl Encoder {
-    pub fn new(vb: VarBuilder, cfg: &ActConfig, n_layers: usize) -> Result<Encoder> {
+    pub fn new(vb: VarBuilder, cfg: &ActConfig, n_layers: usize, k: Kernels) -> Result<Encoder> {
         let layers = (0..n_layers)
-            .map(|i| EncoderLayer::new(vb.pp("layers").pp(i), cfg))
+            .map(|i| EncoderLayer::new(vb.pp("layers").pp(i), cfg, k))
             .collect::<Result<Vec<_>>>()?;
         let norm = if cfg.pre_norm {
-            Some(LayerNorm::new(vb.pp("norm"), cfg.dim_model)?)
+            Some(LayerNorm::new(vb.pp("norm"), cfg.dim_model, k)?)
         } else {
             None
         };
@@ -236,7 +237,7 @@ mod tests {
         for pre_norm in [false, true] {
             let varmap = VarMap::new();
             let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-            let enc = Encoder::new(vb, &config(pre_norm), 2).unwrap();
+            let enc = Encoder::new(vb, &config(pre_norm), 2, Kernels::Cpu).unwrap();
             for v in varmap.data().lock().unwrap().values() {
                 v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
                     .unwrap();

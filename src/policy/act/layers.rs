@@ -1,26 +1,19 @@
 //! Building blocks shared by the ACT encoder, decoder and VAE encoder: linear layers, layer norm,
-//! torch-compatible multi-head attention (`in_proj_weight` split into q/k/v row blocks), dropout
-//! and the forward context. With `Ctx::train` layer norm runs through our fused op with a
-//! backward ([`super::fused`]; candle's fused ones have none), otherwise candle's. In
-//! training, linear layers and attention projections are one node each
-//! ([`super::train_linear`]), and so is attention's core ([`super::train_attention`]); frozen
-//! linear layers are packed once ([`super::thin_gemm`]).
+//! torch-compatible multi-head attention (`in_proj_weight` split into q/k/v row blocks), the
+//! feed-forward block, dropout and the forward context. Each layer keeps the [`Kernels`] its
+//! model was built with and computes through them.
 
-use std::sync::Arc;
-
-use candle_core::{DType, Result, Tensor};
+use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 use rand::Rng;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
 use super::config::Activation;
-use super::cpu_f32::share_out;
-use super::dropout_mask::{self, Factor};
 use super::row_pack::RowPack;
-use super::thin_gemm::{FrozenLinear, PackedLinear};
-use super::train_attention;
-use super::train_linear::train_linear;
+use crate::policy::kernels::cpu_f32::share_out;
+use crate::policy::kernels::dropout_mask::{self, Factor};
+pub(crate) use crate::policy::kernels::{Kernels, Linear};
 
 /// Forward-pass context: training flag, dropout probability and the seeded RNG that draws
 /// dropout masks and VAE noise (candle's CPU RNG cannot be seeded).
@@ -102,21 +95,20 @@ impl Ctx {
         }
     }
 
-    /// Inverted dropout (identity outside training).
-    pub fn dropout(&mut self, x: &Tensor) -> Result<Tensor> {
-        match self.dropout_mask(x.elem_count()) {
-            Some(mask) => super::fused::mul_by_constant(x, mask),
-            None => Ok(x.clone()),
-        }
-    }
-
-    /// [`Ctx::dropout`] of `x`; with `pack`, `x` is that pack's kept rows `(R, W)` and gets
-    /// the unpacked batch's mask ([`RowPack::dropout`]).
-    pub fn dropout_in(&mut self, x: &Tensor, pack: Option<&RowPack>) -> Result<Tensor> {
-        match pack {
-            Some(p) => p.dropout(x, self),
-            None => self.dropout(x),
-        }
+    /// Inverted dropout of `x` through `kernels` (identity outside training); with `pack`,
+    /// `x` is that pack's kept rows `(R, W)` and gets the unpacked batch's mask
+    /// ([`RowPack::dropout_mask`]).
+    pub fn dropout(
+        &mut self,
+        kernels: Kernels,
+        x: &Tensor,
+        pack: Option<&RowPack>,
+    ) -> Result<Tensor> {
+        let mask = match pack {
+            Some(p) => p.dropout_mask(x, self)?,
+            None => self.dropout_mask(x.elem_count()),
+        };
+        kernels.dropout(x, mask)
     }
 
     /// `n` inverted-dropout factors (0, or 1 / keep with probability keep), or `None` when
@@ -173,83 +165,10 @@ pub fn gaussian(rng: &mut Pcg64Mcg) -> f32 {
     ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
 }
 
-/// `y = x Wᵀ + b` on the last dimension, for inputs of any rank.
-#[derive(Debug, Clone)]
-pub struct Linear {
-    pub weight: Tensor,
-    pub bias: Tensor,
-    /// The weight transposed into a contiguous (in, out) matrix, for frozen weights (a loaded
-    /// checkpoint): the matmul then reads it row by row, about twice as fast on CPU for the
-    /// few-token shapes of inference. None for trainable weights.
-    weight_t: Option<Tensor>,
-    /// Frozen weights on a CPU with AVX-512 or AVX2 + FMA: the weight and bias packed for the
-    /// few-row kernel ([`super::thin_gemm`]), used up to [`super::thin_gemm::MAX_ROWS`] rows.
-    packed: Option<Arc<PackedLinear>>,
-}
-
-impl Linear {
-    pub fn new(vb: VarBuilder, in_dim: usize, out_dim: usize) -> Result<Linear> {
-        let weight = vb.get((out_dim, in_dim), "weight")?;
-        Linear::from_parts(weight, vb.get(out_dim, "bias")?)
-    }
-
-    /// A linear layer of `weight` `(out, in)` and `bias` `(out)`. Tensors that carry a
-    /// gradient (training variables or ops on them) are used as they are; constant ones are
-    /// transposed and packed once here.
-    pub fn from_parts(weight: Tensor, bias: Tensor) -> Result<Linear> {
-        if weight.track_op() || bias.track_op() {
-            return Ok(Linear {
-                weight,
-                bias,
-                weight_t: None,
-                packed: None,
-            });
-        }
-        let weight_t = weight.t()?.contiguous()?;
-        let packed = if weight.device().is_cpu() && weight.dtype() == DType::F32 {
-            let (k, n) = weight_t.dims2()?;
-            let w: Vec<f32> = weight_t.flatten_all()?.to_vec1()?;
-            PackedLinear::new(&w, k, n, &bias.to_vec1()?).map(Arc::new)
-        } else {
-            None
-        };
-        Ok(Linear {
-            weight,
-            bias,
-            weight_t: Some(weight_t),
-            packed,
-        })
-    }
-
-    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.forward_act(x, false)
-    }
-
-    /// `relu?(x Wᵀ + b)`; the few-row kernel applies the ReLU in its store.
-    pub fn forward_act(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
-        let Some(wt) = &self.weight_t else {
-            return train_linear(x, &self.weight, &self.bias, None, relu);
-        };
-        let dims = x.dims().to_vec();
-        let last = dims[dims.len() - 1];
-        let rows = x.elem_count() / last.max(1);
-        let mut out = dims;
-        let n = out.len();
-        out[n - 1] = self.bias.dim(0)?;
-        let flat = x.reshape((rows, last))?;
-        if x.device().is_cpu() && x.dtype() == DType::F32 {
-            let op = FrozenLinear {
-                packed: self.packed.clone(),
-                weight_t: wt.clone(),
-                bias: self.bias.clone(),
-                relu,
-            };
-            return flat.contiguous()?.apply_op1(op)?.reshape(out);
-        }
-        let y = super::fused::broadcast_add(&flat.matmul(wt)?, &self.bias)?;
-        let y = if relu { y.relu()? } else { y };
-        y.reshape(out)
-    }
+/// The linear layer `prefix.weight` (out, in), `prefix.bias` (out) of `vb`.
+pub fn linear(vb: VarBuilder, in_dim: usize, out_dim: usize, k: Kernels) -> Result<Linear> {
+    let weight = vb.get((out_dim, in_dim), "weight")?;
+    k.linear(weight, vb.get(out_dim, "bias")?)
 }
 
 /// LayerNorm over the last dimension, eps 1e-5.
@@ -257,22 +176,22 @@ impl Linear {
 pub struct LayerNorm {
     pub weight: Tensor,
     pub bias: Tensor,
+    kernels: Kernels,
 }
 
 impl LayerNorm {
-    pub fn new(vb: VarBuilder, dim: usize) -> Result<LayerNorm> {
+    pub fn new(vb: VarBuilder, dim: usize, kernels: Kernels) -> Result<LayerNorm> {
         Ok(LayerNorm {
             weight: vb.get(dim, "weight")?,
             bias: vb.get(dim, "bias")?,
+            kernels,
         })
     }
 
+    /// `train`: with a backward pass.
     pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        if train {
-            super::fused::layer_norm(x, &self.weight, &self.bias, 1e-5)
-        } else {
-            candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, 1e-5)
-        }
+        self.kernels
+            .layer_norm(x, &self.weight, &self.bias, 1e-5, train)
     }
 }
 
@@ -292,20 +211,21 @@ pub struct Mha {
     pub out_proj: Linear,
     pub dim: usize,
     pub heads: usize,
+    kernels: Kernels,
     /// Frozen weights: the q, k, v blocks of `in_proj_weight` as three linear layers
     /// (transposed and packed once).
     proj_t: Option<[Linear; 3]>,
 }
 
 impl Mha {
-    pub fn new(vb: VarBuilder, dim: usize, heads: usize) -> Result<Mha> {
+    pub fn new(vb: VarBuilder, dim: usize, heads: usize, kernels: Kernels) -> Result<Mha> {
         let in_proj_weight = vb.get((3 * dim, dim), "in_proj_weight")?;
         let in_proj_bias = vb.get(3 * dim, "in_proj_bias")?;
         let proj_t = if in_proj_weight.is_variable() {
             None
         } else {
             let block = |i: usize| -> Result<Linear> {
-                Linear::from_parts(
+                kernels.linear(
                     in_proj_weight.narrow(0, i * dim, dim)?.contiguous()?,
                     in_proj_bias.narrow(0, i * dim, dim)?.contiguous()?,
                 )
@@ -315,9 +235,10 @@ impl Mha {
         Ok(Mha {
             in_proj_weight,
             in_proj_bias,
-            out_proj: Linear::new(vb.pp("out_proj"), dim, dim)?,
+            out_proj: linear(vb.pp("out_proj"), dim, dim, kernels)?,
             dim,
             heads,
+            kernels,
             proj_t,
         })
     }
@@ -328,7 +249,7 @@ impl Mha {
         }
         let d = self.dim;
         let rows = block * d..(block + 1) * d;
-        train_linear(
+        self.kernels.linear_rows(
             x,
             &self.in_proj_weight,
             &self.in_proj_bias,
@@ -346,7 +267,7 @@ impl Mha {
     }
 
     /// The queries of `q` as [`Mha::attend`] takes them: in training the projection
-    /// `(B, Lq, D)` for the fused core ([`super::train_attention`]), otherwise the scaled
+    /// `(B, Lq, D)` for attention's core ([`Kernels::attention`]), otherwise the scaled
     /// heads `(B, H, Lq, hd)` (inference caches the input-independent ones).
     pub fn queries(&self, q: &Tensor, train: bool) -> Result<Tensor> {
         if train {
@@ -385,7 +306,7 @@ impl Mha {
             let (k, v) = (self.proj(k, 1)?, self.proj(v, 2)?);
             let (b, lq, lk) = (qh.dim(0)?, qh.dim(1)?, k.dim(1)?);
             let drop = ctx.dropout_mask(b * self.heads * lq * lk);
-            let out = train_attention::attention(qh, &k, &v, self.heads, mask, drop)?;
+            let out = self.kernels.attention(qh, &k, &v, self.heads, mask, drop)?;
             let out = match kept {
                 Some(p) => p.pack(&out)?,
                 None => out,
@@ -410,7 +331,7 @@ impl Mha {
         if let Some(m) = mask {
             scores = scores.broadcast_add(m)?;
         }
-        let attn = super::softmax::softmax_last_dim(&scores)?;
+        let attn = self.kernels.softmax_last_dim(&scores, false)?;
         let out = attn.matmul(&vh)?; // (B, H, Lq, hd)
         let lq = out.dim(2)?;
         let out = out.transpose(1, 2)?.reshape((b, lq, self.dim))?;
@@ -449,7 +370,7 @@ impl Mha {
         let v = batch(self.proj(v, 2)?)?;
         let (lq, lk) = (q.dim(1)?, k.dim(1)?);
         let drop = ctx.dropout_mask(b * self.heads * lq * lk);
-        let out = train_attention::attention(&q, &k, &v, self.heads, None, drop)?;
+        let out = self.kernels.attention(&q, &k, &v, self.heads, None, drop)?;
         self.out_proj.forward(&out)
     }
 
@@ -479,7 +400,9 @@ impl Mha {
         };
         let lq = q.dim(1)?;
         let drop = ctx.dropout_mask(b * self.heads * lq * lk);
-        let out = train_attention::attention(&q, &k, &v, self.heads, Some(mask), drop)?;
+        let out = self
+            .kernels
+            .attention(&q, &k, &v, self.heads, Some(mask), drop)?;
         let out = match lead {
             Some(n) => out.reshape((b * n, self.dim))?,
             None => pack.pack(&out)?,
@@ -505,14 +428,22 @@ pub struct FeedForward {
     pub linear1: Linear,
     pub linear2: Linear,
     pub act: Activation,
+    kernels: Kernels,
 }
 
 impl FeedForward {
-    pub fn new(vb: &VarBuilder, dim: usize, ffn: usize, act: Activation) -> Result<FeedForward> {
+    pub fn new(
+        vb: &VarBuilder,
+        dim: usize,
+        ffn: usize,
+        act: Activation,
+        k: Kernels,
+    ) -> Result<FeedForward> {
         Ok(FeedForward {
-            linear1: Linear::new(vb.pp("linear1"), dim, ffn)?,
-            linear2: Linear::new(vb.pp("linear2"), ffn, dim)?,
+            linear1: linear(vb.pp("linear1"), dim, ffn, k)?,
+            linear2: linear(vb.pp("linear2"), ffn, dim, k)?,
             act,
+            kernels: k,
         })
     }
 
@@ -532,7 +463,7 @@ impl FeedForward {
             Activation::Relu => self.linear1.forward_act(x, true)?,
             act => activate(&self.linear1.forward(x)?, act)?,
         };
-        let h = ctx.dropout_in(&h, pack)?;
+        let h = ctx.dropout(self.kernels, &h, pack)?;
         self.linear2.forward(&h)
     }
 }

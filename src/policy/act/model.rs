@@ -9,7 +9,7 @@ use super::backbone::{resnet18_out, Resnet18};
 use super::config::{ActConfig, BackboneKind};
 use super::decoder::Decoder;
 use super::encoder::Encoder;
-use super::layers::{Ctx, Linear};
+use super::layers::{linear, Ctx, Kernels, Linear};
 use super::position::sine_2d;
 use super::row_pack::RowPack;
 use super::small_backbone::{small_out, SmallBackbone};
@@ -86,31 +86,45 @@ pub struct ActModel {
     decoder: Decoder,
     action_head: Linear,
     pub vae: Option<VaeEncoder>,
+    kernels: Kernels,
 }
 
 impl ActModel {
     /// Build from a VarBuilder rooted at the state-dict root (keys start with `model.`).
-    /// `training`: keep the backbone unfolded and build the VAE encoder (if `use_vae`).
+    /// `training`: keep the backbone unfolded and build the VAE encoder (if `use_vae`). The
+    /// kernels are the fast CPU ones for f32 on the CPU, candle's ops elsewhere.
     pub fn new(vb: VarBuilder, cfg: &ActConfig, training: bool) -> Result<ActModel> {
+        let kernels = Kernels::select(vb.device(), vb.dtype());
+        ActModel::with_kernels(vb, cfg, training, kernels)
+    }
+
+    /// [`ActModel::new`] computing through `kernels`.
+    pub fn with_kernels(
+        vb: VarBuilder,
+        cfg: &ActConfig,
+        training: bool,
+        k: Kernels,
+    ) -> Result<ActModel> {
         let vb = vb.pp("model");
         let d = cfg.dim_model;
         let has_images = !cfg.cameras().is_empty();
-        let backbone = match (&cfg.backbone, has_images) {
-            (_, false) => None,
-            (BackboneKind::Resnet18, true) => Some(Backbone::Resnet(Resnet18::new(
-                vb.pp("backbone"),
-                !training,
-            )?)),
-            (BackboneKind::Small { channels }, true) => Some(Backbone::Small(SmallBackbone::new(
-                vb.pp("backbone"),
-                channels,
-            )?)),
-        };
+        let backbone =
+            match (&cfg.backbone, has_images) {
+                (_, false) => None,
+                (BackboneKind::Resnet18, true) => Some(Backbone::Resnet(Resnet18::new(
+                    vb.pp("backbone"),
+                    !training,
+                    k,
+                )?)),
+                (BackboneKind::Small { channels }, true) => Some(Backbone::Small(
+                    SmallBackbone::new(vb.pp("backbone"), channels, k)?,
+                )),
+            };
         let cf = cfg.backbone.out_channels();
         let ip = vb.pp("encoder_img_feat_input_proj");
         // A 1×1 convolution in the checkpoint: a linear layer over the feature channels.
         let img_proj = if has_images {
-            Some(Linear::from_parts(
+            Some(k.linear(
                 ip.get((d, cf, 1, 1), "weight")?.reshape((d, cf))?,
                 ip.get(d, "bias")?,
             )?)
@@ -118,27 +132,30 @@ impl ActModel {
             None
         };
         let state_proj = match cfg.state_feature() {
-            Some(f) => Some(Linear::new(
+            Some(f) => Some(linear(
                 vb.pp("encoder_robot_state_input_proj"),
                 f.shape[0],
                 d,
+                k,
             )?),
             None => None,
         };
         let env_proj = match cfg.env_feature() {
-            Some(f) => Some(Linear::new(
+            Some(f) => Some(linear(
                 vb.pp("encoder_env_state_input_proj"),
                 f.shape[0],
                 d,
+                k,
             )?),
             None => None,
         };
-        let latent_proj = Linear::new(vb.pp("encoder_latent_input_proj"), cfg.latent_dim, d)?;
+        let latent_proj = linear(vb.pp("encoder_latent_input_proj"), cfg.latent_dim, d, k)?;
         let phase_proj = if cfg.pact {
-            Some(Linear::new(
+            Some(linear(
                 vb.pp("encoder_phase_input_proj"),
                 2 * cfg.phase_fourier_features,
                 d,
+                k,
             )?)
         } else {
             None
@@ -156,11 +173,11 @@ impl ActModel {
         let decoder_pos = vb
             .pp("decoder_pos_embed")
             .get((cfg.chunk_size, d), "weight")?;
-        let encoder = Encoder::new(vb.pp("encoder"), cfg, cfg.n_encoder_layers)?;
-        let mut decoder = Decoder::new(vb.pp("decoder"), cfg)?;
-        let action_head = Linear::new(vb.pp("action_head"), d, cfg.action_dim())?;
+        let encoder = Encoder::new(vb.pp("encoder"), cfg, cfg.n_encoder_layers, k)?;
+        let mut decoder = Decoder::new(vb.pp("decoder"), cfg, k)?;
+        let action_head = linear(vb.pp("action_head"), d, cfg.action_dim(), k)?;
         let vae = if training && cfg.use_vae {
-            Some(VaeEncoder::new(&vb, cfg)?)
+            Some(VaeEncoder::new(&vb, cfg, k)?)
         } else {
             None
         };
@@ -185,11 +202,17 @@ impl ActModel {
             decoder,
             action_head,
             vae,
+            kernels: k,
         })
     }
 
     pub fn device(&self) -> &Device {
         self.pos_img.device()
+    }
+
+    /// The kernels this model computes through.
+    pub fn kernels(&self) -> Kernels {
+        self.kernels
     }
 
     /// Per-camera image tokens (B, h·w, D), row-major.

@@ -112,20 +112,17 @@ impl RowPack {
         x.index_select(&idx, 0)
     }
 
-    /// Inverted dropout of the packed `(R, W)` with the mask the unpacked `(B, S, W)` would
-    /// get.
-    pub fn dropout(&self, x: &Tensor, ctx: &mut Ctx) -> Result<Tensor> {
+    /// The inverted-dropout mask of a packed `(R, W)`: the kept rows of the mask the
+    /// unpacked `(B, S, W)` would get (`None`: nothing dropped).
+    pub fn dropout_mask(&self, x: &Tensor, ctx: &mut Ctx) -> Result<Option<Vec<f32>>> {
         let w = x.dim(1)?;
-        match ctx.dropout_mask(self.batch * self.seq * w) {
-            None => Ok(x.clone()),
-            Some(full) => {
-                let mut mask = Vec::with_capacity(self.kept.len() * w);
-                for &r in &self.kept {
-                    mask.extend_from_slice(&full[r * w..(r + 1) * w]);
-                }
-                super::fused::mul_by_constant(x, mask)
+        Ok(ctx.dropout_mask(self.batch * self.seq * w).map(|full| {
+            let mut mask = Vec::with_capacity(self.kept.len() * w);
+            for &r in &self.kept {
+                mask.extend_from_slice(&full[r * w..(r + 1) * w]);
             }
-        }
+            mask
+        }))
     }
 
     /// A constant `(1 or B, S, D)` table (positions) packed to `(R, D)`.
@@ -148,6 +145,7 @@ impl RowPack {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::kernels::Kernels;
     use candle_core::Device;
     use rand::RngCore;
 
@@ -214,8 +212,8 @@ mod tests {
         let x = Tensor::ones((p.rows(), 5), DType::F32, &Device::Cpu).unwrap();
         let mut a = Ctx::training(0.4, 3);
         let mut b = Ctx::training(0.4, 3);
-        let got: Vec<f32> = p
-            .dropout(&x, &mut a)
+        let got: Vec<f32> = a
+            .dropout(Kernels::Cpu, &x, Some(&p))
             .unwrap()
             .flatten_all()
             .unwrap()

@@ -2,24 +2,24 @@
 //! convolutions with bias and ReLU, channel widths from `small_backbone_channels`. Weights live
 //! under `model.backbone.layers.{i}` so they can be initialised from a user safetensors file.
 //!
-//! Each convolution with its bias and ReLU is one graph node ([`conv_affine_act`]: im2col +
-//! one gemm forward, a hand-written backward through gemm and col2im), which also handles odd
-//! feature-map sizes.
+//! Each convolution with its bias and ReLU is one operation ([`Kernels::conv_bn_act`]; on the
+//! CPU one graph node, im2col + one gemm forward, a hand-written backward through gemm and
+//! col2im), which also handles odd feature-map sizes.
 
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::conv::ConvGeometry;
-use super::fused_conv::conv_affine_act;
+use crate::policy::kernels::{ConvGeometry, Kernels};
 
 #[derive(Debug, Clone)]
 pub struct SmallBackbone {
     convs: Vec<(Tensor, Tensor)>,
+    kernels: Kernels,
 }
 
 impl SmallBackbone {
     /// `vb` points at `model.backbone`.
-    pub fn new(vb: VarBuilder, channels: &[usize]) -> Result<SmallBackbone> {
+    pub fn new(vb: VarBuilder, channels: &[usize], kernels: Kernels) -> Result<SmallBackbone> {
         let mut cin = 3;
         let mut convs = Vec::new();
         for (i, &c) in channels.iter().enumerate() {
@@ -29,13 +29,13 @@ impl SmallBackbone {
             convs.push((w, b));
             cin = c;
         }
-        Ok(SmallBackbone { convs })
+        Ok(SmallBackbone { convs, kernels })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
         for (w, b) in &self.convs {
-            x = conv3x3_s2(&x, w, b, true)?;
+            x = conv3x3_s2(self.kernels, &x, w, b, true)?;
         }
         Ok(x)
     }
@@ -45,10 +45,10 @@ impl SmallBackbone {
     }
 }
 
-/// `relu?(conv2d(x, w, stride 2, padding 1) + b)` for a 3×3 kernel, one graph node
-/// ([`conv_affine_act`]). x: (B, C, H, W), w: (O, C, 3, 3), b: (O) → (B, O, ⌈H/2⌉, ⌈W/2⌉).
-pub fn conv3x3_s2(x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> Result<Tensor> {
-    conv_affine_act(x, w, None, b, ConvGeometry::new(3, 2, 1), relu)
+/// `relu?(conv2d(x, w, stride 2, padding 1) + b)` for a 3×3 kernel
+/// ([`Kernels::conv_bn_act`]). x: (B, C, H, W), w: (O, C, 3, 3), b: (O) → (B, O, ⌈H/2⌉, ⌈W/2⌉).
+pub fn conv3x3_s2(k: Kernels, x: &Tensor, w: &Tensor, b: &Tensor, relu: bool) -> Result<Tensor> {
+    k.conv_bn_act(x, w, None, b, ConvGeometry::new(3, 2, 1), relu)
 }
 
 /// Output side after `layers` 3×3/2/pad-1 convolutions: each maps n ↦ ⌈n/2⌉.
@@ -75,7 +75,7 @@ mod tests {
             let x = Tensor::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap();
             let k = Tensor::randn(0f32, 1.0, (4, 3, 3, 3), &dev).unwrap();
             let b = Tensor::randn(0f32, 1.0, 4, &dev).unwrap();
-            let ours = conv3x3_s2(&x, &k, &b, false).unwrap();
+            let ours = conv3x3_s2(Kernels::Cpu, &x, &k, &b, false).unwrap();
             let theirs = x
                 .conv2d(&k, 1, 2, 1, 1)
                 .unwrap()
@@ -93,7 +93,7 @@ mod tests {
         let k = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, 2, 3, 3), &dev).unwrap()).unwrap();
         let b = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
         assert_gradients_match_finite_differences(
-            |x, k| sum_of_squares(&conv3x3_s2(x, k, &b, false).unwrap()),
+            |x, k| sum_of_squares(&conv3x3_s2(Kernels::Cpu, x, k, &b, false).unwrap()),
             &x,
             &k,
             |n| [0, 5, n / 2, n - 1],

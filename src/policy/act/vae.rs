@@ -7,7 +7,7 @@ use candle_nn::VarBuilder;
 
 use super::config::ActConfig;
 use super::encoder::Encoder;
-use super::layers::{Ctx, Linear};
+use super::layers::{linear, Ctx, Kernels, Linear};
 use super::position::sinusoid_1d;
 use super::row_pack::RowPack;
 
@@ -26,7 +26,7 @@ pub struct VaeEncoder {
 
 impl VaeEncoder {
     /// `vb` points at `model`.
-    pub fn new(vb: &VarBuilder, cfg: &ActConfig) -> Result<VaeEncoder> {
+    pub fn new(vb: &VarBuilder, cfg: &ActConfig, k: Kernels) -> Result<VaeEncoder> {
         let d = cfg.dim_model;
         let has_state = cfg.state_feature().is_some();
         let s = 1 + usize::from(has_state) + cfg.chunk_size;
@@ -34,22 +34,29 @@ impl VaeEncoder {
         Ok(VaeEncoder {
             cls_embed: vb.pp("vae_encoder_cls_embed").get((1, d), "weight")?,
             state_proj: if has_state {
-                Some(Linear::new(
+                Some(linear(
                     vb.pp("vae_encoder_robot_state_input_proj"),
                     cfg.state_dim(),
                     d,
+                    k,
                 )?)
             } else {
                 None
             },
-            action_proj: Linear::new(vb.pp("vae_encoder_action_input_proj"), cfg.action_dim(), d)?,
-            encoder: Encoder::new(vb.pp("vae_encoder"), cfg, cfg.n_vae_encoder_layers)?,
+            action_proj: linear(
+                vb.pp("vae_encoder_action_input_proj"),
+                cfg.action_dim(),
+                d,
+                k,
+            )?,
+            encoder: Encoder::new(vb.pp("vae_encoder"), cfg, cfg.n_vae_encoder_layers, k)?,
             pos_enc: vb.get((1, s, d), "vae_encoder_pos_enc")?,
             pos_const,
-            latent_out: Linear::new(
+            latent_out: linear(
                 vb.pp("vae_encoder_latent_output_proj"),
                 d,
                 2 * cfg.latent_dim,
+                k,
             )?,
             latent_dim: cfg.latent_dim,
         })
@@ -147,7 +154,7 @@ mod tests {
             let cfg = config(pre_norm, act);
             let varmap = VarMap::new();
             let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-            let vae = VaeEncoder::new(&vb.pp("model"), &cfg).unwrap();
+            let vae = VaeEncoder::new(&vb.pp("model"), &cfg, Kernels::Cpu).unwrap();
             for v in varmap.data().lock().unwrap().values() {
                 v.set(&Tensor::randn(0f32, 0.5, v.shape(), &dev).unwrap())
                     .unwrap();

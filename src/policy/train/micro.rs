@@ -9,8 +9,8 @@ use candle_core::{DType, Tensor, Var};
 use rayon::prelude::*;
 
 use super::optim::{block_sum_of_squares, BLOCK};
-use crate::policy::act::cpu_f32::{share_out, with_tensor};
 use crate::policy::act::layers::Part;
+use crate::policy::kernels::cpu_f32::{share_out, with_tensor};
 use crate::policy::PolicyError;
 
 /// The most micro-batches a step is split into. Each holds a gradient of every parameter

@@ -9,8 +9,8 @@ use candle_core::backprop::GradStore;
 use candle_core::{DType, Result, Tensor, Var};
 use rayon::prelude::*;
 
-use crate::policy::act::cpu_f32::{share_out, with_tensor, with_tensor_mut};
-use crate::policy::act::simd;
+use crate::policy::kernels::cpu_f32::{share_out, with_tensor, with_tensor_mut};
+use crate::policy::kernels::{simd, Kernels};
 
 /// Elements per block of the update and of the gradient norm's partial sums. The blocks are
 /// fixed, whatever the thread count, so the norm's additions, and so every bit of a training
@@ -140,7 +140,8 @@ pub struct AdamW {
     pub step: usize,
     pub m: HashMap<String, Tensor>,
     pub v: HashMap<String, Tensor>,
-    /// Always use the tensor-op form (for tests comparing the two).
+    /// Always use the tensor-op form: candle's ops ([`Kernels::Candle`]), and tests comparing
+    /// the two.
     composed: bool,
 }
 
@@ -159,6 +160,12 @@ impl AdamW {
             v: HashMap::new(),
             composed: false,
         }
+    }
+
+    /// The update through `kernels`: in place on the CPU kernels, tensor ops with candle's.
+    pub(crate) fn with_kernels(mut self, kernels: Kernels) -> AdamW {
+        self.composed = !kernels.is_fast();
+        self
     }
 
     /// Global L2 norm of the gradients of the optimised variables.

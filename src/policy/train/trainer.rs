@@ -30,14 +30,13 @@ use crate::dataset::EpisodeData;
 use crate::policy::act::config::{
     ActConfig, Activation, BackboneKind, Feature, FeatureType, NormMode,
 };
-use crate::policy::act::grads_aside::backward_with_grads_aside;
 use crate::policy::act::layers::{Ctx, Part};
 use crate::policy::act::model::{ActModel, ModelInput, VaeTargets};
 use crate::policy::act::normalize::{Normalizer, Stats};
 use crate::policy::checkpoint::{
     count_parameters, is_trainable, now_rfc3339, read_checkpoint, write_checkpoint, PactMeta,
 };
-use crate::policy::PolicyError;
+use crate::policy::{PolicyDevice, PolicyError};
 
 /// Training options (the `pact train` flags).
 #[derive(Debug, Clone, PartialEq)]
@@ -71,6 +70,8 @@ pub struct TrainOptions {
     /// PACT's phase denominator in frames (the session's `episode_time_s · fps`); None or
     /// shorter than the longest episode: the longest episode's length.
     pub max_episode_length: Option<usize>,
+    /// Where the model trains (`--device`).
+    pub device: PolicyDevice,
 }
 
 impl Default for TrainOptions {
@@ -98,6 +99,7 @@ impl Default for TrainOptions {
             val_samples: 64,
             dataset: String::new(),
             max_episode_length: None,
+            device: PolicyDevice::Cpu,
         }
     }
 }
@@ -261,7 +263,10 @@ pub fn init_backbone_from(varmap: &VarMap, path: &Path) -> Result<usize, PolicyE
                     var.as_tensor().dims()
                 )));
             }
-            var.set(&v.to_dtype(DType::F32).map_err(|e| bad(e.to_string()))?)
+            let v = v
+                .to_dtype(DType::F32)
+                .and_then(|v| v.to_device(var.device()));
+            var.set(&v.map_err(|e| bad(e.to_string()))?)
                 .map_err(|e| bad(e.to_string()))?;
             n += 1;
         }
@@ -282,10 +287,10 @@ impl<'a> Trainer<'a> {
         opts: TrainOptions,
     ) -> Result<Trainer<'a>, PolicyError> {
         let cfg = config_for(episodes, &opts)?;
-        let device = Device::Cpu;
+        let (device, kernels) = opts.device.open()?;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
-        let model = ActModel::new(vb, &cfg, true).map_err(PolicyError::from)?;
+        let model = ActModel::with_kernels(vb, &cfg, true, kernels).map_err(PolicyError::from)?;
         init_vars(&varmap, opts.seed)?;
         let split = split_episodes(episodes.len(), opts.val_frac, opts.seed);
         let cameras: Vec<String> = cfg
@@ -310,7 +315,8 @@ impl<'a> Trainer<'a> {
             opts.lr,
             opts.weight_decay,
             opts.grad_clip,
-        );
+        )
+        .with_kernels(kernels);
         let task = episodes.first().map(|e| e.task.clone()).unwrap_or_default();
         let micro_pools = micro_pools(rayon::current_num_threads(), opts.batch)?;
         Ok(Trainer {
@@ -578,11 +584,12 @@ impl<'a> Trainer<'a> {
                 let t = ck.tensors.get(k).ok_or_else(|| {
                     PolicyError::Checkpoint(format!("{}: missing tensor {k}", dir.display()))
                 })?;
-                var.set(t).map_err(PolicyError::from)?;
+                var.set(&t.to_device(var.device())?)
+                    .map_err(PolicyError::from)?;
             }
         }
         let p = dir.join(TRAINING_STATE);
-        let st = candle_core::safetensors::load(&p, &Device::Cpu)
+        let st = candle_core::safetensors::load(&p, &self.device)
             .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", p.display())))?;
         self.optim.m.clear();
         self.optim.v.clear();
@@ -665,7 +672,11 @@ impl PartStep<'_> {
             }
             None => (l1.clone(), None),
         };
-        let grads = backward_with_grads_aside(&loss).map_err(PolicyError::from)?;
+        let grads = self
+            .model
+            .kernels()
+            .backward(&loss)
+            .map_err(PolicyError::from)?;
         let scalar = |t: &Tensor| t.to_scalar::<f32>().map_err(PolicyError::from);
         let kl = kl.as_ref().map(scalar).transpose()?.unwrap_or(0.0);
         Ok(PartOut {

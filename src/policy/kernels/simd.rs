@@ -70,7 +70,7 @@ macro_rules! multiversioned {
             fn body($($arg: $ty),*) $(-> $ret)? $body
             #[cfg(target_arch = "x86_64")]
             {
-                use $crate::policy::act::simd::{current, Level};
+                use $crate::policy::kernels::simd::{current, Level};
                 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx512($($arg: $ty),*) $(-> $ret)? { body($($arg),*) }

@@ -1,8 +1,8 @@
 //! Fused layer norm and last-dimension softmax **with a backward pass**, for training on the
 //! CPU. candle-nn's fused versions have no backward (gradients through them silently vanish),
 //! and the composed versions cost about ten tensor ops, ten allocations and their backward
-//! each; these are one op forward and one op backward. On other devices, or for dtypes other
-//! than f32, they fall back to the composed ops, so they are always correct to call.
+//! each; these are one op forward and one op backward. CPU f32 only (the seam,
+//! [`super::Kernels`], sends other devices to candle's ops); scalars take the composed ops.
 //!
 //! Layer norm: `y = (x − μ) · r · w + b`, with μ the mean and `r = 1 / √(σ² + ε)` over the
 //! last dimension (biased variance, as torch). Backward, with `x̂ = (x − μ) · r` and
@@ -25,7 +25,7 @@ use super::cpu_f32::{share_out, storage_slice};
 
 /// Layer norm over the last dimension with weight and bias (both of that dimension's size).
 pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Result<Tensor> {
-    if !fusable(&[x, w, b]) {
+    if !has_rank(&[x, w, b]) {
         return candle_nn::ops::layer_norm_slow(x, w, b, eps);
     }
     x.contiguous()?
@@ -34,7 +34,7 @@ pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Result<Tensor
 
 /// Softmax over the last dimension.
 pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
-    if !fusable(&[x]) {
+    if !has_rank(&[x]) {
         return candle_nn::ops::softmax(x, D::Minus1);
     }
     x.contiguous()?.apply_op1(SoftmaxOp)
@@ -45,7 +45,7 @@ pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
 /// bias `(1, C, 1)` on `(N, C, HW)`, a position table `(1, T, D)` on `(B, T, D)`); any other
 /// broadcast goes to candle's `broadcast_add`.
 pub fn broadcast_add(x: &Tensor, b: &Tensor) -> Result<Tensor> {
-    match (fusable(&[x, b]), split_for(x.dims(), b.dims())) {
+    match (has_rank(&[x, b]), split_for(x.dims(), b.dims())) {
         (true, Some(split)) => x.contiguous()?.apply_op2(&b.contiguous()?, split),
         _ => x.broadcast_add(b),
     }
@@ -62,7 +62,7 @@ pub fn mul_by_constant(x: &Tensor, mask: Vec<f32>) -> Result<Tensor> {
             x.dims()
         )));
     }
-    if !fusable(&[x]) {
+    if !has_rank(&[x]) {
         return x.mul(&Tensor::from_vec(mask, x.shape(), x.device())?);
     }
     x.contiguous()?
@@ -191,9 +191,9 @@ impl CustomOp1 for SumToMid {
     }
 }
 
-fn fusable(ts: &[&Tensor]) -> bool {
-    ts.iter()
-        .all(|t| t.device().is_cpu() && t.dtype() == candle_core::DType::F32 && t.rank() >= 1)
+/// Whether every tensor has a last dimension (the kernels work row by row).
+fn has_rank(ts: &[&Tensor]) -> bool {
+    ts.iter().all(|t| t.rank() >= 1)
 }
 
 fn last_dim(l: &Layout) -> Result<usize> {

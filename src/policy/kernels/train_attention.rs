@@ -12,18 +12,19 @@
 //! Composed from candle's ops the same core is about fifteen nodes (head splits, transposes,
 //! copies, the scaling, the mask's broadcast, softmax, dropout, two matmuls, the merge), and
 //! candle's backward adds each node's gradient onto fresh zeros, the constant masks'
-//! included. Other devices or dtypes use those composed ops ([`composed`]).
+//! included. CPU f32 only; [`super::candle_ops::attention`] is those composed ops, for
+//! other devices.
 
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, Error, Layout, Result, Shape, Tensor};
 
 use super::cpu_f32::{storage_slice, with_tensor};
-use super::fused::{mul_by_constant, softmax_grad_in_place, softmax_in_place, softmax_last_dim};
-use super::fused_conv::gemm_strided;
+use super::fused::{softmax_grad_in_place, softmax_in_place};
+use super::gemm::gemm_strided;
 
 /// Attention of `q` (B, Lq, D) over `k`, `v` (B, Lk, D) with `heads` heads → (B, Lq, D).
-/// `mask`: additive, B·Lk values ((B, 1, 1, Lk) as [`super::layers::additive_mask`] builds
+/// `mask`: additive, B·Lk values ((B, 1, 1, Lk) as the model's `additive_mask` builds
 /// it); `drop`: B·H·Lq·Lk dropout factors, row-major.
 pub fn attention(
     q: &Tensor,
@@ -53,12 +54,6 @@ pub fn attention(
             drop.as_ref().map(Vec::len)
         )));
     }
-    let fast = [q, k, v]
-        .iter()
-        .all(|t| t.device().is_cpu() && t.dtype() == DType::F32);
-    if !fast {
-        return composed(q, k, v, heads, mask, drop);
-    }
     let mask = mask
         .map(|m| m.flatten_all()?.to_vec1::<f32>())
         .transpose()?;
@@ -76,34 +71,6 @@ pub fn attention(
     };
     q.contiguous()?
         .apply_op3(&k.contiguous()?, &v.contiguous()?, op)
-}
-
-/// The same attention from candle's ops: the reference of the tests and the path for other
-/// devices.
-pub fn composed(
-    q: &Tensor,
-    k: &Tensor,
-    v: &Tensor,
-    heads: usize,
-    mask: Option<&Tensor>,
-    drop: Option<Vec<f32>>,
-) -> Result<Tensor> {
-    let (b, lq, d) = q.dims3()?;
-    let hd = d / heads;
-    let split = |x: &Tensor| -> Result<Tensor> {
-        let l = x.dim(1)?;
-        x.reshape((b, l, heads, hd))?.transpose(1, 2)?.contiguous()
-    };
-    let qh = (split(q)? / (hd as f64).sqrt())?;
-    let mut scores = qh.matmul(&split(k)?.t()?)?;
-    if let Some(m) = mask {
-        scores = scores.broadcast_add(&m.reshape((b, 1, 1, m.elem_count() / b))?)?;
-    }
-    let mut p = softmax_last_dim(&scores)?;
-    if let Some(drop) = drop {
-        p = mul_by_constant(&p, drop)?;
-    }
-    p.matmul(&split(v)?)?.transpose(1, 2)?.reshape((b, lq, d))
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -329,6 +296,7 @@ mod tests {
     use super::*;
     use crate::policy::act::layers::additive_mask;
     use crate::policy::act::test_util::assert_close_relative;
+    use crate::policy::kernels::candle_ops;
     use candle_core::{Device, Var};
 
     fn var(shape: &[usize]) -> Var {
@@ -369,7 +337,8 @@ mod tests {
                 };
                 let drop = || dropped.then(|| drop.clone());
                 let (ours, g1) = run(&|| attention(&q, &x, &v, h, m, drop()).unwrap());
-                let (theirs, g2) = run(&|| composed(&q, &x, &v, h, m, drop()).unwrap());
+                let (theirs, g2) =
+                    run(&|| candle_ops::attention(&q, &x, &v, h, m, drop()).unwrap());
                 assert_close_relative(&ours, &theirs, 1e-5, &label);
                 for (t, name) in [(&q, "q"), (&x, "k"), (&v, "v")] {
                     let (a, e) = (g1.get(t.as_tensor()), g2.get(t.as_tensor()));

@@ -1,8 +1,8 @@
 //! ResNet18's stem max-pool (3×3, stride 2, padding 1): a direct separable CPU kernel (rows,
 //! then columns) for inference ([`max_pool_3x3_s2`]), the same kernel as one graph node with
 //! a hand-written backward for training ([`max_pool_3x3_s2_train`]; candle's `max_pool2d` has
-//! no backward when kernel ≠ stride), and a version from differentiable tensor ops, its
-//! fallback on other devices. Padding taps are ignored, as in PyTorch, and the backward routes
+//! no backward when kernel ≠ stride), both CPU f32, and a version from differentiable tensor
+//! ops for other devices. Padding taps are ignored, as in PyTorch, and the backward routes
 //! each output's gradient to the first maximum of its window in row-major scan order, as
 //! PyTorch's CPU kernel does on ties.
 
@@ -40,15 +40,9 @@ pub fn max_pool_3x3_s2_differentiable(x: &Tensor) -> Result<Tensor> {
     m.index_select(&ri, 2)?.index_select(&ci, 3)
 }
 
-/// The same pool for inference: a direct separable kernel on the CPU,
-/// candle's `max_pool2d` on a zero-padded map elsewhere. Any real input (padding ignored).
+/// The same pool for inference: a direct separable kernel (CPU f32). Any real input
+/// (padding ignored).
 pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
-    if !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 {
-        return x
-            .pad_with_zeros(2, 1, 1)?
-            .pad_with_zeros(3, 1, 1)?
-            .max_pool2d_with_stride((3, 3), (2, 2));
-    }
     let x = x.contiguous()?;
     let (n, c, h, w) = x.dims4()?;
     let out = with_tensor(&x, "max-pool", |src| Ok(pool_forward(src, h, w)))?;
@@ -57,11 +51,8 @@ pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
 
 /// The pool for training: one graph node whose backward sends each output's gradient to the
 /// first maximum of its window (row-major scan, padding ignored), PyTorch's rule. Any real
-/// input on the CPU (f32); elsewhere the differentiable version (non-negative input).
+/// input (CPU f32).
 pub fn max_pool_3x3_s2_train(x: &Tensor) -> Result<Tensor> {
-    if !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 {
-        return max_pool_3x3_s2_differentiable(x);
-    }
     x.dims4()?;
     x.contiguous()?.apply_op1(MaxPoolTrain)
 }

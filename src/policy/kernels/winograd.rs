@@ -541,7 +541,7 @@ mod tests {
     /// tiles than that kernel takes keeps gemm and packs nothing. Both give the direct result.
     #[test]
     fn few_tiles_take_the_packed_products_and_many_do_not() {
-        use crate::policy::act::simd::{detected, Level};
+        use crate::policy::kernels::simd::{detected, Level};
         let dev = Device::Cpu;
         for (n, c, o, h, w, packs) in [(1, 300, 260, 9, 11, true), (2, 8, 20, 24, 32, false)] {
             let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();
@@ -599,7 +599,7 @@ mod tests {
 
     #[test]
     fn every_instruction_set_gives_the_same_bits() {
-        use crate::policy::act::simd::{capped, current, Level};
+        use crate::policy::kernels::simd::{capped, current, Level};
         let (n, c, o, h, w) = (2, 5, 7, 11, 34);
         let dev = Device::Cpu;
         let x = Tensor::randn(0f32, 1.0, (n, c, h, w), &dev).unwrap();

@@ -23,8 +23,8 @@ use std::sync::Arc;
 use candle_core::{CpuStorage, CustomOp1, Error, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use super::conv::{gemm_acc, parallelism};
 use super::cpu_f32::{storage_slice, with_tensor};
+use super::gemm::{gemm_acc, parallelism};
 use super::simd::{self, Level};
 
 /// Columns per panel of the AVX-512 kernel: two vectors.

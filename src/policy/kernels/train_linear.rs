@@ -9,16 +9,17 @@
 //! `dx = dy · W[rows]`, and adds `dW[rows] += dyᵀ · x`, `db[rows] += Σ dy` straight into the
 //! variables' set-aside gradients ([`super::grads_aside`]); without a collection, or for a
 //! weight that is not a variable, they go to candle as whole-parameter tensors. The ReLU
-//! gradient follows PyTorch (`y > 0`). Other devices or dtypes use the composed ops.
+//! gradient follows PyTorch (`y > 0`). CPU f32 only (the seam, [`super::Kernels`], sends
+//! other devices to candle's ops).
 
 use std::mem::MaybeUninit;
 use std::ops::Range;
 
-use candle_core::{CpuStorage, CustomOp3, DType, Error, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, Error, Layout, Result, Shape, Tensor};
 
-use super::conv::parallelism;
 use super::cpu_f32::{storage_slice, with_tensor};
-use super::fused_conv::{gemm_strided, gemm_strided_into_uninit};
+use super::gemm::parallelism;
+use super::gemm::{gemm_strided, gemm_strided_into_uninit};
 use super::grads_aside;
 
 /// `relu?(x · W[rows]ᵀ + b[rows])` on the last dimension of `x` (…, in), for `w` (R, in), `b`
@@ -38,19 +39,6 @@ pub fn train_linear(
             x.dims(),
             b.dims()
         )));
-    }
-    let fast = [x, w, b]
-        .iter()
-        .all(|t| t.device().is_cpu() && t.dtype() == DType::F32);
-    if !fast {
-        let n = rows.len();
-        let wb = w.narrow(0, rows.start, n)?;
-        let bb = b.narrow(0, rows.start, n)?;
-        let mut dims = x.dims().to_vec();
-        let flat = x.reshape(((x.elem_count() / k.max(1)), k))?;
-        let y = flat.matmul(&wb.t()?)?.broadcast_add(&bb)?;
-        *dims.last_mut().expect("checked rank") = n;
-        return if relu { y.relu()? } else { y }.reshape(dims);
     }
     let op = TrainLinear { rows, relu };
     x.contiguous()?

@@ -18,7 +18,7 @@ const LANES: usize = 4;
 /// The factor one 32-bit half of a draw gives: `scale` where `rand`'s `random::<f32>()` of
 /// that half, `(u >> 8)·2⁻²⁴`, is below the keep probability, that is where `u >> 8 < below`.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Factor {
+pub(crate) struct Factor {
     pub below: u32,
     pub scale: f32,
 }
@@ -44,7 +44,7 @@ impl Factor {
 /// Writes factors `first..first + part.len()` of the run of draws that starts at `start`
 /// (factor `e` comes from draw `e / 2`, the low half when `e` is even). Every element of
 /// `part` is written.
-pub(super) fn fill(start: &Pcg64Mcg, first: usize, part: &mut [MaybeUninit<f32>], f: Factor) {
+pub(crate) fn fill(start: &Pcg64Mcg, first: usize, part: &mut [MaybeUninit<f32>], f: Factor) {
     let mut rng = start.clone();
     rng.advance((first / 2) as u128);
     let mut part = part;

@@ -5,10 +5,10 @@
 //! one evaluates Cephes' single-precision polynomial eight lanes at a time, with plain
 //! multiplies and adds and no table, within 1 ulp of the true value; it is compiled for each
 //! instruction-set level ([`crate::multiversioned`]) with the same operations in the same
-//! order, so every level gives the same bits. No backward: training keeps
+//! order, so every level gives the same bits. No backward: training takes
 //! [`super::fused::softmax_last_dim`].
 
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, D};
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use super::cpu_f32::{share_out, storage_slice};
@@ -77,8 +77,8 @@ fn softmax_rows(y: &mut [f32], d: usize) {
 
 /// Softmax over the last dimension, for inference (no backward).
 pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
-    if !(x.device().is_cpu() && x.dtype() == candle_core::DType::F32 && x.rank() >= 1) {
-        return candle_nn::ops::softmax(x, D::Minus1);
+    if x.rank() == 0 {
+        return Err(candle_core::Error::Msg("softmax of a scalar".into()));
     }
     x.contiguous()?.apply_op1_no_bwd(&Softmax)
 }
@@ -112,8 +112,9 @@ impl CustomOp1 for Softmax {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::act::simd::{capped, Level};
+    use crate::policy::kernels::simd::{capped, Level};
     use candle_core::Device;
+    use candle_core::D;
 
     #[test]
     fn the_exponential_is_within_one_ulp_from_the_smallest_normal_result_to_88() {

@@ -20,8 +20,8 @@
 //! map's width. The maps are laid out channels last before a transform and back after one.
 
 use super::buffers::Buffer;
-use super::conv::parallelism;
-use super::fused_conv::gemm_strided;
+use super::gemm::gemm_strided;
+use super::gemm::parallelism;
 use super::transpose::transpose_images;
 use super::winograd::{
     each_of_16, transform_input_channels_last, transform_output, zip3_map, zip_map, Winograd,
