@@ -238,23 +238,17 @@ fn two_workers_share_the_run_and_write_the_same_table() {
     assert_eq!(trained, want);
     assert_eq!(e1.calls.len() + e2.calls.len(), 16);
     assert_eq!(finished, p.total_units());
-    // Largest models first: in the order they were handed out (whichever worker took
-    // them), a task's dim-128 models all start before its dim-32 ones.
+    // Largest models first. Each worker takes its models one after another from the
+    // largest-first queue, so its own sequence never grows in dim (the two workers' Started
+    // events may interleave in either order, so their merged order is not checked); the
+    // first two models handed out are dim-128 ones, so the first event is one of them.
     assert!(started[0].contains("dim 128"), "{started:?}");
-    for task in ["feeding", "wiping"] {
-        let at = |dim: &str| {
-            started
-                .iter()
-                .enumerate()
-                .filter(|(_, w)| w.contains(task) && w.contains(dim))
-                .map(|(i, _)| i)
-                .collect::<Vec<_>>()
-        };
-        let (wide, narrow) = (at("dim 128 "), at("dim 32 "));
-        assert!(
-            wide.len() == 2 && narrow.len() == 2 && wide.iter().max() < narrow.iter().min(),
-            "{task}: {started:?}"
-        );
+    for calls in [&t1.calls, &t2.calls] {
+        let dims: Vec<usize> = calls
+            .iter()
+            .map(|k| k.rsplit('-').next().unwrap().parse().unwrap())
+            .collect();
+        assert!(dims.windows(2).all(|w| w[0] >= w[1]), "{calls:?}");
     }
     // The same table as a sequential run.
     let seq_dir = tempfile::tempdir().unwrap();
