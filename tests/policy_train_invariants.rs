@@ -15,7 +15,7 @@ use std::sync::Arc;
 use candle_core::Tensor;
 use pact::camera::Frame;
 use pact::dataset::EpisodeData;
-use pact::policy::pact::phase_of;
+use pact::policy::phase::phase_of;
 use pact::policy::train::data::SampleRef;
 use pact::policy::train::trainer::init_backbone_from;
 use pact::policy::train::{TrainOptions, Trainer};

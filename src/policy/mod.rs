@@ -6,7 +6,7 @@ pub mod checkpoint;
 pub mod device;
 pub mod ensemble;
 pub(crate) mod kernels;
-pub mod pact;
+pub mod phase;
 pub mod registry;
 pub mod runtime;
 pub mod saliency;

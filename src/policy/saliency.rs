@@ -8,7 +8,7 @@
 //!   The per-pixel map is `max over R,G,B of |∂S/∂x|` (Simonyan et al., 2014); the signed
 //!   CHW gradient is kept too.
 //! * Phase saliency is `∂S/∂φ` with φ = frame / max_episode_length. The phase enters through
-//!   tensor-op Fourier features ([`crate::policy::pact::fourier_features_tensor`]); ACT has
+//!   tensor-op Fourier features ([`crate::policy::phase::fourier_features_tensor`]); ACT has
 //!   no phase input, so its phase saliency is exactly 0.
 //!
 //! Inference semantics: no dropout, latent 0, frozen backbone norms. The model is a second,
@@ -25,7 +25,7 @@ use super::act::layers::Ctx;
 use super::act::model::{ActModel, ModelInput};
 use super::act::normalize::{Affine, Normalizer};
 use super::checkpoint::{build_differentiable_model, count_parameters, read_checkpoint};
-use super::pact::phase_of;
+use super::phase::phase_of;
 use super::runtime::{camera_input, camera_key, spec_of};
 use super::{PolicyError, PolicyInput, PolicySpec};
 

@@ -99,7 +99,7 @@ impl PolicyMode {
         self.max_frames
     }
     pub fn phase(&self) -> f32 {
-        crate::policy::pact::phase_of(self.frame, self.phase_len)
+        crate::policy::phase::phase_of(self.frame, self.phase_len)
     }
     pub fn selector(&self) -> &ActionSelector {
         &self.selector

@@ -1,6 +1,6 @@
 //! LeRobot's ACT in candle, module paths equal to LeRobot's state-dict keys so a
 //! `model.safetensors` loads through a VarBuilder. PACT reuses this model with its phase token
-//! switched on (see [`crate::policy::pact`]).
+//! switched on (see [`crate::policy::phase`]).
 
 pub mod backbone;
 pub mod config;

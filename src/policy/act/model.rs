@@ -14,7 +14,7 @@ use super::position::sine_2d;
 use super::row_pack::RowPack;
 use super::small_backbone::{small_out, SmallBackbone};
 use super::vae::VaeEncoder;
-use crate::policy::pact::{fourier_features, fourier_features_tensor};
+use crate::policy::phase::{fourier_features, fourier_features_tensor};
 
 /// Normalised model inputs for a batch.
 #[derive(Debug, Clone)]

@@ -10,7 +10,7 @@ use rand_pcg::Pcg64Mcg;
 use crate::camera::resize::resize_frame;
 use crate::dataset::EpisodeData;
 use crate::policy::act::normalize::{Affine, Normalizer, Stats, IMAGENET_MEAN, IMAGENET_STD};
-use crate::policy::pact::phase_of;
+use crate::policy::phase::phase_of;
 use crate::policy::runtime::frame_to_chw;
 use crate::policy::PolicyError;
 
