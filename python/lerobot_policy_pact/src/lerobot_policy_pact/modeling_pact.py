@@ -1,7 +1,7 @@
 """PACT in LeRobot: ACT plus one encoder token carrying the episode phase.
 
 The network is LeRobot's ACT (its encoder, decoder, VAE encoder and sine position classes are imported, and every
-parameter keeps ACT's name), with what pact adds (src/policy/pact.rs):
+parameter keeps ACT's name), with what pact adds (src/policy/phase.rs):
 
 - φ = frame / ``max_episode_length`` clamped to [0, 1]; ``[sin(kπφ), cos(kπφ)]`` for k = 1..F, interleaved;
 - ``model.encoder_phase_input_proj`` (Linear 2F → D) makes the phase token;
