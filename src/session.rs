@@ -149,6 +149,10 @@ pub struct SimSection {
     /// Recording: run every episode for the full `episode_time_s` instead (an ablation).
     #[serde(default)]
     pub pad_episodes: bool,
+    /// The follower's readings carry `observation.environment_state`, the task's object
+    /// positions (layout per task in `robot::sim::tasks`), for checkpoints with that input.
+    #[serde(default)]
+    pub environment_state: bool,
 }
 
 fn default_true() -> bool {
@@ -534,6 +538,19 @@ task = "feeding"
         assert_eq!(s.session.fps, 30);
         assert_eq!(s.safety.max_relative_target, 10.0);
         assert_eq!(s.max_episode_frames(), 900);
+        assert!(!s.sim.unwrap().environment_state, "off by default");
+    }
+
+    #[test]
+    fn environment_state_is_a_boolean() {
+        let on = MIN.replace("task = \"feeding\"", "task = \"feeding\"\nenvironment_state = true");
+        let s = Session::parse(&on, Path::new("t.toml")).unwrap();
+        assert!(s.sim.unwrap().environment_state);
+        let bad = MIN.replace("task = \"feeding\"", "task = \"feeding\"\nenvironment_state = \"yes\"");
+        let e = Session::parse(&bad, Path::new("bad.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("bad.toml:7:") && e.contains("bool"), "{e}");
     }
 
     #[test]

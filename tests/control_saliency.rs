@@ -119,6 +119,7 @@ fn offers_never_block_and_are_rate_limited() {
         state: ep.states[t].clone(),
         images: vec![("top".into(), ep.images[0].1[t].clone())],
         phase: t as f32 / 30.0,
+        env_state: None,
     };
     let mut probe = PhaseProbe::spawn(&pact_dir).unwrap();
     let now = Instant::now();

@@ -85,6 +85,7 @@ fn input(eps: &[EpisodeData], t: usize, phase: f32) -> PolicyInput {
         state: eps[0].states[t].clone(),
         images: vec![("top".into(), eps[0].images[0].1[t].clone())],
         phase,
+        env_state: None,
     }
 }
 

@@ -175,6 +175,7 @@ fn input(eps: &[EpisodeData], phase: f32) -> PolicyInput {
         state: eps[0].states[3].clone(),
         images: vec![("top".into(), eps[0].images[0].1[3].clone())],
         phase,
+        env_state: None,
     }
 }
 

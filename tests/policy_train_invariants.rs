@@ -206,6 +206,7 @@ fn largest_gap(
                 .map(|(n, f)| (n.clone(), f[s.frame].clone()))
                 .collect(),
             phase: phase_of(s.frame, max_len),
+            env_state: None,
         };
         let got = policy.predict_chunk(&input).unwrap();
         assert_eq!(got.len(), want.len(), "chunk length");

@@ -1,7 +1,8 @@
 //! `pact policy infer` (one chunk from an observation file, for parity checks) and
-//! `pact policy bench` (median / p90 latency of a control step with temporal ensembling on).
+//! `pact policy bench` (median / p90 latency of a control step with temporal ensembling on;
+//! a model's environment-state input gets an observation file's values or zeros).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -12,7 +13,7 @@ use pact::policy::ensemble::{ActionSelector, Execution};
 use pact::policy::runtime::{
     predict_from_safetensors, select_action_step, synthetic_input, ActPolicy,
 };
-use pact::policy::Policy;
+use pact::policy::{Policy, PolicyInput};
 
 /// Arguments of `pact policy`.
 #[derive(clap::Args, Debug)]
@@ -40,6 +41,10 @@ pub enum Cmd {
     Bench {
         #[arg(long)]
         checkpoint: PathBuf,
+        /// Observation file (as for `infer`) whose `observation.environment_state` is fed to a
+        /// model with that input; without it the bench feeds zeros of the model's length.
+        #[arg(long)]
+        obs: Option<PathBuf>,
         #[arg(long, default_value_t = 30)]
         steps: usize,
         /// Worker threads for the matrix kernels (RAYON_NUM_THREADS).
@@ -73,6 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         Cmd::Bench {
             checkpoint,
+            obs,
             steps,
             threads,
             json,
@@ -86,7 +92,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let coeff = spec.temporal_ensemble_coeff.unwrap_or(0.01);
             let mut sel =
                 ActionSelector::new(Execution::TemporalEnsemble { coeff }, spec.chunk_size);
-            let input = synthetic_input(&spec, 1);
+            let mut input = synthetic_input(&spec, 1);
+            let env_source = bench_env_state(&mut input, spec.env_state_dim, obs.as_deref())?;
             for _ in 0..2 {
                 select_action_step(&mut p, &mut sel, &input)?;
             }
@@ -105,9 +112,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     "{}",
                     serde_json::json!({"checkpoint": checkpoint.display().to_string(), "arch": spec.arch,
                         "dim": spec.dim, "cameras": spec.cameras, "steps": ms.len(), "median_ms": median,
-                        "p90_ms": p90, "min_ms": ms[0], "threads": threads, "temporal_ensemble_coeff": coeff})
+                        "p90_ms": p90, "min_ms": ms[0], "threads": threads, "temporal_ensemble_coeff": coeff,
+                        "env_state": env_source})
                 );
             } else {
+                if let Some(src) = &env_source {
+                    println!("environment state ({} values): {src}", spec.env_state_dim);
+                }
                 println!(
                     "{} d={} {} camera(s): median {median:.2} ms, p90 {p90:.2} ms over {} steps (TE {coeff}, model every step)",
                     spec.arch,
@@ -119,4 +130,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// Give a model with an environment-state input the `want` values `pact policy bench` feeds:
+/// the observation file's `observation.environment_state`, else zeros. Returns what was fed
+/// (None for a model without that input; then `--obs` is refused, it would not be used).
+fn bench_env_state(
+    input: &mut PolicyInput,
+    want: usize,
+    obs: Option<&Path>,
+) -> anyhow::Result<Option<String>> {
+    const KEY: &str = "observation.environment_state";
+    let Some(path) = obs else {
+        return Ok((want > 0).then(|| "zeros (pass --obs FILE for real values)".to_string()));
+    };
+    if want == 0 {
+        anyhow::bail!(
+            "--obs {}: this model has no {KEY} input, and the bench reads nothing else from the file; drop --obs",
+            path.display()
+        );
+    }
+    let t = candle_core::safetensors::load(path, &Device::Cpu)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let v = t
+        .get(KEY)
+        .with_context(|| format!("{}: has no {KEY} tensor", path.display()))?
+        .to_dtype(candle_core::DType::F32)
+        .and_then(|v| v.flatten_all())
+        .and_then(|v| v.to_vec1::<f32>())
+        .with_context(|| format!("{}: {KEY}", path.display()))?;
+    if v.len() != want {
+        anyhow::bail!(
+            "{}: {KEY} has {} values, the model expects {want}",
+            path.display(),
+            v.len()
+        );
+    }
+    input.env_state = Some(v);
+    Ok(Some(format!("{KEY} from {}", path.display())))
 }

@@ -1,6 +1,6 @@
 //! Pre-flight checks run while arming: calibration present and matching (hardware backends),
-//! the policy's input features (camera names and count, image sizes, state dimension, fps)
-//! against the connected bench, and the leader close to the follower for teleop and recording.
+//! the policy's input features (camera names and count, image sizes, state dimension, fps,
+//! environment state) against the connected bench, and the leader close to the follower for teleop and recording.
 //! Any mismatch refuses to arm; each problem is one readable diff line for the console.
 
 use std::path::{Path, PathBuf};
@@ -16,6 +16,9 @@ pub struct BenchFacts {
     /// (name, height, width) of each connected camera, in bench order.
     pub cameras: Vec<(String, u32, u32)>,
     pub state_dim: usize,
+    /// Length of the `observation.environment_state` the follower's readings carry (the sim
+    /// with `[sim] environment_state = true`); None when they carry none.
+    pub env_state_dim: Option<usize>,
     pub fps: u32,
     /// Last observed follower position (None if the read failed).
     pub follower: Option<Joints>,
@@ -128,6 +131,7 @@ pub fn check_features(spec: &PolicySpec, b: &BenchFacts, lines: &mut Vec<String>
             spec.action_dim, b.state_dim
         ));
     }
+    check_env_state(spec, b, lines);
     if let Some(fps) = spec.fps {
         if fps != b.fps {
             lines.push(format!("fps: model {fps} | session {}", b.fps));
@@ -165,6 +169,21 @@ pub fn check_features(spec: &PolicySpec, b: &BenchFacts, lines: &mut Vec<String>
                 "camera `{name}`: model does not use it | bench has it"
             ));
         }
+    }
+}
+
+/// A model with an environment-state input needs a bench that publishes one of its length.
+fn check_env_state(spec: &PolicySpec, b: &BenchFacts, lines: &mut Vec<String>) {
+    let want = spec.env_state_dim;
+    match b.env_state_dim {
+        _ if want == 0 => {}
+        None => lines.push(format!(
+            "environment state: model needs {want} values | bench publishes none (set `environment_state = true` in the session's [sim] section; only the sim has one)"
+        )),
+        Some(n) if n != want => lines.push(format!(
+            "environment state: model {want} values | bench {n} (this task's [sim] environment_state layout is not the one the model was trained on)"
+        )),
+        Some(_) => {}
     }
 }
 
@@ -282,6 +301,7 @@ mod tests {
         BenchFacts {
             cameras: vec![("top".into(), 96, 128), ("side".into(), 96, 128)],
             state_dim: 6,
+            env_state_dim: None,
             fps: 30,
             follower: Some([0.0; 6]),
             leader: Some([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
@@ -302,6 +322,7 @@ mod tests {
             fps: Some(30),
             num_parameters: 1,
             max_episode_length: None,
+            env_state_dim: 0,
         }
     }
 
@@ -344,6 +365,34 @@ mod tests {
                 "camera `side`: model does not use it | bench has it",
             ]
         );
+    }
+
+    #[test]
+    fn environment_state_must_be_published_with_the_model_length() {
+        let mut s = spec();
+        s.env_state_dim = 4;
+        let lines = run(ArmedMode::Policy, &bench(), Some(&s)).unwrap_err();
+        assert_eq!(lines.len(), 1, "{lines:?}");
+        assert!(
+            lines[0].starts_with("environment state: model needs 4 values | bench publishes none")
+                && lines[0].contains("`environment_state = true`")
+                && lines[0].contains("[sim]"),
+            "{}",
+            lines[0]
+        );
+        let mut b = bench();
+        b.env_state_dim = Some(5);
+        let lines = run(ArmedMode::Policy, &b, Some(&s)).unwrap_err();
+        assert_eq!(lines.len(), 1, "{lines:?}");
+        assert!(
+            lines[0].starts_with("environment state: model 4 values | bench 5"),
+            "{}",
+            lines[0]
+        );
+        b.env_state_dim = Some(4);
+        assert_eq!(run(ArmedMode::Policy, &b, Some(&s)), Ok(()));
+        // A model without the input runs on a bench that publishes one.
+        assert_eq!(run(ArmedMode::Policy, &b, Some(&spec())), Ok(()));
     }
 
     #[test]

@@ -24,6 +24,10 @@ pub struct PolicyInput {
     pub images: Vec<(String, Frame)>,
     /// PACT phase: frame index / maximum episode length, clamped to [0, 1]. Ignored by ACT.
     pub phase: f32,
+    /// `observation.environment_state` (the sim's object positions with `[sim]
+    /// environment_state = true`); None where the bench publishes none. Models without an
+    /// environment-state input ignore it.
+    pub env_state: Option<Vec<f32>>,
 }
 
 /// Static facts about a loaded policy (for pre-flight checks and the UI).
@@ -38,6 +42,9 @@ pub struct PolicySpec {
     pub temporal_ensemble_coeff: Option<f32>,
     pub state_dim: usize,
     pub action_dim: usize,
+    /// Length of the `observation.environment_state` input; 0 = the model has none.
+    #[serde(default)]
+    pub env_state_dim: usize,
     /// Camera feature names with (channels, height, width), in input order.
     pub cameras: Vec<(String, [usize; 3])>,
     pub fps: Option<u32>,

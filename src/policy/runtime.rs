@@ -247,12 +247,25 @@ impl Policy for ActPolicy {
             )?);
         }
         let state = cfg.state_feature().map(|_| input.state.as_slice());
-        if cfg.env_feature().is_some() {
-            return Err(PolicyError::Input(
-                "this model needs an environment-state input, which the control loop does not provide".into(),
-            ));
-        }
-        self.run(state, None, imgs, input.phase)
+        let env = match cfg.env_feature() {
+            None => None,
+            Some(f) => Some(env_state_of(input, f.shape[0])?),
+        };
+        self.run(state, env, imgs, input.phase)
+    }
+}
+
+/// The input's environment state, checked against the `want` values the model expects.
+fn env_state_of(input: &PolicyInput, want: usize) -> Result<&[f32], PolicyError> {
+    match input.env_state.as_deref() {
+        None => Err(PolicyError::Input(format!(
+            "this model needs observation.environment_state ({want} values) and the bench publishes none; on the sim set `environment_state = true` in the session's [sim] section"
+        ))),
+        Some(v) if v.len() != want => Err(PolicyError::Input(format!(
+            "observation.environment_state has {} values, the model expects {want} (the session's task publishes another layout than the model was trained on)",
+            v.len()
+        ))),
+        Some(v) => Ok(v),
     }
 }
 
@@ -266,6 +279,7 @@ pub fn spec_of(cfg: &ActConfig, num_parameters: usize) -> PolicySpec {
         temporal_ensemble_coeff: cfg.temporal_ensemble_coeff,
         state_dim: cfg.state_dim(),
         action_dim: cfg.action_dim(),
+        env_state_dim: cfg.env_feature().map_or(0, |f| f.shape[0]),
         cameras: cfg
             .cameras()
             .iter()
@@ -348,7 +362,8 @@ pub fn predict_from_safetensors(
     )
 }
 
-/// A deterministic synthetic input with the shapes a policy expects (benchmarks, smoke tests).
+/// A deterministic synthetic input with the shapes a policy expects (benchmarks, smoke tests);
+/// the environment state, when the model has one, is zeros.
 pub fn synthetic_input(spec: &PolicySpec, seed: u64) -> PolicyInput {
     let mut x = seed
         .wrapping_mul(6364136223846793005)
@@ -382,6 +397,7 @@ pub fn synthetic_input(spec: &PolicySpec, seed: u64) -> PolicyInput {
             .collect(),
         images,
         phase: 0.3,
+        env_state: (spec.env_state_dim > 0).then(|| vec![0.0; spec.env_state_dim]),
     }
 }
 

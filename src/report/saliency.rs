@@ -87,6 +87,7 @@ pub fn frame_input(model: &SaliencyModel, ep: &EpisodeData, t: usize) -> PolicyI
             .filter_map(|(n, frames)| frames.get(t).map(|f| (n.clone(), f.clone())))
             .collect(),
         phase: model.phase_of_frame(t),
+        env_state: None,
     }
 }
 

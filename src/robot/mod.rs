@@ -112,6 +112,11 @@ pub struct Observation {
     pub health: [MotorHealth; NUM_JOINTS],
     /// When the reading was taken, seconds on the bench clock.
     pub timestamp: f64,
+    /// `observation.environment_state`: the simulated scene's object positions (a fixed
+    /// layout per task, see `robot::sim::tasks`) with `[sim] environment_state = true`;
+    /// None on hardware and by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_state: Option<Vec<f32>>,
 }
 
 /// Typed errors of every robot backend.

@@ -74,6 +74,7 @@ impl Follower for MockFollower {
             velocity: [0.0; NUM_JOINTS],
             health: s.health,
             timestamp: s.time,
+            env_state: None,
         })
     }
     fn send_action(&mut self, goal: &Joints) -> Result<Joints, RobotError> {
@@ -312,6 +313,7 @@ impl ConstPolicy {
                 fps: Some(30),
                 num_parameters: 10,
                 max_episode_length: None,
+                env_state_dim: 0,
             },
             target,
             delay,

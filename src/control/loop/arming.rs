@@ -24,6 +24,13 @@ impl ControlLoop {
                 })
                 .collect(),
             state_dim: NUM_JOINTS,
+            // The sim publishes its task's object positions when the session asks for them.
+            env_state_dim: self
+                .session
+                .sim
+                .as_ref()
+                .filter(|s| s.environment_state)
+                .map(|s| crate::robot::sim::tasks::environment_state_names(s.task).len()),
             fps: self.fps,
             follower: self.have_position.then_some(self.position),
             leader: self.leader_pos,

@@ -112,17 +112,25 @@ impl PolicyMode {
         self.runner
     }
 
-    /// The policy input of this tick (None while a camera the model needs has no frame).
+    /// The policy input of this tick (None while a camera the model needs has no frame, or
+    /// the model needs this tick's environment state and the follower read failed).
     pub fn input(&self, ctx: &ModeCtx<'_>) -> Option<PolicyInput> {
+        let spec = self.runner.spec();
         let mut images = Vec::new();
-        for (name, _) in &self.runner.spec().cameras {
+        for (name, _) in &spec.cameras {
             let (_, f) = ctx.frames.iter().find(|(n, _)| n == name)?;
             images.push((name.clone(), f.clone()));
         }
+        let env_state = match spec.env_state_dim {
+            0 => None,
+            // Pre-flight checked that the bench publishes it; a failed read skips the tick.
+            _ => Some(ctx.obs?.env_state.clone()?),
+        };
         Some(PolicyInput {
             state: ctx.position.to_vec(),
             images,
             phase: self.phase(),
+            env_state,
         })
     }
 

@@ -224,6 +224,7 @@ impl SerialArm {
             velocity: [0.0; NUM_JOINTS],
             health: [MotorHealth::default(); NUM_JOINTS],
             timestamp: 0.0,
+            env_state: None,
         };
         for (j, st) in replies.iter().enumerate() {
             let field = |r: &Register| {

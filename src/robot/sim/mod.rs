@@ -44,7 +44,8 @@ impl SimError {
 
 /// Build the simulated bench a session describes: backend "sim", the `[sim]` task and seed,
 /// cameras from `[[cameras]]` (names pick the viewpoint: "top" or "side"), faults from
-/// `[faults]`, the task time limit = `session.episode_time_s`.
+/// `[faults]`, the task time limit = `session.episode_time_s`; the follower's readings carry
+/// the task's object positions with `[sim] environment_state = true` (see [`tasks`]).
 pub fn build_bench(session: &Session) -> Result<Bench, SimError> {
     if session.session.backend != BackendKind::Sim {
         return Err(SimError::new(
@@ -80,7 +81,7 @@ pub fn build_bench(session: &Session) -> Result<Bench, SimError> {
         )?;
         renderers.push(r);
     }
-    let world = World::new(
+    let mut world = World::new(
         sim.task,
         renderers,
         &session.faults,
@@ -94,6 +95,7 @@ pub fn build_bench(session: &Session) -> Result<Bench, SimError> {
             format!("the demonstrator cannot plan this scene: {e}"),
         )
     })?;
+    world.publish_environment_state(sim.environment_state);
     let world = Arc::new(Mutex::new(world));
     let n_cams = session.cameras.len();
     Ok(Bench {

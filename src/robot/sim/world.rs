@@ -75,6 +75,8 @@ pub struct World {
     parked_since: Option<f64>,
     success_at: Option<f64>,
     torque: bool,
+    /// Readings carry the task's object positions (`[sim] environment_state`).
+    publish_env_state: bool,
 }
 
 impl World {
@@ -121,6 +123,7 @@ impl World {
             parked_since: None,
             success_at: None,
             torque: true,
+            publish_env_state: false,
         };
         w.reset_episode(seed)?;
         Ok(w)
@@ -273,6 +276,17 @@ impl World {
         &mut self.faults
     }
 
+    /// Readings carry `observation.environment_state` from now on (off by default).
+    pub fn publish_environment_state(&mut self, on: bool) {
+        self.publish_env_state = on;
+    }
+
+    /// The task's object positions now (the layout of [`tasks::environment_state_names`]).
+    pub fn environment_state(&self) -> Vec<f32> {
+        let (_, tool) = self.tool_state();
+        self.task.environment_state(&tool)
+    }
+
     /// A follower reading: quantised, noisy positions, velocities and health with faults.
     pub fn observe(&mut self) -> Observation {
         let t = self.elapsed();
@@ -302,6 +316,7 @@ impl World {
             velocity,
             health,
             timestamp: self.time,
+            env_state: self.publish_env_state.then(|| self.environment_state()),
         }
     }
 

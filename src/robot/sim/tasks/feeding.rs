@@ -14,6 +14,8 @@ use crate::session::TaskKind;
 
 /// Stage names, in order.
 pub const STAGES: &[&str] = &["scoop_1", "feed_1", "scoop_2", "feed_2", REST_STAGE];
+/// The `observation.environment_state` layout (metres, `base_link`).
+pub const ENV_STATE: &[&str] = &["bowl_x", "bowl_y", "mouth_x", "mouth_y", "mouth_z"];
 /// Scoops to deliver.
 pub const SCOOPS: usize = 2;
 /// Distance from the tool tip to the spoon's bowl along the tool axis, metres.
@@ -280,5 +282,10 @@ impl Task for Feeding {
 
     fn table_colour(&self) -> Rgb {
         self.table
+    }
+    fn environment_state(&self, _tool: &ToolState) -> Vec<f32> {
+        let [bx, by] = self.bowl;
+        let [mx, my, mz] = self.mouth;
+        [bx, by, mx, my, mz].iter().map(|v| *v as f32).collect()
     }
 }

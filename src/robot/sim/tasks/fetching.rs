@@ -14,6 +14,8 @@ use crate::session::TaskKind;
 
 /// Stage names, in order.
 pub const STAGES: &[&str] = &["reach", "grasp", "lift", "place", REST_STAGE];
+/// The `observation.environment_state` layout (metres, `base_link`).
+pub const ENV_STATE: &[&str] = &["bottle_x", "bottle_y", "bottle_z", "tray_x", "tray_y"];
 pub const BOTTLE_RADIUS: f64 = 0.02;
 pub const BOTTLE_HEIGHT: f64 = 0.075;
 /// Tip height above the table for a grasp (the jaws around the bottle's upper half).
@@ -345,5 +347,12 @@ impl Task for Fetching {
 
     fn table_colour(&self) -> Rgb {
         self.table
+    }
+    fn environment_state(&self, tool: &ToolState) -> Vec<f32> {
+        let (c, _) = self.world_bottle(tool);
+        [c[0], c[1], c[2], self.tray[0], self.tray[1]]
+            .iter()
+            .map(|v| *v as f32)
+            .collect()
     }
 }

@@ -1,6 +1,17 @@
 //! The assistive tasks of the simulated bench. Each task owns its randomized scene (placement
 //! and colours from the episode seed), the interaction rules between the tool and the objects,
 //! its named stages and success detector, how it is drawn, and the demonstrator's script.
+//!
+//! With `[sim] environment_state = true` the follower's readings also carry
+//! `observation.environment_state`: the task's object positions, a fixed-length vector in
+//! metres in `base_link` (z up, the arm reaches along +x), laid out per task as
+//! [`environment_state_names`] lists:
+//!
+//! | task | values |
+//! |---|---|
+//! | feeding | `bowl_x, bowl_y, mouth_x, mouth_y, mouth_z` (the bowl stands on the table) |
+//! | wiping | `dirt_x_min, dirt_x_max, dirt_y_min, dirt_y_max`: the box around the spill still to clean (cells not yet clean); a point at the spill's centre once it is all clean |
+//! | fetching | `bottle_x, bottle_y, bottle_z, tray_x, tray_y`: the bottle's centre (it moves with the gripper while held), the tray's centre |
 
 pub mod feeding;
 pub mod fetching;
@@ -101,6 +112,18 @@ pub trait Task: Send {
     fn draw_dynamic(&self, canvas: &mut Canvas, view: &View, tool: &ToolState);
     /// Table colour of this scene (the background behind flat objects).
     fn table_colour(&self) -> Rgb;
+    /// `observation.environment_state` now, laid out as [`environment_state_names`] says.
+    fn environment_state(&self, tool: &ToolState) -> Vec<f32>;
+}
+
+/// The names of a task's `observation.environment_state` values, in order (the module doc
+/// gives their meaning).
+pub fn environment_state_names(kind: TaskKind) -> &'static [&'static str] {
+    match kind {
+        TaskKind::Feeding => feeding::ENV_STATE,
+        TaskKind::Wiping => wiping::ENV_STATE,
+        TaskKind::Fetching => fetching::ENV_STATE,
+    }
 }
 
 /// Build a task's scene for an episode seed.

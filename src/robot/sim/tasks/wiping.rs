@@ -14,6 +14,8 @@ use crate::session::TaskKind;
 
 /// Stage names, in order.
 pub const STAGES: &[&str] = &["contact", "half_clean", "clean", REST_STAGE];
+/// The `observation.environment_state` layout (metres, `base_link`).
+pub const ENV_STATE: &[&str] = &["dirt_x_min", "dirt_x_max", "dirt_y_min", "dirt_y_max"];
 /// Share of the spill that must be clean.
 pub const CLEAN_TARGET: f32 = 0.9;
 /// Tool tip to the sponge's wiping face along the tool axis, metres.
@@ -102,6 +104,37 @@ impl Wiping {
     /// Share of the spill's cells that are clean.
     pub fn clean_fraction(&self) -> f32 {
         self.clean_fraction
+    }
+
+    /// The box around the cells not yet clean, (x0, x1, y0, y1); the spill's centre as a
+    /// point once every cell is clean.
+    fn unclean_bounds(&self) -> [f64; 4] {
+        let mut b = [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for r in 0..self.rows {
+            for c in 0..self.cols {
+                if self.dirt[r * self.cols + c] >= CLEAN_LEVEL {
+                    let x = self.origin[0] + c as f64 * CELL;
+                    let y = self.origin[1] + r as f64 * CELL;
+                    b = [
+                        b[0].min(x),
+                        b[1].max(x + CELL),
+                        b[2].min(y),
+                        b[3].max(y + CELL),
+                    ];
+                }
+            }
+        }
+        if b[0].is_finite() {
+            return b;
+        }
+        let cx = self.origin[0] + self.cols as f64 * CELL / 2.0;
+        let cy = self.origin[1] + self.rows as f64 * CELL / 2.0;
+        [cx, cx, cy, cy]
     }
 
     /// World bounding box of the remaining (not clean) dirt: (x0, x1, y0, y1).
@@ -307,6 +340,9 @@ impl Task for Wiping {
 
     fn table_colour(&self) -> Rgb {
         self.table
+    }
+    fn environment_state(&self, _tool: &ToolState) -> Vec<f32> {
+        self.unclean_bounds().iter().map(|v| *v as f32).collect()
     }
 }
 
