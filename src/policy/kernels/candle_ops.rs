@@ -33,7 +33,7 @@ pub(super) fn linear_rows(
     let flat = x.reshape((x.elem_count() / k.max(1), k))?;
     let y = flat.matmul(&wb.t()?)?.broadcast_add(&bb)?;
     *dims.last_mut().expect("checked rank") = n;
-    if relu { y.relu()? } else { y }.reshape(dims)
+    if relu { relu_of(&y)? } else { y }.reshape(dims)
 }
 
 /// `relu?(x · Wᵀ + b)` of a frozen layer, `weight_t` the transposed weight (in, out).
@@ -45,10 +45,18 @@ pub(super) fn frozen_linear(
 ) -> Result<Tensor> {
     let y = x.matmul(weight_t)?.broadcast_add(bias)?;
     if relu {
-        y.relu()
+        relu_of(&y)
     } else {
         Ok(y)
     }
+}
+
+/// ReLU with PyTorch's gradient, `g · (x > 0)`, as the CPU kernels have it: candle's `relu`
+/// passes the gradient at exactly 0 too (`x ≥ 0`), which a convolution of a zero patch with
+/// a zero shift reaches. The constant mask makes the difference; the forward is `relu(x)`.
+pub(super) fn relu_of(x: &Tensor) -> Result<Tensor> {
+    let positive = x.gt(0f64)?.to_dtype(x.dtype())?;
+    x.relu()?.mul(&positive)
 }
 
 /// `x · mask` for a constant mask of `x`'s elements.
@@ -126,7 +134,7 @@ pub(super) fn conv_affine_act(
     let y = conv2d_composed(x, &w, g)?;
     let y = y.broadcast_add(&shift.reshape((1, o, 1, 1))?)?;
     if relu {
-        y.relu()
+        relu_of(&y)
     } else {
         Ok(y)
     }

@@ -184,7 +184,7 @@ impl Kernels {
     pub fn add_relu(self, a: &Tensor, b: &Tensor) -> Result<Tensor> {
         match self {
             Kernels::Cpu => fused_conv::add_relu(a, b),
-            Kernels::Candle => (a + b)?.relu(),
+            Kernels::Candle => candle_ops::relu_of(&(a + b)?),
         }
     }
 
