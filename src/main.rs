@@ -20,6 +20,10 @@ struct Cli {
     /// simulated feeding bench when that file is absent).
     #[arg(long, global = true)]
     session: Option<PathBuf>,
+    /// Also look for checkpoints in DIR, repeatable (after the session's `[policy] search`;
+    /// the console's Models screen and `pact models` use the same rule).
+    #[arg(long = "models", value_name = "DIR")]
+    models: Vec<PathBuf>,
     #[command(subcommand)]
     command: Option<Cmd>,
 }
@@ -166,8 +170,11 @@ fn kept_on_signal(cmd: &Cmd) -> &'static str {
 }
 
 fn run(args: Cli) -> anyhow::Result<()> {
+    if args.command.is_some() && !args.models.is_empty() {
+        anyhow::bail!("`pact --models DIR` is for the console; for `pact models` put it after the subcommand (`pact models --models DIR`)");
+    }
     match args.command {
-        None => cli::console::run(args.session),
+        None => cli::console::run(args.session, args.models),
         Some(Cmd::Sim(a)) => cli::sim::run(a, args.session),
         Some(Cmd::Record(a)) => cli::record::run(a, args.session),
         Some(Cmd::Replay(a)) => cli::replay::run(a, args.session),

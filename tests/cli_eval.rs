@@ -1,5 +1,7 @@
 //! `pact eval` for a person: a per-trial table, a summary line and where the rollouts and the
-//! trials log went (`--json` keeps the JSON); Ctrl-C exits 130 saying what was kept.
+//! trials log went (`--json` keeps the JSON); Ctrl-C exits 130 saying what was kept. By
+//! default the rollouts go under `data/eval/` of the working directory, never inside the
+//! checkpoint, with their trials log beside them.
 
 mod common;
 
@@ -53,7 +55,12 @@ fn eval_prints_a_trial_table_and_where_its_outputs_went_and_json_on_request() {
         "--episode-time",
         "2",
     ];
-    let o = pact(&base);
+    // From the temp dir, so the default `data/eval/...` lands there.
+    let o = Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(base)
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(
@@ -84,13 +91,27 @@ fn eval_prints_a_trial_table_and_where_its_outputs_went_and_json_on_request() {
         lines[3].contains("/2 successes") && lines[3].contains("95 % CI"),
         "{out}"
     );
-    let rollouts = format!("{m}/eval-feeding-te");
+    let rollouts = "data/eval/model-feeding-te";
     assert!(out.contains(&format!("rollouts: {rollouts}")), "{out}");
     assert!(
         out.contains(&format!("trials log: {rollouts}.trials.jsonl")),
         "{out}"
     );
-    assert!(Path::new(&rollouts).join("meta/info.json").is_file());
+    assert!(dir.path().join(rollouts).join("meta/info.json").is_file());
+    assert!(dir
+        .path()
+        .join(format!("{rollouts}.trials.jsonl"))
+        .is_file());
+    let inside: Vec<_> = std::fs::read_dir(&m)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("eval"))
+        .collect();
+    assert!(
+        inside.is_empty(),
+        "rollouts inside the checkpoint: {inside:?}"
+    );
 
     let mut json = base.to_vec();
     let json_out = dir.path().join("json-rollouts");
@@ -117,12 +138,13 @@ fn sigint_during_eval_exits_130_with_the_trials_done() {
             "--episode-time",
             "30",
         ])
+        .current_dir(dir.path())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     // Wait for the first finished trial in the trials log.
-    let log = Path::new(&m).join("eval-feeding-te.trials.jsonl");
+    let log = dir.path().join("data/eval/model-feeding-te.trials.jsonl");
     let deadline = Instant::now() + Duration::from_secs(120);
     while std::fs::read_to_string(&log)
         .map(|t| t.lines().count())
@@ -143,7 +165,7 @@ fn sigint_during_eval_exits_130_with_the_trials_done() {
     assert!(
         err.contains("evaluation interrupted by SIGINT during trial")
             && err.contains("trial(s) done")
-            && err.contains("eval-feeding-te.trials.jsonl"),
+            && err.contains("data/eval/model-feeding-te.trials.jsonl"),
         "{err}"
     );
 }

@@ -1,5 +1,6 @@
-//! `pact models` searches where the console's Models screen does (the session's
-//! `[policy] search`), or `--models DIR`, and names the searched directories.
+//! `pact models` searches where the console's Models screen does: the session's
+//! `[policy] search`, then every `--models DIR` (one rule for both), and names each searched
+//! directory with where it came from. `pact --models DIR <subcommand>` is refused.
 
 use std::path::Path;
 use std::process::Command;
@@ -49,14 +50,46 @@ fn models_searches_the_sessions_policy_search_or_models_dir_and_says_where() {
         "{out}"
     );
 
+    // --models adds to the session's search, as the console's --models does.
     let o = other.to_str().unwrap();
-    let out = models(dir.path(), &["--models", o]);
-    assert!(out.contains("other/m2") && !out.contains("zoo/m1"), "{out}");
-    assert!(out.contains(&format!("searched {o} (--models)")), "{out}");
-
-    let out = models(dir.path(), &["--session", "s.toml", "--models", "nowhere"]);
+    let out = models(dir.path(), &["--session", "s.toml", "--models", o]);
+    assert!(out.contains("other/m2") && out.contains("zoo/m1"), "{out}");
+    assert!(!out.contains("m0"), "{out}");
     assert!(
-        out.contains("no checkpoints found") && out.contains("searched nowhere"),
+        out.contains(&format!(
+            "searched zoo (s.toml [policy] search), {o} (--models)"
+        )),
         "{out}"
     );
+    // Listed once when given twice.
+    let out = models(dir.path(), &["--session", "s.toml", "--models", "zoo"]);
+    assert_eq!(out.matches("zoo/m1").count(), 1, "{out}");
+
+    // A session whose search is empty: only --models, and the listing says so.
+    let empty = std::fs::read_to_string(dir.path().join("s.toml"))
+        .unwrap()
+        .replace("search = [\"zoo\"]", "search = []");
+    std::fs::write(dir.path().join("e.toml"), empty).unwrap();
+    let out = models(dir.path(), &["--session", "e.toml"]);
+    assert!(
+        out.contains("no checkpoints found")
+            && out.contains("e.toml has an empty [policy] search (pass --models DIR)"),
+        "{out}"
+    );
+    let out = models(dir.path(), &["--session", "e.toml", "--models", "nowhere"]);
+    assert!(
+        out.contains("no checkpoints found") && out.contains("searched nowhere (--models)"),
+        "{out}"
+    );
+}
+
+#[test]
+fn the_console_flag_before_a_subcommand_is_refused_not_ignored() {
+    let o = Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(["--models", "zoo", "models"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("pact models --models DIR"), "{err}");
 }

@@ -1,6 +1,9 @@
 //! `pact` with no subcommand: the operator console. Loads the session (default
 //! `sessions/sim-feeding.toml`, or a built-in copy of it on a fresh machine), the theme and the
 //! keymap, builds the bench, spawns the control loop and runs the console on this terminal.
+//! Checkpoints are looked for as `pact models` does (the session's `[policy] search`, then
+//! `--models DIR`). Where the session writes is shown on its screens and printed at quit:
+//! recordings in `[dataset] root`, scored trials beside it ([`trials_path`]).
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -86,8 +89,55 @@ pub fn load_keymap(session: &Session) -> anyhow::Result<Keymap> {
     }
 }
 
-pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
-    let session = load_session(session)?;
+/// Where the console's scored trials go: beside the session's recordings,
+/// `<[dataset] root>.trials.jsonl` (`data/sim-feeding.trials.jsonl`), as `pact eval` keeps its
+/// trials beside its rollouts; beside the session file when it records nothing.
+pub fn trials_path(session: &Session) -> PathBuf {
+    match &session.dataset {
+        Some(d) => {
+            let mut name = d.root.file_name().unwrap_or_default().to_os_string();
+            name.push(".trials.jsonl");
+            d.root.with_file_name(name)
+        }
+        None if session.source.is_file() => pact::control::trials::trials_path_for(&session.source),
+        None => pact::control::trials::trials_path_for(Path::new(DEFAULT_SESSION)),
+    }
+}
+
+/// What the session wrote, for the terminal after the console closes.
+fn outputs_summary(session: &Session, trials: &Path, last: &pact::control::Snapshot) -> String {
+    let mut out = Vec::new();
+    if let Some(d) = &session.dataset {
+        out.push(format!(
+            "recordings: {} ({} episodes, {} frames)",
+            d.root.display(),
+            last.episode.dataset_episodes,
+            last.episode.dataset_frames
+        ));
+    }
+    let scored = if trials.is_file() {
+        "scored trials"
+    } else {
+        "scored trials (none yet)"
+    };
+    out.push(format!("{scored}: {}", trials.display()));
+    // Logs written before the trials log moved beside the recordings are not read any more.
+    let legacy = pact::control::trials::trials_path_for(&session.source);
+    if legacy != trials && legacy.is_file() {
+        out.push(format!(
+            "older scores (not read; the log is now beside the recordings): {}",
+            legacy.display()
+        ));
+    }
+    out.join("\n")
+}
+
+pub fn run(session: Option<PathBuf>, models: Vec<PathBuf>) -> anyhow::Result<()> {
+    let mut session = load_session(session)?;
+    session.policy.search = super::models::search_roots(&session, &models)
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect();
     let theme = load_theme(&session)?;
     let keymap = load_keymap(&session)?;
     if !std::io::stdout().is_terminal() {
@@ -95,15 +145,15 @@ pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
             "the console needs an interactive terminal (stdout is not a tty); run it in a terminal, or use the headless subcommands (`pact --help`)"
         );
     }
-    let bench = pact::robot::build_bench(&session)?;
+    let mut bench = pact::robot::build_bench(&session)?;
+    // The sim's operator demonstrates back to back while nobody records (teleop, idle).
+    if let Some(o) = bench.oracle.as_mut() {
+        o.demonstrate_continuously();
+    }
     let mut opts = session_options(&session)
         .with_context(|| format!("{}: wiring the session", session.source.display()))?;
-    if !session.source.is_file() {
-        // The built-in session: keep the trial log where the session file would be.
-        opts.trials_path = Some(pact::control::trials::trials_path_for(Path::new(
-            DEFAULT_SESSION,
-        )));
-    }
+    let trials = trials_path(&session);
+    opts.trials_path = Some(trials.clone());
     let handle = pact::control::spawn_with(bench, session.clone(), opts)
         .with_context(|| format!("{}: starting the control loop", session.source.display()))?;
     let link = ConsoleLink {
@@ -114,10 +164,16 @@ pub fn run(session: Option<PathBuf>) -> anyhow::Result<()> {
     let first = link.snapshots.borrow().clone();
     let mut app = App::new(Arc::clone(&first), keymap);
     app.camera_names = session.cameras.iter().map(|c| c.name.clone()).collect();
+    app.model_search = session.policy.search.clone();
+    app.dataset_root = session.dataset.as_ref().map(|d| d.root.clone());
+    app.trials_path = Some(trials.clone());
+    let snapshots = handle.snapshots.clone();
     let result = run_console(link, app, &theme);
     // The loop parks (or stays e-stopped) and ends on Shutdown; wait for it.
     let _ = commands.send(Command::Shutdown);
     let joined = handle.join();
+    let last = snapshots.borrow().clone();
+    println!("{}", outputs_summary(&session, &trials, &last));
     result.context("console")?;
     joined.context("control loop")?;
     Ok(())

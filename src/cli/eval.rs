@@ -44,7 +44,8 @@ pub struct Args {
     /// Print the JSON summary instead of the per-trial table.
     #[arg(long)]
     pub json: bool,
-    /// Rollout dataset directory (default DIR/eval-<task>-<te|chunked>).
+    /// Rollout dataset directory (default data/eval/<checkpoint name>-<task>-<te|chunked>);
+    /// the trials log is written beside it as <dir>.trials.jsonl.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
 }

@@ -1,9 +1,11 @@
-//! `pact models`: list checkpoint directories with what model selection needs. It searches
-//! where the console's Models screen does (the session's `[policy] search`) unless told.
+//! `pact models`: list checkpoint directories with what model selection needs. One rule for
+//! where models are looked for, here and in the console's Models screen: the session's
+//! `[policy] search`, then every `--models DIR` ([`search_roots`]).
 
 use std::path::PathBuf;
 
 use pact::policy::registry::list_checkpoints;
+use pact::session::Session;
 
 /// Arguments of `pact models`.
 #[derive(clap::Args, Debug)]
@@ -11,37 +13,56 @@ pub struct Args {
     /// Print one JSON array instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Directory to search, repeatable (default: the session's `[policy] search`, as the
-    /// console's Models screen).
+    /// Also search this directory, repeatable (after the session's `[policy] search`, as the
+    /// console's `--models` does).
     #[arg(long = "models", visible_alias = "root", value_name = "DIR")]
     pub roots: Vec<PathBuf>,
 }
 
+/// Where checkpoints are looked for: the session's `[policy] search`, then each `extra`
+/// directory not already in it. Returns the directories and, per directory, where it came
+/// from ("<session> [policy] search" or "--models").
+pub fn search_roots(session: &Session, extra: &[PathBuf]) -> Vec<(PathBuf, String)> {
+    let from_session = format!("{} [policy] search", session.source.display());
+    let mut out: Vec<(PathBuf, String)> = session
+        .policy
+        .search
+        .iter()
+        .map(|p| (p.clone(), from_session.clone()))
+        .collect();
+    for p in extra {
+        if !out.iter().any(|(q, _)| q == p) {
+            out.push((p.clone(), "--models".to_string()));
+        }
+    }
+    out
+}
+
+/// "zoo (s.toml [policy] search), other (--models)", or why nothing was searched.
+pub fn describe_roots(roots: &[(PathBuf, String)], session: &Session) -> String {
+    if roots.is_empty() {
+        return format!(
+            "nothing: {} has an empty [policy] search (pass --models DIR)",
+            session.source.display()
+        );
+    }
+    roots
+        .iter()
+        .map(|(p, from)| format!("{} ({from})", p.display()))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
-    let (roots, from) = if args.roots.is_empty() {
-        let s = super::console::load_session(session)?;
-        let from = format!("{} [policy] search", s.source.display());
-        (s.policy.search, from)
-    } else {
-        (args.roots, "--models".to_string())
-    };
+    let s = super::console::load_session(session)?;
+    let found = search_roots(&s, &args.roots);
+    let roots: Vec<PathBuf> = found.iter().map(|(p, _)| p.clone()).collect();
     let list = list_checkpoints(&roots);
     if args.json {
         println!("{}", serde_json::to_string(&list)?);
         return Ok(());
     }
-    let searched = if roots.is_empty() {
-        format!("nothing: {from} is empty (pass --models DIR)")
-    } else {
-        format!(
-            "{} ({from})",
-            roots
-                .iter()
-                .map(|r| r.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        )
-    };
+    let searched = describe_roots(&found, &s);
     if list.is_empty() {
         println!(
             "no checkpoints found (train one with `pact train --out DIR`); searched {searched}"

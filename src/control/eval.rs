@@ -33,7 +33,8 @@ pub struct EvalOptions {
     /// Sim seed of the first trial (trial k uses `first_seed + k`); default
     /// [`eval_seed`]`(seed, 0)`. Callers with their own seed plan (`pact bench table`) set it.
     pub first_seed: Option<u64>,
-    /// Dataset directory for the rollouts (default `<policy dir>/eval-<task>-<te|chunked>`).
+    /// Dataset directory for the rollouts (default [`default_out`]:
+    /// `data/eval/<checkpoint name>-<task>-<te|chunked>`).
     pub out: Option<PathBuf>,
     /// Longest trial, seconds (also PACT's phase denominator).
     pub episode_time_s: f64,
@@ -116,10 +117,16 @@ pub enum EvalError {
     Interrupted { trial: usize, signal: i32 },
 }
 
-/// The rollout directory used when `--out` is not given.
+/// The rollout directory used when `--out` is not given: datasets go under `data/`, as the
+/// sessions' recordings do, so `data/eval/<checkpoint name>-<task>-<te|chunked>` (never inside
+/// the checkpoint). Its trials log sits beside it (`<dir>.trials.jsonl`).
 pub fn default_out(policy_dir: &Path, task: TaskKind, te: bool) -> PathBuf {
-    policy_dir.join(format!(
-        "eval-{}-{}",
+    let name = policy_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "policy".into());
+    Path::new("data").join("eval").join(format!(
+        "{name}-{}-{}",
         task.name(),
         if te { "te" } else { "chunked" }
     ))

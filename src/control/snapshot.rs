@@ -115,6 +115,18 @@ pub struct EpisodeView {
     pub dataset_frames: usize,
 }
 
+/// The episode replay is playing (or last played, until the next replay is armed).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ReplayProgress {
+    /// Dataset episode index.
+    pub episode: usize,
+    /// Recorded frame being played, and the episode's length in frames.
+    pub frame: usize,
+    pub frames: usize,
+    /// The recording's frame rate.
+    pub fps: u32,
+}
+
 /// Loop health for the status line.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LoopStats {
@@ -278,6 +290,8 @@ pub struct Snapshot {
     pub preflight_failures: Vec<String>,
     /// Episodes available for replay (index, frames).
     pub replay_episodes: Vec<(usize, usize)>,
+    /// The replay in progress (or the last one).
+    pub replay: Option<ReplayProgress>,
     /// Checkpoints found in the session's search paths; index of the loaded one.
     pub models: Arc<Vec<ModelEntry>>,
     pub selected_model: Option<usize>,

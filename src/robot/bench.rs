@@ -52,8 +52,12 @@ impl TaskStatus {
 pub trait TaskOracle: Send {
     /// Current task status.
     fn status(&self) -> TaskStatus;
-    /// Start a new episode: new scene from `seed`, arm back at rest.
+    /// Start a new episode: new scene from `seed`, arm back at rest. The caller runs the
+    /// episodes from then on (the sim's operator demonstrates this one, then waits).
     fn reset_episode(&mut self, seed: u64);
+    /// The bench's own operator demonstrates back to back: a new scene and demonstration now,
+    /// then another after each one ends, until the next `reset_episode`. The arm is not moved.
+    fn demonstrate_continuously(&mut self) {}
     /// The rest pose the arm parks at.
     fn rest_pose(&self) -> Joints;
     /// Pixel masks of the task objects per camera (for saliency statistics), row-major,

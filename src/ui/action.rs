@@ -55,6 +55,8 @@ pub enum Action {
     DiscardEpisode,
     #[serde(rename = "toggle-te")]
     ToggleTemporalEnsemble,
+    /// The action traces show all six joints, or the selected one.
+    ToggleAllJoints,
     RefreshModels,
     /// Open the scoring popup for the pending trial again.
     OpenScoring,
@@ -112,6 +114,7 @@ impl Action {
             Action::MarkFailed => "mark failed",
             Action::DiscardEpisode => "discard",
             Action::ToggleTemporalEnsemble => "toggle TE",
+            Action::ToggleAllJoints => "all joints",
             Action::RefreshModels => "rescan",
             Action::OpenScoring => "score trial",
             Action::CalibrateFollower => "calibrate follower",
@@ -164,6 +167,9 @@ impl Action {
             Action::MarkFailed => "Mark the episode in progress as a failed demonstration.",
             Action::DiscardEpisode => "Discard the episode in progress without saving it.",
             Action::ToggleTemporalEnsemble => "Switch temporal ensembling on or off.",
+            Action::ToggleAllJoints => {
+                "Action traces of all six joints at once, or of the selected joint only."
+            }
             Action::RefreshModels => "Rescan the checkpoint search paths.",
             Action::OpenScoring => "Reopen the scoring popup for the pending trial.",
             Action::CalibrateFollower => {

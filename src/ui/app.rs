@@ -96,6 +96,20 @@ pub enum Popup {
     Scoring(ScoringPopup),
 }
 
+/// The answer to the operator's last command, shown on the screen where its key was pressed:
+/// the loop's newest event since then (a refusal, "armed", a save), or the console's own note.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyFeedback {
+    pub screen: ScreenId,
+    /// Bench time of the snapshot on screen when the key was pressed.
+    pub since_t: f64,
+    /// What the console itself says about the key (it sent nothing).
+    pub note: Option<String>,
+}
+
+/// Seconds of bench time a key's feedback stays in the footer.
+pub const FEEDBACK_S: f64 = 6.0;
+
 /// Longest trial note accepted.
 pub const MAX_NOTE_CHARS: usize = 200;
 
@@ -119,6 +133,16 @@ pub struct App {
     /// Camera names in the order of `Snapshot::cameras` (from the session).
     pub camera_names: Vec<String>,
     pub should_quit: bool,
+    /// Checkpoint search directories (the session's `[policy] search` and `--models`).
+    pub model_search: Vec<std::path::PathBuf>,
+    /// Where recordings go (the session's `[dataset] root`).
+    pub dataset_root: Option<std::path::PathBuf>,
+    /// Where scored trials go.
+    pub trials_path: Option<std::path::PathBuf>,
+    /// The Run and Dashboard traces show all six joints instead of the selected one.
+    pub all_joints: bool,
+    /// The answer to the last command key (see [`KeyFeedback`]).
+    pub feedback: Option<KeyFeedback>,
     /// The last trial whose popup was opened (so a dismissed popup does not reopen).
     pub(super) last_prompted_trial: Option<usize>,
     /// Sequence number of the snapshot shown when this console last asked to arm, until the
@@ -139,6 +163,11 @@ impl App {
             keymap,
             camera_names: Vec::new(),
             should_quit: false,
+            model_search: Vec::new(),
+            dataset_root: None,
+            trials_path: None,
+            all_joints: false,
+            feedback: None,
             last_prompted_trial: None,
             pending_arm: None,
         };

@@ -290,6 +290,7 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
         pending_trial: None,
         preflight_failures: Vec::new(),
         replay_episodes: vec![(0, 1200), (1, 1187), (2, 1200)],
+        replay: None,
         models: Arc::new(models),
         selected_model: Some(1),
         results: Arc::new(results),

@@ -286,6 +286,7 @@ impl Keymap {
             ("9", A::ShowHelp),
             ("]", A::NextJoint),
             ("[", A::PrevJoint),
+            ("J", A::ToggleAllJoints),
             ("e", A::AcknowledgeEStop),
             ("E", A::ResetEStop),
             ("p", A::Park),

@@ -9,16 +9,37 @@ use crate::control::snapshot::{ArmedMode, CalibrationArm, Command, SafetyState, 
 use crate::robot::NUM_JOINTS;
 
 use super::action::Action;
-use super::app::{App, Popup, ScreenId, MAX_NOTE_CHARS};
+use super::app::{App, KeyFeedback, Popup, ScreenId, MAX_NOTE_CHARS};
 use super::keymap::{Key, KeyCodeOrd};
 
 impl App {
-    /// Route a key press and apply the resulting action.
+    /// Route a key press and apply the resulting action. A key that asks the loop for
+    /// something starts its feedback on this screen (the loop's answer comes as an event); any
+    /// other key clears it.
     pub fn handle_key(&mut self, key: Key) -> Vec<Command> {
-        match self.action_for(key) {
-            Some(a) => self.update(a),
-            None => Vec::new(),
+        let Some(a) = self.action_for(key) else {
+            return Vec::new();
+        };
+        self.feedback = None;
+        let cmds = self.update(a);
+        if self.feedback.is_none() && cmds.iter().any(|c| !matches!(c, Command::EStop { .. })) {
+            self.feedback = Some(KeyFeedback {
+                screen: self.screen,
+                since_t: self.snapshot.t,
+                note: None,
+            });
         }
+        cmds
+    }
+
+    /// The console's own answer to a key that sends nothing.
+    fn note(&mut self, text: impl Into<String>) -> Vec<Command> {
+        self.feedback = Some(KeyFeedback {
+            screen: self.screen,
+            since_t: self.snapshot.t,
+            note: Some(text.into()),
+        });
+        Vec::new()
     }
 
     /// The action a key means right now: Ctrl-C, then the note editor, then Space, then the
@@ -143,7 +164,7 @@ impl App {
             Action::Select => self.select(),
             Action::Arm => {
                 if snap.safety.is_estopped() {
-                    return Vec::new();
+                    return self.note("e-stopped: acknowledge and reset the e-stop before arming");
                 }
                 let mode = match self.screen {
                     ScreenId::Teleop => ArmedMode::Teleop,
@@ -157,7 +178,8 @@ impl App {
             }
             Action::Park => match snap.safety {
                 SafetyState::Armed(_) | SafetyState::Arming(_) => vec![Command::Park],
-                _ => Vec::new(),
+                SafetyState::Parking => self.note("already parking"),
+                _ => self.note("nothing to park: the arm is not armed"),
             },
             Action::NextEpisode => vec![Command::NextEpisode],
             Action::ReRecord => vec![Command::ReRecord],
@@ -166,8 +188,12 @@ impl App {
             Action::DiscardEpisode => vec![Command::DiscardEpisode],
             Action::ToggleTemporalEnsemble => match &snap.policy {
                 Some(p) => vec![Command::SetTemporalEnsemble(!p.temporal_ensemble)],
-                None => Vec::new(),
+                None => self.note("no policy loaded: pick a checkpoint and press Enter first"),
             },
+            Action::ToggleAllJoints => {
+                self.all_joints = !self.all_joints;
+                Vec::new()
+            }
             Action::RefreshModels => vec![Command::RefreshModels],
             Action::CalibrateFollower | Action::CalibrateLeader => {
                 let arm = if action == Action::CalibrateFollower {

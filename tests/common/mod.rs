@@ -2,10 +2,12 @@
 //! call is logged with its time, faults are switched on through shared state, and the clock
 //! is manual. [`emulated`]: calibrations, emulated servo chains and SO-101 drivers on them.
 //! [`sim_demos`]: sim demonstrations recorded through the control loop and a tiny policy trained on them.
+//! [`pty`]: the real console on a pseudo-terminal.
 #![allow(dead_code)]
 
 pub mod cli;
 pub mod emulated;
+pub mod pty;
 pub mod sim_demos;
 
 use std::sync::{Arc, Mutex};

@@ -125,7 +125,13 @@ impl ControlLoop {
 
     fn start_mode(&mut self, mode: ArmedMode) {
         self.active = match mode {
-            ArmedMode::Teleop => Active::Teleop(TeleopMode::new()),
+            ArmedMode::Teleop => {
+                // The sim's operator starts a demonstration now and keeps demonstrating.
+                if let Some(o) = self.oracle.as_mut() {
+                    o.demonstrate_continuously();
+                }
+                Active::Teleop(TeleopMode::new())
+            }
             ArmedMode::Record => {
                 let s = &self.session;
                 let mut r = RecordMode::new(RecordPlan {

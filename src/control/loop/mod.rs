@@ -133,6 +133,8 @@ pub struct ControlLoop {
     temporal_ensemble: bool,
     te_coeff: f32,
     replay_episode: Option<ReplayEpisode>,
+    /// Progress of the replay in progress (or the last one).
+    replay_view: Option<ReplayProgress>,
     parking: Option<Parking>,
     rest_pose: Option<Joints>,
     fps: u32,
@@ -243,6 +245,7 @@ impl ControlLoop {
             temporal_ensemble: te.unwrap_or(spec_coeff.is_some()),
             te_coeff: te_coeff.or(spec_coeff).unwrap_or(0.01),
             replay_episode: None,
+            replay_view: None,
             parking: None,
             rest_pose: None,
             fps,

@@ -27,12 +27,22 @@ impl ControlLoop {
                 self.phase_view.phase = (self.episode.frame as f32 / max as f32).clamp(0.0, 1.0);
             }
             Active::Replay(r) => {
+                // The episode's own progress; the session's episode count stays as it is.
                 let (f, n) = r.progress();
+                let fps = r.fps().max(1);
+                self.replay_view = Some(ReplayProgress {
+                    episode: r.episode_index(),
+                    frame: f,
+                    frames: n,
+                    fps,
+                });
                 self.episode.frame = f;
-                self.episode.total = n;
                 self.episode.record_phase = None;
-                self.episode.elapsed_s = f as f64 / r.fps().max(1) as f64;
-                self.episode.remaining_s = n.saturating_sub(f) as f64 / r.fps().max(1) as f64;
+                self.episode.elapsed_s = f as f64 / fps as f64;
+                self.episode.remaining_s = n.saturating_sub(f) as f64 / fps as f64;
+                let max = self.phase_view.max_frames.max(1);
+                self.phase_view.frame = f;
+                self.phase_view.phase = (f as f32 / max as f32).clamp(0.0, 1.0);
             }
             Active::Policy(p) => {
                 self.episode.index = self.trials.index;
@@ -111,6 +121,7 @@ impl ControlLoop {
                 .as_ref()
                 .map(|r| r.episodes())
                 .unwrap_or_default(),
+            replay: self.replay_view,
             models: Arc::clone(&self.models),
             selected_model: self
                 .policy_name
@@ -153,6 +164,7 @@ pub(crate) fn empty_snapshot(session: &Session) -> Snapshot {
         pending_trial: None,
         preflight_failures: Vec::new(),
         replay_episodes: Vec::new(),
+        replay: None,
         models: Arc::new(Vec::new()),
         selected_model: None,
         results: Arc::new(Vec::new()),

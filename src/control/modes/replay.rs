@@ -93,6 +93,11 @@ impl ReplayMode {
         self.episode.fps
     }
 
+    /// Dataset index of the episode being played.
+    pub fn episode_index(&self) -> usize {
+        self.episode.index
+    }
+
     pub fn propose(&mut self, ctx: &ModeCtx<'_>) -> Proposal {
         let start = *self.start_t.get_or_insert(ctx.t);
         // Small epsilon so k/fps on a float clock lands on frame k, not k-1.

@@ -222,6 +222,15 @@ impl TaskOracle for SimOracle {
             tracing::warn!("sim: demonstrator cannot plan seed {seed}: {e}");
         }
     }
+    fn demonstrate_continuously(&mut self) {
+        let mut w = lock(&self.world);
+        if let Err(e) = w.demonstrate_continuously() {
+            tracing::warn!(
+                "sim: demonstrator cannot plan seed {}: {e}; it tries the next scene",
+                w.seed()
+            );
+        }
+    }
     fn rest_pose(&self) -> Joints {
         lock(&self.world).rest()
     }

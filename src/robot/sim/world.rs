@@ -2,6 +2,12 @@
 //! task scene, the demonstrator's trajectory (the leader), the fault injector and one renderer
 //! per camera. Physics advances in fixed substeps; everything is seeded per episode, so the
 //! same seed and the same sequence of calls give the same readings and frames.
+//!
+//! The demonstrator is the operator at the leader arm. Whoever runs episodes (a recording, a
+//! policy trial) starts each with [`World::reset_episode`]; the operator demonstrates it once
+//! and then waits at rest. In teleoperation there is nobody to start episodes, so the operator
+//! works on its own ([`World::demonstrate_continuously`]): a new scene and demonstration
+//! [`OPERATOR_PAUSE_S`] after each one ends.
 
 use std::sync::Arc;
 
@@ -21,6 +27,10 @@ use crate::session::{FaultSection, TaskKind};
 
 /// Physics substep, seconds (8 substeps per 30 fps control tick).
 pub const SUBSTEP: f64 = 1.0 / 240.0;
+
+/// A continuous operator waits this long at rest between two demonstrations (the follower
+/// catches up and the task detector sees it parked).
+pub const OPERATOR_PAUSE_S: f64 = 1.5;
 
 /// Arm joints within this many degrees of the rest pose count as parked.
 const REST_TOLERANCE_DEG: f32 = 4.0;
@@ -75,6 +85,8 @@ pub struct World {
     parked_since: Option<f64>,
     success_at: Option<f64>,
     torque: bool,
+    /// The operator starts the next demonstration itself (see the module doc).
+    continuous: bool,
     /// Readings carry the task's object positions (`[sim] environment_state`).
     publish_env_state: bool,
 }
@@ -123,14 +135,40 @@ impl World {
             parked_since: None,
             success_at: None,
             torque: true,
+            continuous: false,
             publish_env_state: false,
         };
         w.reset_episode(seed)?;
         Ok(w)
     }
 
-    /// New randomized scene for `seed`; arm and demonstrator at rest.
+    /// New randomized scene for `seed`; arm and demonstrator at rest. The caller runs the
+    /// episodes from now on: the operator demonstrates this one, then waits at rest.
     pub fn reset_episode(&mut self, seed: u64) -> Result<(), IkError> {
+        self.continuous = false;
+        for (j, s) in self.servos.iter_mut().enumerate() {
+            s.reset(self.rest[j] as f64);
+            s.reseed(seed.wrapping_mul(0x9e37_79b9).wrapping_add(j as u64));
+            s.set_torque(self.torque);
+        }
+        self.start_scene(seed)
+    }
+
+    /// The operator demonstrates back to back from now on: a new scene (the next seed) and
+    /// its demonstration now, and again [`OPERATOR_PAUSE_S`] after each one ends, until the
+    /// next [`World::reset_episode`]. The follower stays where it is.
+    pub fn demonstrate_continuously(&mut self) -> Result<(), IkError> {
+        self.continuous = true;
+        self.start_scene(self.seed.wrapping_add(1))
+    }
+
+    /// The operator starts demonstrations itself.
+    pub fn is_continuous(&self) -> bool {
+        self.continuous
+    }
+
+    /// Scene, demonstration, faults and the task clock for `seed`, from now (servos untouched).
+    fn start_scene(&mut self, seed: u64) -> Result<(), IkError> {
         self.seed = seed;
         let mut rng = scene_rng(self.kind, seed);
         self.task = tasks::build(self.kind, &mut rng);
@@ -141,11 +179,6 @@ impl World {
             Ok(t) => t.clone(),
             Err(_) => Trajectory::hold(&self.rest),
         };
-        for (j, s) in self.servos.iter_mut().enumerate() {
-            s.reset(self.rest[j] as f64);
-            s.reseed(seed.wrapping_mul(0x9e37_79b9).wrapping_add(j as u64));
-            s.set_torque(self.torque);
-        }
         self.faults = Faults::new(self.faults.config(), seed);
         self.episode_start = self.time;
         self.parked_since = None;
@@ -218,6 +251,13 @@ impl World {
         }
         if self.success_at.is_none() && self.task.stages().all_done() {
             self.success_at = Some(self.elapsed());
+        }
+        if self.continuous && self.elapsed() >= self.demo.duration() + OPERATOR_PAUSE_S {
+            let next = self.seed.wrapping_add(1);
+            if let Err(e) = self.start_scene(next) {
+                // The operator holds at rest through this scene and tries the next one.
+                tracing::warn!("sim: demonstrator cannot plan seed {next}: {e}");
+            }
         }
     }
 

@@ -25,7 +25,14 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         .areas(left);
         joint_table::draw(f, joints, &snap.joints, app.selected_joint, false, theme);
         phase_clock::draw(f, phase, &snap.phase, fps, theme);
-        traces::draw(f, tr, &snap.traces, app.selected_joint, theme);
+        traces::draw(
+            f,
+            tr,
+            &snap.traces,
+            app.selected_joint,
+            app.all_joints,
+            theme,
+        );
         let cam_h = (right.width / 2 * 3 / 8 + 2).clamp(6, right.height.saturating_sub(12));
         let [cams, count, events] = Layout::vertical([
             Constraint::Length(cam_h),
@@ -58,7 +65,14 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
             let [tr, count] =
                 Layout::horizontal([Constraint::Percentage(55), Constraint::Percentage(45)])
                     .areas(upper);
-            traces::draw(f, tr, &snap.traces, app.selected_joint, theme);
+            traces::draw(
+                f,
+                tr,
+                &snap.traces,
+                app.selected_joint,
+                app.all_joints,
+                theme,
+            );
             counters::draw(f, count, &snap.episode, live, theme);
         }
         if events_h > 1 {

@@ -1,5 +1,6 @@
-//! Models: the checkpoints found in the session's search paths with arch, dim, parameter
-//! count, dataset, val loss and trial score; Enter loads the one under the cursor, t toggles TE.
+//! Models: the checkpoints found in the search directories (the session's `[policy] search`
+//! and `--models`, named under the list) with arch, dim, parameter count, dataset, val loss and
+//! trial score; Enter loads the one under the cursor, t toggles TE.
 
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::widgets::{Paragraph, Row, Table};
@@ -7,7 +8,7 @@ use ratatui::Frame;
 
 use crate::ui::app::App;
 use crate::ui::theme::{Role, Theme};
-use crate::ui::widgets::panel::panel;
+use crate::ui::widgets::{panel::panel, paths};
 
 /// 1 234 567 → "1.23M".
 pub fn human_count(n: usize) -> String {
@@ -81,19 +82,23 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         "Checkpoints ({} found · enter: load · t: TE · r: rescan)",
         snap.models.len()
     );
+    let block = panel(&title, theme).title_bottom(paths::search_line(app, theme));
     if snap.models.is_empty() {
         f.render_widget(
-            Paragraph::new("No checkpoints found in the session's [policy] search paths. Train one with `pact train`, then press r to rescan.")
+            Paragraph::new(format!(
+                "No checkpoints found in {} (the session's [policy] search and --models DIR). Train one with `pact train --out DIR`, then press r to rescan.",
+                paths::search_text(app)
+            ))
                 .style(theme.style(Role::Muted))
                 .wrap(ratatui::widgets::Wrap { trim: true })
-                .block(panel(&title, theme)),
+                .block(block),
             list,
         );
     } else {
         f.render_widget(
             Table::new(rows, widths)
                 .header(ratatui::widgets::Row::new(header).style(theme.style(Role::Muted)))
-                .block(panel(&title, theme)),
+                .block(block),
             list,
         );
     }

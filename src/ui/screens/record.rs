@@ -75,7 +75,7 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     ])
     .areas(area);
     f.render_widget(
-        Paragraph::new(banner_lines(app, theme)).block(panel("Record", theme)),
+        Paragraph::new(banner_lines(app, theme)).block(panel("Record", theme).title_bottom(crate::ui::widgets::paths::recording_line(app, theme))),
         banner,
     );
     phase_clock::draw(f, phase, &snap.phase, snap.stats.nominal_hz, theme);

@@ -1,6 +1,7 @@
 //! Autonomous run: the loaded policy and its effective execution settings (TE or chunked,
-//! queue depth, inference time against the period), phase clock, traces, the live
-//! phase-saliency trace, trial tallies.
+//! queue depth, inference time against the period), trial tallies, phase clock, the joints
+//! with their health, traces (one joint or all six), the live phase-saliency trace and the
+//! cameras where there is room.
 
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::text::{Line, Span};
@@ -10,7 +11,9 @@ use ratatui::Frame;
 use crate::control::snapshot::Snapshot;
 use crate::ui::app::App;
 use crate::ui::theme::{Role, Theme};
-use crate::ui::widgets::{counters, panel::panel, phase_clock, phase_saliency, traces};
+use crate::ui::widgets::{
+    counters, joint_table, panel::panel, paths, phase_clock, phase_saliency, traces,
+};
 
 /// Lines describing the loaded policy (or how to load one).
 pub fn policy_lines<'a>(snap: &Snapshot, theme: &Theme) -> Vec<Line<'a>> {
@@ -90,25 +93,48 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         Paragraph::new(policy_lines(snap, theme)).block(panel("Policy", theme)),
         pol,
     );
-    counters::draw(
+    counters::draw_captioned(
         f,
         count,
         &snap.episode,
         counters::recording_live(snap),
+        paths::trials_line(app, theme),
         theme,
     );
     phase_clock::draw(f, phase, &snap.phase, snap.stats.nominal_hz, theme);
     if rest.height < 4 {
         return;
     }
-    let (tr, cams) = if rich {
-        let [tr, cams] =
-            Layout::horizontal([Constraint::Percentage(58), Constraint::Percentage(42)])
-                .areas(rest);
-        (tr, Some(cams))
-    } else {
-        (rest, None)
+    // Below the rich size the live phase-saliency strip spans the width under the rest.
+    let rest = match &snap.phase_saliency {
+        Some(v) if !rich && rest.height >= 12 => {
+            let [r, s] = Layout::vertical([Constraint::Min(9), Constraint::Length(3)]).areas(rest);
+            phase_saliency::draw(f, s, v, theme);
+            r
+        }
+        _ => rest,
     };
+    // Joints (position, range, temperature, load) beside the traces; the cameras under the
+    // joints when there is room.
+    let side_w = if rich {
+        rest.width * 42 / 100
+    } else {
+        44.min(rest.width / 2)
+    };
+    let [tr, side] =
+        Layout::horizontal([Constraint::Min(0), Constraint::Length(side_w)]).areas(rest);
+    let joints_h = 9.min(side.height);
+    let [joints, cams] =
+        Layout::vertical([Constraint::Length(joints_h), Constraint::Min(0)]).areas(side);
+    joint_table::draw(
+        f,
+        joints,
+        &snap.joints,
+        app.selected_joint,
+        side.width < 90,
+        theme,
+    );
+    let cams = (cams.height >= 6).then_some(cams);
     // The live phase-saliency trace under the action traces, when a worker runs.
     let tr = match &snap.phase_saliency {
         Some(v) if rich && tr.height >= 14 => {
@@ -116,14 +142,16 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
             phase_saliency::draw(f, s, v, theme);
             t
         }
-        Some(v) if tr.height >= 7 => {
-            let [t, s] = Layout::vertical([Constraint::Min(4), Constraint::Length(3)]).areas(tr);
-            phase_saliency::draw(f, s, v, theme);
-            t
-        }
         _ => tr,
     };
-    traces::draw(f, tr, &snap.traces, app.selected_joint, theme);
+    traces::draw(
+        f,
+        tr,
+        &snap.traces,
+        app.selected_joint,
+        app.all_joints,
+        theme,
+    );
     if let Some(cams) = cams {
         super::draw_cameras(f, cams, app, theme);
     }

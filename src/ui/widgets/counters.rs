@@ -64,8 +64,20 @@ pub fn lines<'a>(e: &EpisodeView, live: bool, theme: &Theme) -> Vec<Line<'a>> {
 }
 
 pub fn draw(f: &mut Frame, area: Rect, e: &EpisodeView, live: bool, theme: &Theme) {
+    draw_captioned(f, area, e, live, Line::default(), theme);
+}
+
+/// The counters with a caption on the bottom border (where the session's output goes).
+pub fn draw_captioned(
+    f: &mut Frame,
+    area: Rect,
+    e: &EpisodeView,
+    live: bool,
+    caption: Line<'_>,
+    theme: &Theme,
+) {
     f.render_widget(
-        Paragraph::new(lines(e, live, theme)).block(panel("Session", theme)),
+        Paragraph::new(lines(e, live, theme)).block(panel("Session", theme).title_bottom(caption)),
         area,
     );
 }

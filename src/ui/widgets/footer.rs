@@ -1,15 +1,17 @@
 //! The footer: key hints generated from the keymap for the current screen or popup, so they
 //! are always accurate; E-STOP first. Each hint has a rank; when the row is too narrow the
 //! lesser hints go first, so E-STOP, quit and the screen's primary actions stay at 80 columns.
+//! For a few seconds after a key that asked for something, the row answers it instead (a
+//! refusal, "armed", a save), on the screen where the key was pressed; E-STOP stays first.
 
 use ratatui::layout::Rect;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::Paragraph;
 use ratatui::Frame;
 
-use crate::control::snapshot::SafetyState;
+use crate::control::snapshot::{Level, SafetyState};
 use crate::ui::action::Action;
-use crate::ui::app::{App, ScreenId};
+use crate::ui::app::{App, ScreenId, FEEDBACK_S};
 use crate::ui::keymap::{Key, Layer};
 use crate::ui::theme::{Role, Theme};
 use crate::ui::widgets::counters::recording_live;
@@ -180,9 +182,50 @@ pub fn fitting(hints: Vec<Hint>, width: usize) -> Vec<Hint> {
         .collect()
 }
 
-/// Draw the hints into a one-row area.
+/// The answer to the last command key while it is fresh and this is the screen it was
+/// pressed on: the console's own note, or the loop's newest event since the key.
+pub fn feedback(app: &App) -> Option<(String, Level)> {
+    let fb = app.feedback.as_ref()?;
+    let now = app.snapshot.t;
+    if fb.screen != app.screen || now - fb.since_t > FEEDBACK_S {
+        return None;
+    }
+    if let Some(note) = &fb.note {
+        return Some((note.clone(), Level::Warn));
+    }
+    app.snapshot
+        .events
+        .iter()
+        .rev()
+        .find(|e| e.t >= fb.since_t)
+        .map(|e| (e.message.clone(), e.level))
+}
+
+/// Draw the hints into a one-row area (or the E-STOP hint and the key's feedback).
 pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     let mut spans = Vec::new();
+    if let Some((text, level)) = feedback(app) {
+        let role = match level {
+            Level::Info => Role::Text,
+            Level::Warn => Role::Warn,
+            Level::Error => Role::Error,
+        };
+        let key = format!(" {} ", Key::SPACE);
+        let head = format!("{} │ ", Action::EStop.label());
+        let room = (area.width as usize).saturating_sub(key.chars().count() + head.chars().count());
+        spans.push(Span::styled(key, theme.style(Role::EStop)));
+        spans.push(Span::styled(
+            format!("{} ", Action::EStop.label()),
+            theme.style(Role::Muted),
+        ));
+        spans.push(Span::styled("│ ", theme.style(Role::Muted)));
+        spans.push(Span::styled(
+            super::text::ellipsize(&text, room),
+            theme.style(role),
+        ));
+        f.render_widget(Paragraph::new(Line::from(spans)), area);
+        return;
+    }
     for h in fitting(hints(app), area.width as usize) {
         let key_role = if h.estop { Role::EStop } else { Role::Focus };
         spans.push(Span::styled(format!(" {} ", h.key), theme.style(key_role)));

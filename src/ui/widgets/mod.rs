@@ -7,6 +7,7 @@ pub mod event_log;
 pub mod footer;
 pub mod joint_table;
 pub mod panel;
+pub mod paths;
 pub mod phase_clock;
 pub mod phase_saliency;
 pub mod status_line;

@@ -1,4 +1,4 @@
-//! Plain-text helpers for drawing: word wrap to a column count.
+//! Plain-text helpers for drawing: word wrap to a column count, cutting with an ellipsis.
 
 /// Greedy word wrap to `width` columns (words longer than a row are cut).
 pub fn wrap(text: &str, width: usize) -> Vec<String> {
@@ -34,6 +34,18 @@ pub fn wrap(text: &str, width: usize) -> Vec<String> {
     rows
 }
 
+/// `text` cut to `width` columns, ending in "…" when cut.
+pub fn ellipsize(text: &str, width: usize) -> String {
+    if text.chars().count() <= width {
+        return text.to_string();
+    }
+    let mut out: String = text.chars().take(width.saturating_sub(1)).collect();
+    if width > 0 {
+        out.push('…');
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -46,5 +58,12 @@ mod tests {
         );
         assert_eq!(wrap("abcdefghij", 4), vec!["abcd", "efgh", "ij"]);
         assert_eq!(wrap("", 5), vec![""]);
+    }
+
+    #[test]
+    fn ellipsize_cuts_only_what_does_not_fit() {
+        assert_eq!(ellipsize("armed", 5), "armed");
+        assert_eq!(ellipsize("armed: Teleop", 6), "armed…");
+        assert_eq!(ellipsize("x", 0), "");
     }
 }
