@@ -86,7 +86,7 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
         }
         let snap = rx.borrow_and_update().clone();
         if matches!(snap.safety, SafetyState::Armed(_)) && frames > 0 {
-            let k = snap.episode.frame.min(frames);
+            let k = snap.replay.map_or(0, |r| r.frame).min(frames);
             bar.set_position(k as u64);
             let tenth = k * 10 / frames;
             if bar.is_hidden() && tenth > reported {
@@ -102,11 +102,11 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
             }
             SafetyState::Disarmed if armed => break,
             // An unpaced sim can arm, replay, park and disarm between two polls; the loop keeps
-            // the finished replay's view (its last frame, and the episode length as the total).
+            // the finished replay's progress (this episode, at its last frame).
             SafetyState::Disarmed
-                if frames > 1
-                    && snap.episode.total == frames
-                    && snap.episode.frame + 1 >= frames =>
+                if snap.replay.is_some_and(|r| {
+                    r.episode == args.episode && r.frames == frames && r.frame + 1 >= frames
+                }) =>
             {
                 break
             }
@@ -130,14 +130,14 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
             "replay of episode {} interrupted by {} at frame {} of {frames}; the arm was e-stopped",
             args.episode,
             signals::name(sig),
-            snap.episode.frame.min(frames)
+            snap.replay.map_or(0, |r| r.frame).min(frames)
         );
     }
     result?;
     println!(
         "replayed episode {} ({} frames) from {}",
         args.episode,
-        snap.episode.total,
+        snap.replay.map_or(frames, |r| r.frames),
         args.root.display()
     );
     Ok(())
