@@ -564,26 +564,3 @@ fn bad_input_gives_one_clear_message_and_changes_nothing() {
     assert!(!ok && err.contains("not a LeRobot dataset"), "{err}");
     assert_valid(&root);
 }
-
-/// Writes an image and a video dataset for tools/interop/load_with_lerobot.py:
-/// `PACT_INTEROP_OUT=/tmp/x cargo test --test dataset write_interop_datasets -- --ignored`.
-#[test]
-#[ignore = "produces datasets for the LeRobot interop script; needs PACT_INTEROP_OUT"]
-fn write_interop_datasets() {
-    let Some(out) = std::env::var_os("PACT_INTEROP_OUT") else {
-        panic!("set PACT_INTEROP_OUT to the output directory");
-    };
-    let out = Path::new(&out);
-    for video in [false, true] {
-        let root = out.join(if video { "pact_video" } else { "pact_image" });
-        let mut s = spec(video);
-        s.cameras = vec![("top".into(), 96, 128), ("wrist".into(), 64, 80)];
-        let mut w = DatasetWriter::create(&root, "local/pact_interop", s.clone()).unwrap();
-        record(&mut w, &s, 0, 25, "bring the spoon to the mouth");
-        record(&mut w, &s, 1, 31, "wipe the spill on the table");
-        record(&mut w, &s, 2, 18, "bring the spoon to the mouth");
-        w.finish().unwrap();
-        drop(w);
-        assert_valid(&root);
-    }
-}

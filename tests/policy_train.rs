@@ -268,30 +268,3 @@ fn wrong_inputs_are_errors() {
         "{e}"
     );
 }
-
-/// Writes an ACT + ResNet18 checkpoint for the LeRobot load check
-/// (`PACT_LEROBOT_OUT=dir cargo test --test policy_train -- --ignored`, then load it with
-/// `ACTPolicy.from_pretrained(dir)` in LeRobot's venv).
-#[test]
-#[ignore = "writes a checkpoint for the LeRobot load check (set PACT_LEROBOT_OUT)"]
-fn write_resnet18_act_for_lerobot() {
-    let out =
-        std::path::PathBuf::from(std::env::var("PACT_LEROBOT_OUT").expect("set PACT_LEROBOT_OUT"));
-    let eps = episodes(2, 6);
-    let opts = TrainOptions {
-        small_backbone: false,
-        val_frac: 0.0,
-        ..tiny(false)
-    };
-    let mut tr = Trainer::new(&eps, opts).unwrap();
-    tr.step().unwrap();
-    tr.save(&out).unwrap();
-    let mut p = load_policy(&out).unwrap();
-    let chunk = p.predict_chunk(&input(&eps, 0.0)).unwrap();
-    let flat: Vec<f32> = chunk.into_iter().flatten().collect();
-    std::fs::write(
-        out.join("rust_chunk.json"),
-        serde_json::to_string(&flat).unwrap(),
-    )
-    .unwrap();
-}
