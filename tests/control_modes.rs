@@ -84,11 +84,12 @@ fn record_stores_clamped_sent_and_raw_leader_actions_per_episode() {
 }
 
 #[test]
-fn rerecord_mark_failed_and_discard_drop_the_buffer() {
+fn rerecord_drops_the_buffer_and_mark_failed_keeps_it_tagged() {
     let st = shared();
     let sink = MemorySink::default();
     let saved = Arc::clone(&sink.saved);
     let discarded = Arc::clone(&sink.discarded);
+    let failed = Arc::clone(&sink.failed);
     let opts = ControlOptions {
         sink: Some(Box::new(sink)),
         ..Default::default()
@@ -105,24 +106,37 @@ fn rerecord_mark_failed_and_discard_drop_the_buffer() {
         lp.tick();
     }
     lp.handle(Command::MarkFailed);
-    assert_eq!(lp.snapshot().episode.failures, 1);
-    lp.handle(Command::NextEpisode);
-    for _ in 0..4 {
-        lp.tick();
-    }
-    lp.handle(Command::DiscardEpisode);
+    let snap = lp.snapshot();
+    assert_eq!((snap.episode.failures, snap.episode.successes), (1, 0));
+    assert_eq!(
+        snap.episode.record_phase,
+        Some(RecordPhase::Reset),
+        "a failed demonstration is recorded again after the reset"
+    );
+    assert_eq!(*failed.lock().unwrap(), vec![0], "kept, tagged");
+    lp.handle(Command::NextEpisode); // skip the reset
     for _ in 0..4 {
         lp.tick();
     }
     lp.handle(Command::NextEpisode); // save this one
-    assert_eq!(*discarded.lock().unwrap(), 3);
+    assert_eq!(
+        *discarded.lock().unwrap(),
+        1,
+        "only the re-recorded episode"
+    );
     let eps = saved.lock().unwrap();
-    assert_eq!(eps.len(), 1);
+    assert_eq!(eps.len(), 2);
     assert_eq!(
         eps[0].len(),
+        5,
+        "the failed demonstration's frames are kept"
+    );
+    assert_eq!(
+        eps[1].len(),
         4,
         "restarted between ticks: the scene resets before the next reading"
     );
+    assert_eq!(*failed.lock().unwrap(), vec![0]);
 }
 
 #[test]

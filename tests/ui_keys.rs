@@ -86,12 +86,11 @@ fn arm_uses_the_screen_mode_and_never_from_estop() {
 fn recording_keys_send_their_commands() {
     let mut a = app(demo_snapshot(1));
     assert_eq!(
-        press(&mut a, "3 n r m d x"),
+        press(&mut a, "3 n r f x"),
         vec![
             Command::NextEpisode,
             Command::ReRecord,
             Command::MarkFailed,
-            Command::DiscardEpisode,
             Command::StopRecording
         ]
     );
@@ -166,6 +165,7 @@ fn with_pending(auto: Option<TrialOutcome>) -> Snapshot {
         trial: 4,
         auto_outcome: auto,
         stages_reached: vec!["reach bowl".into()],
+        stopped: None,
     });
     s
 }

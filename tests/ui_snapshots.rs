@@ -76,6 +76,7 @@ fn scoring_popup_on_run_screen() {
         trial: 3,
         auto_outcome: Some(TrialOutcome::Success),
         stages_reached: vec!["reach bowl".into(), "scoop".into(), "to mouth".into()],
+        stopped: None,
     });
     for (w, h) in SIZES {
         let app = app_on(snap.clone(), ScreenId::Run);
@@ -287,6 +288,7 @@ fn scoring_note_says_whether_it_takes_text() {
             trial: 3,
             auto_outcome: Some(TrialOutcome::Fail),
             stages_reached: vec!["reach bowl".into(), "scoop".into()],
+            stopped: None,
         });
         snap
     };

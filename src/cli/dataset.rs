@@ -1,7 +1,9 @@
-//! `pact dataset info DIR [--json]`, `pact dataset validate DIR` and `pact dataset repair
-//! DIR`: inspect LeRobotDataset v3.0 directories (ours or LeRobot's) and bring one back to
-//! its intact episodes after a crash. `info` checks what it reports (files, footers, totals)
-//! and exits non-zero when the metadata does not match the files.
+//! `pact dataset info DIR [--json]`, `pact dataset validate DIR`, `pact dataset repair DIR`
+//! and `pact dataset delete DIR EPISODE`: inspect LeRobotDataset v3.0 directories (ours or
+//! LeRobot's), bring one back to its intact episodes after a crash, delete one episode (the
+//! later ones are renumbered). `info` checks what it reports (files, footers, totals), lists
+//! the episodes tagged as failed demonstrations, and exits non-zero when the metadata does
+//! not match the files.
 
 use std::path::PathBuf;
 
@@ -39,10 +41,17 @@ pub enum DatasetCmd {
         dir: PathBuf,
     },
     /// Remove what a killed recording left and roll meta/info.json back to the episodes whose
-    /// files are intact; prints what was kept and dropped.
+    /// files are intact (and finish an interrupted `delete`); prints what was kept and dropped.
     Repair {
         /// Dataset root.
         dir: PathBuf,
+    },
+    /// Delete one episode; the later episodes move down by one (LeRobot needs 0..N-1).
+    Delete {
+        /// Dataset root.
+        dir: PathBuf,
+        /// Index of the episode to delete.
+        episode: u64,
     },
 }
 
@@ -51,6 +60,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         DatasetCmd::Info { dir, json, read } => info(dir, json, read),
         DatasetCmd::Validate { dir } => check(dir),
         DatasetCmd::Repair { dir } => repair(dir),
+        DatasetCmd::Delete { dir, episode } => {
+            let d = pact::dataset::delete::delete_episode(&dir, episode)
+                .with_context(|| format!("cannot delete episode {episode} of {}", dir.display()))?;
+            println!("{}: {d}", dir.display());
+            Ok(())
+        }
     }
 }
 
@@ -167,6 +182,7 @@ fn info(dir: PathBuf, as_json: bool, read: bool) -> anyhow::Result<()> {
             "tasks": r.tasks(),
             "features": features,
             "episode_lengths": (0..r.num_episodes()).filter_map(|k| r.episode_len(k)).collect::<Vec<_>>(),
+            "failed_episodes": r.failed_episodes(),
             "checked": CHECKED,
             "frames_read": read_frames,
             "problems": found.iter().map(|p| p.to_string()).collect::<Vec<_>>(),
@@ -181,6 +197,14 @@ fn info(dir: PathBuf, as_json: bool, read: bool) -> anyhow::Result<()> {
         i.robot_type.as_deref().unwrap_or("unknown")
     );
     println!("episodes  {}", r.num_episodes());
+    let failed = r.failed_episodes();
+    if !failed.is_empty() {
+        println!(
+            "failed    {} tagged failed demonstration(s): episodes {} (info.json failed_episodes; `pact train` skips them)",
+            failed.len(),
+            failed.iter().map(|k| k.to_string()).collect::<Vec<_>>().join(", ")
+        );
+    }
     println!("frames    {}", r.num_frames());
     println!("fps       {}", r.fps());
     let d = r.duration_s();

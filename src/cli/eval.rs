@@ -144,6 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             TrialOutcome::Success => "yes",
             TrialOutcome::Partial => "partial",
             TrialOutcome::Fail => "no",
+            TrialOutcome::Intervention => "e-stop",
         };
         println!("{i:>5}  {seed:>9}  {success:<8}  {duration:>8}  {stages}");
     }

@@ -4,7 +4,8 @@
 //! e-stop the arm first (the episode in progress is dropped), then exit. Each saved episode
 //! is printed on stdout once it is committed; a failed save, frame or episode start exits
 //! non-zero with a true count ("saved 2 of 10 episodes; 8 lost: <reason>"). What reopening
-//! the dataset repaired is printed before recording starts.
+//! the dataset repaired is printed before recording starts. Appending episodes of another task
+//! to a dataset is refused unless `--force` (`--task` names the task to record under).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -28,6 +29,13 @@ pub struct Args {
     /// Dataset directory (default: the session's `[dataset] root`).
     #[arg(long, value_name = "DIR")]
     pub root: Option<PathBuf>,
+    /// Task description stored with the episodes (default: the session's `[dataset] task`,
+    /// else the sim task's instruction).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Append to a dataset that holds another task (it becomes a multi-task dataset).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// What the sink did, shared with the front end so the exit status counts what is on disk.
@@ -86,8 +94,24 @@ impl<S: EpisodeSink> EpisodeSink for CountingSink<S> {
         let n = self.frames;
         self.note(&format!("saving an episode of {n} frames failed"), r)
     }
+    fn save_failed_episode(&mut self) -> Result<usize, DatasetError> {
+        let r = self.inner.save_failed_episode();
+        if r.is_ok() {
+            if let Ok(mut l) = self.log.lock() {
+                l.saved += 1;
+            }
+        }
+        let n = self.frames;
+        self.note(&format!("saving a failed episode of {n} frames failed"), r)
+    }
     fn discard_episode(&mut self) -> Result<(), DatasetError> {
         self.inner.discard_episode()
+    }
+    fn episode_list(&self) -> Vec<pact::dataset::EpisodeSummary> {
+        self.inner.episode_list()
+    }
+    fn delete_episode(&mut self, k: usize) -> Result<pact::dataset::delete::Deleted, DatasetError> {
+        self.inner.delete_episode(k)
     }
     fn totals(&self) -> (usize, usize) {
         self.inner.totals()
@@ -120,9 +144,42 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
     if let Some(sim) = s.sim.as_mut() {
         sim.realtime = false;
     }
+    if let Some(task) = &args.task {
+        if task.trim().is_empty() {
+            bail!("--task must not be empty");
+        }
+        match s.dataset.as_mut() {
+            Some(d) => d.task = Some(task.clone()),
+            None => {
+                s.dataset = Some(pact::session::DatasetSection {
+                    root: args.root.clone().unwrap_or_default(),
+                    repo_id: "local/pact".into(),
+                    task: Some(task.clone()),
+                    video: false,
+                })
+            }
+        }
+    }
     let bench = pact::robot::sim::build_bench(&s)?;
     let sink = wiring::open_sink(&s, args.root.as_deref(), true)
         .with_context(|| format!("opening the dataset for {}", path.display()))?;
+    let task = s.task_string();
+    let held = sink.tasks().to_vec();
+    if sink.totals().0 > 0 && !held.contains(&task) && !args.force {
+        let root = sink.root().display().to_string();
+        let episodes = sink.totals().0;
+        drop(sink);
+        bail!(
+            "{root}: the dataset holds {} episode(s) of task(s) {}; this session records {task:?}, \
+             which would make it a dataset of {} tasks (one policy trained on all of them). \
+             Record into another --root, pass --task {:?} if it is the same task, or --force \
+             to add the task",
+            episodes,
+            held.iter().map(|t| format!("{t:?}")).collect::<Vec<_>>().join(", "),
+            held.len() + 1,
+            held[0]
+        );
+    }
     if !sink.recovery_report().is_clean() {
         eprintln!(
             "reopened after an interrupted recording: {}",

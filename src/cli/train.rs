@@ -1,5 +1,6 @@
 //! `pact train`: load a LeRobotDataset, train ACT or PACT on it with a progress bar, write
-//! periodic checkpoints (`OUT/checkpoints/<step>/`) and the final model in `OUT/`.
+//! periodic checkpoints (`OUT/checkpoints/<step>/`) and the final model in `OUT/`. Episodes
+//! tagged as failed demonstrations are skipped (and counted) unless `--include-failed`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -68,6 +69,9 @@ pub struct Args {
     /// episode). Demonstrations that end when the task is done are shorter than the maximum.
     #[arg(long)]
     pub max_episode_length: Option<usize>,
+    /// Also train on the episodes tagged as failed demonstrations (skipped by default).
+    #[arg(long)]
+    pub include_failed: bool,
     /// Continue the run saved in --out.
     #[arg(long)]
     pub resume: bool,
@@ -180,9 +184,38 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.root.display()
         );
     }
-    eprintln!("loading {n} episodes from {} …", args.root.display());
-    let mut episodes = Vec::with_capacity(n);
-    for k in 0..n {
+    let (chosen, skipped) = pact::policy::train::data::training_episodes(
+        n,
+        &reader.failed_episodes(),
+        args.include_failed,
+    );
+    if chosen.is_empty() {
+        bail!(
+            "{}: all {n} episodes are tagged failed demonstrations; --include-failed trains on them",
+            args.root.display()
+        );
+    }
+    if !skipped.is_empty() {
+        eprintln!(
+            "skipping {} failed demonstration(s) (episodes {}); --include-failed trains on them",
+            skipped.len(),
+            skipped
+                .iter()
+                .map(|k| k.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    } else if args.include_failed {
+        let failed = reader.failed_episodes().len();
+        eprintln!("including {failed} failed demonstration(s) (--include-failed)");
+    }
+    eprintln!(
+        "loading {} episodes from {} …",
+        chosen.len(),
+        args.root.display()
+    );
+    let mut episodes = Vec::with_capacity(chosen.len());
+    for k in chosen {
         let mut ep = reader
             .load_episode(k)
             .with_context(|| format!("reading {}", args.root.display()))?;

@@ -1,6 +1,8 @@
 //! Scoring: per-(task, arch, dim, TE) tallies as [`ResultCell`]s (their intervals from
 //! [`crate::stats`]), and the accuracy table in the paper's layout (one row per embedding dim,
 //! per task the columns ACT, ACT+TE, PACT, PACT+TE; cells are success rates in percent).
+//! Every trial counts in `n`: an intervention (e-stop) or an aborted trial is a trial that did
+//! not succeed, so it lowers the rate and widens nothing; they are also counted apart.
 
 use std::collections::BTreeSet;
 
@@ -29,6 +31,8 @@ pub struct ScoredTrial {
     pub dim: usize,
     pub te: bool,
     pub outcome: TrialOutcome,
+    /// The operator aborted it (a failure).
+    pub aborted: bool,
 }
 
 /// Tally trials into cells, sorted by (task, arch, dim, te).
@@ -46,9 +50,7 @@ pub fn tally(trials: &[ScoredTrial]) -> Vec<ResultCell> {
                     arch: t.arch.clone(),
                     dim: t.dim,
                     te: t.te,
-                    trials: 0,
-                    successes: 0,
-                    partials: 0,
+                    ..ResultCell::default()
                 });
                 let last = cells.len() - 1;
                 &mut cells[last]
@@ -58,7 +60,11 @@ pub fn tally(trials: &[ScoredTrial]) -> Vec<ResultCell> {
         match t.outcome {
             TrialOutcome::Success => cell.successes += 1,
             TrialOutcome::Partial => cell.partials += 1,
+            TrialOutcome::Intervention => cell.interventions += 1,
             TrialOutcome::Fail => {}
+        }
+        if t.aborted {
+            cell.aborted += 1;
         }
     }
     cells.sort_by(|a, b| (&a.task, &a.arch, a.dim, a.te).cmp(&(&b.task, &b.arch, b.dim, b.te)));
@@ -156,6 +162,7 @@ mod tests {
             dim,
             te,
             outcome,
+            aborted: false,
         }
     }
 
@@ -175,6 +182,26 @@ mod tests {
             (3, 2, 1)
         );
         assert_eq!(cells[0].successes, 0);
+    }
+
+    #[test]
+    fn interventions_are_trials_that_did_not_succeed() {
+        use TrialOutcome::*;
+        let mut aborted = trial("pact", 64, true, Fail);
+        aborted.aborted = true;
+        let cells = tally(&[
+            trial("pact", 64, true, Success),
+            trial("pact", 64, true, Intervention),
+            aborted,
+            trial("pact", 64, true, Success),
+        ]);
+        let c = &cells[0];
+        assert_eq!(
+            (c.trials, c.successes, c.interventions, c.aborted),
+            (4, 2, 1, 1)
+        );
+        assert_eq!(c.rate(), 0.5);
+        assert_eq!(c.ci95(), wilson_95(2, 4));
     }
 
     #[test]

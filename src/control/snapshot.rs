@@ -56,6 +56,9 @@ pub enum TrialOutcome {
     Success,
     Partial,
     Fail,
+    /// The trial was e-stopped (by the operator or a watchdog): not a success, counted on its
+    /// own next to the failures.
+    Intervention,
 }
 
 /// Joint panel data.
@@ -178,12 +181,15 @@ pub struct PhaseSaliencyView {
 }
 
 /// A finished trial waiting for the operator's score.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct PendingTrial {
     pub trial: usize,
     /// The sim's success detector (None on hardware).
     pub auto_outcome: Option<TrialOutcome>,
     pub stages_reached: Vec<String>,
+    /// Why the trial was stopped before it ended (an e-stop's cause, or an abort); its
+    /// outcome is then fixed and the operator only adds a note.
+    pub stopped: Option<(TrialOutcome, String)>,
 }
 
 /// Severity of a log line.
@@ -221,7 +227,9 @@ pub struct ModelEntry {
 }
 
 /// One cell of the accuracy table (the paper's layout: dims × {ACT, ACT+TE, PACT, PACT+TE}).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+/// `trials` counts every trial, interventions and aborts included; the success rate is
+/// `successes / trials`.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct ResultCell {
     pub task: String,
     pub arch: String,
@@ -230,6 +238,12 @@ pub struct ResultCell {
     pub trials: usize,
     pub successes: usize,
     pub partials: usize,
+    /// E-stopped trials.
+    #[serde(default)]
+    pub interventions: usize,
+    /// Trials the operator aborted (scored as failures).
+    #[serde(default)]
+    pub aborted: usize,
 }
 
 /// Which arm of the bench a calibration is for.
@@ -290,6 +304,8 @@ pub struct Snapshot {
     pub preflight_failures: Vec<String>,
     /// Episodes available for replay (index, frames).
     pub replay_episodes: Vec<(usize, usize)>,
+    /// The episodes saved in the recording dataset, with their failed-demonstration tags.
+    pub recorded_episodes: Vec<crate::dataset::EpisodeSummary>,
     /// The replay in progress (or the last one).
     pub replay: Option<ReplayProgress>,
     /// Checkpoints found in the session's search paths; index of the loaded one.
@@ -320,17 +336,23 @@ pub enum Command {
     Arm(ArmedMode),
     /// Controlled stop: park at rest, then torque off.
     Park,
-    /// Recording controls.
+    /// Recording controls: save and go on, drop and record again, stop, save tagged as a
+    /// failed demonstration.
     NextEpisode,
     ReRecord,
     StopRecording,
     MarkFailed,
-    DiscardEpisode,
+    /// Delete a saved episode (disarmed only); later episodes move down by one.
+    DeleteEpisode(usize),
+    /// Delete a saved episode and arm to record one episode in its place (at the end).
+    RedoEpisode(usize),
     /// Pick the episode replay will play.
     SelectReplayEpisode(usize),
     /// Load a policy checkpoint directory.
     LoadPolicy(std::path::PathBuf),
     SetTemporalEnsemble(bool),
+    /// End the running policy trial as an aborted failure and park (a controlled stop).
+    AbortTrial,
     /// Score the pending trial.
     ScoreTrial {
         outcome: TrialOutcome,

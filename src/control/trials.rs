@@ -1,6 +1,8 @@
 //! Trial records: one autonomous episode, scored success / partial / fail with a note, by the
 //! sim's success detector (`scored_by = "auto"`) or the operator (who may override the auto
-//! score). Persisted as JSON lines next to the session file (`<session>.trials.jsonl`); a later
+//! score). A trial cut short keeps a fixed outcome and says why in `reason`: an e-stop is an
+//! `intervention` (`scored_by = "e-stop"`), an operator's abort a `fail` with `aborted`.
+//! Persisted as JSON lines next to the session file (`<session>.trials.jsonl`); a later
 //! line for the same trial id replaces the earlier score, so the file is append-only.
 
 use std::io::Write;
@@ -34,6 +36,12 @@ pub struct TrialRecord {
     pub stages_reached: Vec<String>,
     /// UNIX seconds when scored.
     pub wall_time: f64,
+    /// Why the trial was stopped before it ended: the e-stop's cause, or the abort.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// The operator aborted the trial (its outcome is `fail`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub aborted: bool,
 }
 
 /// Trials file failures; each names the file.
@@ -140,6 +148,7 @@ pub fn result_cells(trials: &[TrialRecord]) -> Vec<ResultCell> {
             dim: t.dim,
             te: t.te,
             outcome: t.outcome,
+            aborted: t.aborted,
         })
         .collect();
     tally(&scored)
@@ -185,6 +194,8 @@ mod tests {
             frames: 10,
             stages_reached: vec![],
             wall_time: 0.0,
+            reason: None,
+            aborted: false,
         }
     }
 
@@ -207,6 +218,37 @@ mod tests {
         assert_eq!(
             (cells[0].trials, cells[0].successes, cells[0].partials),
             (2, 1, 1)
+        );
+    }
+
+    #[test]
+    fn interventions_and_aborts_are_logged_and_counted_apart() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = TrialLog::new(dir.path().join("t.trials.jsonl"));
+        let mut stop = rec("r/0", TrialOutcome::Intervention, "e-stop");
+        stop.reason = Some("operator e-stop".into());
+        log.append(&stop).unwrap();
+        let mut abort = rec("r/1", TrialOutcome::Fail, "operator");
+        abort.reason = Some("aborted by the operator".into());
+        abort.aborted = true;
+        log.append(&abort).unwrap();
+        log.append(&rec("r/2", TrialOutcome::Success, "auto"))
+            .unwrap();
+        let text = std::fs::read_to_string(log.path()).unwrap();
+        let first = text.lines().next().unwrap();
+        assert!(
+            first.contains(r#""outcome":"intervention""#)
+                && first.contains(r#""reason":"operator e-stop""#)
+                && !first.contains("aborted"),
+            "{first}"
+        );
+        let all = log.load().unwrap();
+        assert_eq!(all[1].reason.as_deref(), Some("aborted by the operator"));
+        assert!(all[1].aborted);
+        let c = &result_cells(&all)[0];
+        assert_eq!(
+            (c.trials, c.successes, c.interventions, c.aborted),
+            (3, 1, 1, 1)
         );
     }
 

@@ -61,6 +61,10 @@ impl EpisodeSource for DatasetEpisodes {
             .map_err(|e| e.to_string())?;
         ReplayEpisode::from_data(&data)
     }
+    fn refresh(&mut self) -> Result<(), String> {
+        self.reader = DatasetReader::open(self.reader.root()).map_err(|e| e.to_string())?;
+        Ok(())
+    }
 }
 
 /// LeRobot's robot type string for the session's follower.

@@ -100,6 +100,9 @@ impl Feature {
 
 /// `info.json` key of [`Info::max_episode_frames`].
 pub const MAX_EPISODE_FRAMES_KEY: &str = "max_episode_frames";
+/// `info.json` key of [`Info::failed_episodes`]: LeRobot keeps unknown keys (a resumed
+/// recording rewrites info.json with them), so the tags survive a LeRobot append.
+pub const FAILED_EPISODES_KEY: &str = "failed_episodes";
 
 /// The parsed `meta/info.json`.
 #[derive(Debug, Clone, PartialEq)]
@@ -196,6 +199,32 @@ impl Info {
     pub fn note_max_episode_frames(&mut self, frames: usize) {
         let n = self.max_episode_frames().unwrap_or(0).max(frames);
         self.raw.insert(MAX_EPISODE_FRAMES_KEY.into(), json!(n));
+    }
+
+    /// Episodes tagged as failed demonstrations (kept in the dataset; training skips them
+    /// unless asked), sorted, only those the dataset counts.
+    pub fn failed_episodes(&self) -> Vec<u64> {
+        let mut v: Vec<u64> = self
+            .raw
+            .get(FAILED_EPISODES_KEY)
+            .and_then(Value::as_array)
+            .map(|a| a.iter().filter_map(Value::as_u64).collect())
+            .unwrap_or_default();
+        v.retain(|e| *e < self.total_episodes);
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
+    /// Set the failed-demonstration tags (the key is left out when there are none).
+    pub fn set_failed_episodes(&mut self, mut eps: Vec<u64>) {
+        eps.sort_unstable();
+        eps.dedup();
+        if eps.is_empty() {
+            self.raw.remove(FAILED_EPISODES_KEY);
+        } else {
+            self.raw.insert(FAILED_EPISODES_KEY.into(), json!(eps));
+        }
     }
 
     pub fn feature(&self, name: &str) -> Option<&Feature> {

@@ -1,5 +1,6 @@
 //! Datasets: LeRobotDataset v3.0 writer (crash-safe, one parquet per episode) and reader,
-//! validation, and the [`EpisodeSink`] the recorder pushes frames into.
+//! validation, per-episode deletion, and the [`EpisodeSink`] the recorder pushes frames into.
+//! Failed demonstrations are kept, tagged in `info.json` (`failed_episodes`).
 
 use std::path::Path;
 
@@ -8,6 +9,7 @@ use crate::camera::Frame;
 mod atomic;
 pub mod check;
 mod columns;
+pub mod delete;
 mod encoder;
 pub mod episodes;
 pub mod info;
@@ -98,6 +100,22 @@ impl DatasetError {
     }
 }
 
+/// One saved episode as the Record screen lists it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeSummary {
+    pub index: usize,
+    pub frames: usize,
+    /// Tagged a failed demonstration.
+    pub failed: bool,
+}
+
+fn unsupported(what: &str) -> DatasetError {
+    DatasetError::Invalid {
+        path: "(episode sink)".into(),
+        message: format!("this sink cannot {what}"),
+    }
+}
+
 /// Where the recorder puts episodes. Implemented by the v3.0 writer; encoding and disk work
 /// happen off the caller's thread.
 pub trait EpisodeSink: Send {
@@ -107,8 +125,21 @@ pub trait EpisodeSink: Send {
     fn push_frame(&mut self, frame: FrameRecord) -> Result<(), DatasetError>;
     /// Close and persist the episode; returns its index.
     fn save_episode(&mut self) -> Result<usize, DatasetError>;
+    /// Close and persist the episode tagged as a failed demonstration: kept in the dataset,
+    /// listed in `info.json` `failed_episodes`, skipped by training unless asked.
+    fn save_failed_episode(&mut self) -> Result<usize, DatasetError> {
+        Err(unsupported("tag failed demonstrations"))
+    }
     /// Drop the episode in progress.
     fn discard_episode(&mut self) -> Result<(), DatasetError>;
+    /// The saved episodes, in order.
+    fn episode_list(&self) -> Vec<EpisodeSummary> {
+        Vec::new()
+    }
+    /// Delete saved episode `k` (none may be in progress); later episodes move down by one.
+    fn delete_episode(&mut self, _k: usize) -> Result<delete::Deleted, DatasetError> {
+        Err(unsupported("delete episodes"))
+    }
     /// (episodes, frames) saved so far in the dataset.
     fn totals(&self) -> (usize, usize);
     /// Wait for all background work and write final metadata.

@@ -36,6 +36,15 @@ pub fn camera_name(key: &str) -> &str {
 impl DatasetReader {
     /// Open and cross-check the metadata (info, tasks, episodes).
     pub fn open(root: &Path) -> Result<DatasetReader, DatasetError> {
+        if let Some(plan) = super::delete::pending_plan(root) {
+            return Err(DatasetError::invalid(
+                &plan,
+                format!(
+                    "an episode deletion was interrupted half-way; `pact dataset repair {}` finishes it",
+                    root.display()
+                ),
+            ));
+        }
         let info = Info::load(&root.join(INFO_PATH))?;
         let tasks = read_tasks(root)?;
         let episodes_dir = root.join(super::info::EPISODES_DIR);
@@ -99,6 +108,14 @@ impl DatasetReader {
     }
     pub fn episode_len(&self, k: usize) -> Option<usize> {
         self.episodes.get(k).map(|e| e.length as usize)
+    }
+    /// Episodes tagged as failed demonstrations (`info.json` `failed_episodes`).
+    pub fn failed_episodes(&self) -> Vec<usize> {
+        self.info
+            .failed_episodes()
+            .into_iter()
+            .map(|e| e as usize)
+            .collect()
     }
     pub fn episodes(&self) -> &[EpisodeMeta] {
         &self.episodes

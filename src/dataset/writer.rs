@@ -6,7 +6,9 @@
 //! episode), its mp4s, its `meta/episodes` file, `tasks.parquet`, `stats.json` and finally
 //! `info.json`, the commit point (see [`super::recover`]). Nothing is written before the
 //! first episode is saved, so a dataset never exists without an episode, and a writer holds
-//! the root's [`WriterLock`] from opening to drop.
+//! the root's [`WriterLock`] from opening to drop. A failed demonstration is saved like any
+//! episode and tagged in the same `info.json` write; deleting an episode goes through
+//! [`super::delete`] under the lock this writer holds.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -18,6 +20,7 @@ use serde_json::json;
 
 use super::atomic::{write_bytes, write_parquet_streamed};
 use super::columns::{f32_array, f64_array, fixed_f32_list, i64_array, image_struct};
+use super::delete::{self, Deleted};
 use super::encoder::{mp4_path, png_path, CameraOutput, CameraWorker};
 use super::episodes::{read_all_episodes, write_episodes_file, EpisodeMeta, VideoSpan};
 use super::info::{episodes_file, next_chunk_file, Info, IMAGE_PREFIX, INFO_PATH, STATS_PATH};
@@ -26,7 +29,10 @@ use super::recover::{recover, remove_scratch, Mode, RecoveryReport, CREATING_MAR
 use super::stats::{self, FeatureStats, Stats};
 use super::tasks::{read_tasks, write_tasks};
 use super::video::{ffmpeg_available, video_codec};
-use super::{DatasetError, DatasetSpec, EpisodeSink, FrameRecord};
+use super::{DatasetError, DatasetSpec, EpisodeSink, EpisodeSummary, FrameRecord};
+
+/// (chunk, file) of the next data file, episodes file and per-camera video file.
+type NextFiles = ((u64, u64), (u64, u64), Vec<(u64, u64)>);
 
 /// Rows per parquet row group for image datasets (bounds memory while embedding PNGs).
 const IMAGE_ROW_GROUP: usize = 64;
@@ -63,6 +69,8 @@ pub struct DatasetWriter {
     /// This writer made the root directory (removed again if no episode was saved).
     made_root: bool,
     lock: Option<WriterLock>,
+    /// Frames of each saved episode, in order (for the Record screen's list).
+    lengths: Vec<u64>,
 }
 
 /// Remove what an interrupted first save left (its marker says the files are ours).
@@ -94,6 +102,8 @@ pub fn repair(root: &Path) -> Result<RecoveryReport, DatasetError> {
         return Err(DatasetError::invalid(root, "no such directory"));
     }
     let _lock = WriterLock::acquire(root)?;
+    let mut finished = Vec::new();
+    delete::finish_interrupted(root, &mut finished)?;
     if !info_path.exists() {
         let mut log = Vec::new();
         remove_creation_leftovers(root, &mut log)?;
@@ -112,7 +122,9 @@ pub fn repair(root: &Path) -> Result<RecoveryReport, DatasetError> {
         });
     }
     let info = Info::load(&info_path)?;
-    let (_, report) = recover(root, info, Mode::Repair)?;
+    let (_, mut report) = recover(root, info, Mode::Repair)?;
+    finished.append(&mut report.actions);
+    report.actions = finished;
     Ok(report)
 }
 
@@ -218,6 +230,10 @@ impl DatasetWriter {
         let made_root = !root.exists();
         let lock = WriterLock::acquire(root)?;
         let info_path = root.join(INFO_PATH);
+        let mut finished = Vec::new();
+        if info_path.exists() {
+            delete::finish_interrupted(root, &mut finished)?;
+        }
         if !info_path.exists() {
             return Self::create_locked(root, repo_id, spec, lock, made_root);
         }
@@ -225,12 +241,25 @@ impl DatasetWriter {
         if let Some(why) = info.incompatibility(&Info::for_spec(&spec)) {
             return Err(DatasetError::incompatible(root, why));
         }
-        let (info, report) = recover(root, info, Mode::Reopen)?;
+        let (info, mut report) = recover(root, info, Mode::Reopen)?;
+        finished.append(&mut report.actions);
+        report.actions = finished;
         for m in &report.actions {
             tracing::warn!("dataset recovery: {m}");
         }
+        let (tasks, stats, episodes) = Self::load_state(root, &info)?;
+        let mut w = Self::from_state(root, repo_id, spec, info, tasks, stats, &episodes, report);
+        w.lock = Some(lock);
+        Ok(w)
+    }
+
+    /// Tasks, dataset stats and the episode rows of a committed dataset.
+    fn load_state(
+        root: &Path,
+        info: &Info,
+    ) -> Result<(Vec<String>, Stats, Vec<EpisodeMeta>), DatasetError> {
         let tasks = read_tasks(root)?;
-        let episodes: Vec<EpisodeMeta> = read_all_episodes(root, &info)?
+        let episodes: Vec<EpisodeMeta> = read_all_episodes(root, info)?
             .into_iter()
             .map(|(_, e)| e)
             .collect();
@@ -244,22 +273,15 @@ impl DatasetWriter {
                 per.map(|p| stats::aggregate(&p))
             })
             .unwrap_or_default();
-        let mut w = Self::from_state(root, repo_id, spec, info, tasks, stats, &episodes, report);
-        w.lock = Some(lock);
-        Ok(w)
+        Ok((tasks, stats, episodes))
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn from_state(
-        root: &Path,
-        repo_id: &str,
-        spec: DatasetSpec,
-        info: Info,
-        tasks: Vec<String>,
-        stats: Stats,
+    /// The next data, episodes and per-camera video files after `episodes`.
+    fn next_files(
+        info: &Info,
+        spec: &DatasetSpec,
         episodes: &[EpisodeMeta],
-        recovery: RecoveryReport,
-    ) -> Self {
+    ) -> NextFiles {
         let cs = info.chunks_size;
         let after =
             |cf: Option<(u64, u64)>| cf.map(|(c, f)| next_chunk_file(c, f, cs)).unwrap_or((0, 0));
@@ -279,6 +301,26 @@ impl DatasetWriter {
                 )
             })
             .collect();
+        (next_data, next_meta, next_video)
+    }
+
+    /// The tasks the dataset holds (saved episodes' and the one in progress).
+    pub fn tasks(&self) -> &[String] {
+        &self.tasks
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn from_state(
+        root: &Path,
+        repo_id: &str,
+        spec: DatasetSpec,
+        info: Info,
+        tasks: Vec<String>,
+        stats: Stats,
+        episodes: &[EpisodeMeta],
+        recovery: RecoveryReport,
+    ) -> Self {
+        let (next_data, next_meta, next_video) = Self::next_files(&info, &spec, episodes);
         let workers = spec
             .cameras
             .iter()
@@ -305,6 +347,7 @@ impl DatasetWriter {
             created: true,
             made_root: false,
             lock: None,
+            lengths: episodes.iter().map(|e| e.length).collect(),
         }
     }
 
@@ -516,7 +559,7 @@ impl DatasetWriter {
         )
     }
 
-    fn save(&mut self, cur: EpisodeBuf) -> Result<usize, DatasetError> {
+    fn save(&mut self, cur: EpisodeBuf, failed: bool) -> Result<usize, DatasetError> {
         let n = cur.actions.len() as u64;
         let dirs: Vec<PathBuf> = (0..self.spec.cameras.len())
             .map(|c| self.staging(cur.serial, c))
@@ -618,6 +661,11 @@ impl DatasetWriter {
         write_bytes(&self.root.join(STATS_PATH), text.as_bytes())?;
 
         let mut info = self.info.clone();
+        if failed {
+            let mut tags = info.failed_episodes();
+            tags.push(ep);
+            info.set_failed_episodes(tags);
+        }
         info.total_episodes += 1;
         info.total_frames += n;
         info.total_tasks = self.tasks.len() as u64;
@@ -656,6 +704,30 @@ impl DatasetWriter {
         }
         let _ = std::fs::remove_dir_all(&staging_ep);
         Ok(ep as usize)
+    }
+}
+
+impl DatasetWriter {
+    /// Save the episode in progress, tagged failed or not.
+    fn save_current(&mut self, failed: bool) -> Result<usize, DatasetError> {
+        let cur = self.current.take().ok_or_else(|| {
+            DatasetError::invalid(
+                &self.root,
+                "save_episode called with no episode in progress",
+            )
+        })?;
+        if cur.actions.is_empty() {
+            self.current = Some(cur);
+            self.abort_current();
+            return Err(DatasetError::invalid(
+                &self.root,
+                "the episode has no frames; nothing saved",
+            ));
+        }
+        let n = cur.actions.len() as u64;
+        let k = self.save(cur, failed)?;
+        self.lengths.push(n);
+        Ok(k)
     }
 }
 
@@ -754,21 +826,46 @@ impl EpisodeSink for DatasetWriter {
     }
 
     fn save_episode(&mut self) -> Result<usize, DatasetError> {
-        let cur = self.current.take().ok_or_else(|| {
-            DatasetError::invalid(
-                &self.root,
-                "save_episode called with no episode in progress",
-            )
-        })?;
-        if cur.actions.is_empty() {
-            self.current = Some(cur);
-            self.abort_current();
+        self.save_current(false)
+    }
+
+    fn save_failed_episode(&mut self) -> Result<usize, DatasetError> {
+        self.save_current(true)
+    }
+
+    fn episode_list(&self) -> Vec<EpisodeSummary> {
+        let failed = self.info.failed_episodes();
+        self.lengths
+            .iter()
+            .enumerate()
+            .map(|(i, n)| EpisodeSummary {
+                index: i,
+                frames: *n as usize,
+                failed: failed.contains(&(i as u64)),
+            })
+            .collect()
+    }
+
+    fn delete_episode(&mut self, k: usize) -> Result<Deleted, DatasetError> {
+        if self.current.is_some() {
             return Err(DatasetError::invalid(
                 &self.root,
-                "the episode has no frames; nothing saved",
+                "an episode is being recorded; stop recording before deleting one",
             ));
         }
-        self.save(cur)
+        self.check_root()?;
+        let done = delete::delete_locked(&self.root, k as u64)?;
+        let info = Info::load(&self.root.join(INFO_PATH))?;
+        let (tasks, stats, episodes) = Self::load_state(&self.root, &info)?;
+        let (d, m, v) = Self::next_files(&info, &self.spec, &episodes);
+        self.lengths = episodes.iter().map(|e| e.length).collect();
+        self.info = info;
+        self.tasks = tasks;
+        self.stats = stats;
+        self.next_data = d;
+        self.next_meta = m;
+        self.next_video = v;
+        Ok(done)
     }
 
     fn discard_episode(&mut self) -> Result<(), DatasetError> {

@@ -467,17 +467,6 @@ pub fn write_checkpoint(
     Ok(())
 }
 
-/// Append a trial-score record to a checkpoint's `pact_meta.json` (for the evaluation tools).
-pub fn append_trial_score(dir: &Path, record: serde_json::Value) -> Result<(), PolicyError> {
-    let p = dir.join(META);
-    let text = std::fs::read_to_string(&p).map_err(|e| err(&p, e))?;
-    let mut meta: PactMeta =
-        serde_json::from_str(&text).map_err(|e| err(&p, format!("invalid: {e}")))?;
-    meta.trial_scores.push(record);
-    std::fs::write(&p, serde_json::to_string_pretty(&meta).unwrap_or_default())
-        .map_err(|e| err(&p, e))
-}
-
 /// Parameters in a state dict, excluding frozen buffers (batch-norm statistics, fixed tables).
 pub fn count_parameters(tensors: &HashMap<String, Tensor>) -> usize {
     tensors

@@ -51,8 +51,12 @@ pub enum Action {
     NextEpisode,
     ReRecord,
     StopRecording,
+    /// Save the episode tagged as a failed demonstration (kept; training skips it).
     MarkFailed,
-    DiscardEpisode,
+    /// Delete the saved episode under the Record screen's cursor (disarmed).
+    DeleteEpisode,
+    /// Delete the episode under the cursor and record one in its place.
+    RedoEpisode,
     #[serde(rename = "toggle-te")]
     ToggleTemporalEnsemble,
     /// The action traces show all six joints, or the selected one.
@@ -60,6 +64,8 @@ pub enum Action {
     RefreshModels,
     /// Open the scoring popup for the pending trial again.
     OpenScoring,
+    /// End the running trial as a failure and park (a controlled stop, not an e-stop).
+    AbortTrial,
     /// Start LeRobot's calibration procedure on the follower / the leader.
     CalibrateFollower,
     CalibrateLeader,
@@ -111,12 +117,14 @@ impl Action {
             Action::NextEpisode => "next episode",
             Action::ReRecord => "re-record",
             Action::StopRecording => "stop recording",
-            Action::MarkFailed => "mark failed",
-            Action::DiscardEpisode => "discard",
+            Action::MarkFailed => "keep as failed",
+            Action::DeleteEpisode => "delete episode",
+            Action::RedoEpisode => "redo episode",
             Action::ToggleTemporalEnsemble => "toggle TE",
             Action::ToggleAllJoints => "all joints",
             Action::RefreshModels => "rescan",
             Action::OpenScoring => "score trial",
+            Action::AbortTrial => "abort trial (fail)",
             Action::CalibrateFollower => "calibrate follower",
             Action::CalibrateLeader => "calibrate leader",
             Action::ConfirmCalibrationStep => "step done",
@@ -160,18 +168,30 @@ impl Action {
             Action::Arm => "Arm in this screen's mode (runs pre-flight checks).",
             Action::Park => "Controlled stop: ramp to the rest pose, then torque off.",
             Action::NextEpisode => "End the episode early and move on.",
-            Action::ReRecord => "Discard the episode in progress and record it again.",
+            Action::ReRecord => {
+                "Drop the episode in progress (not saved) and record it again after the reset."
+            }
             Action::StopRecording => {
                 "Stop recording: save the episode in progress (if it has frames), then park."
             }
-            Action::MarkFailed => "Mark the episode in progress as a failed demonstration.",
-            Action::DiscardEpisode => "Discard the episode in progress without saving it.",
+            Action::MarkFailed => {
+                "Save the episode in progress tagged as a failed demonstration (kept; training skips it), then record another."
+            }
+            Action::DeleteEpisode => {
+                "Delete the saved episode under the cursor (disarmed); later episodes are renumbered."
+            }
+            Action::RedoEpisode => {
+                "Delete the saved episode under the cursor and record one episode in its place."
+            }
             Action::ToggleTemporalEnsemble => "Switch temporal ensembling on or off.",
             Action::ToggleAllJoints => {
                 "Action traces of all six joints at once, or of the selected joint only."
             }
             Action::RefreshModels => "Rescan the checkpoint search paths.",
             Action::OpenScoring => "Reopen the scoring popup for the pending trial.",
+            Action::AbortTrial => {
+                "Abort the running trial: it is logged as a failure (aborted) and the arm parks (a controlled stop; Space is the e-stop)."
+            }
             Action::CalibrateFollower => {
                 "Calibrate the follower (disarmed; torque goes off, LeRobot's procedure)."
             }

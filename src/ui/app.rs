@@ -88,6 +88,8 @@ pub struct ScoringPopup {
     pub outcome: Option<TrialOutcome>,
     pub note: String,
     pub editing_note: bool,
+    /// Why the trial was stopped (e-stop cause or abort): its outcome is fixed.
+    pub stopped: Option<String>,
 }
 
 /// Modal layers drawn over the screen.
@@ -127,6 +129,8 @@ pub struct App {
     pub snapshot: Arc<Snapshot>,
     pub model_cursor: usize,
     pub replay_cursor: usize,
+    /// Row of the Record screen's list of saved episodes.
+    pub record_cursor: usize,
     /// First line shown on the help screen.
     pub help_scroll: usize,
     pub keymap: Keymap,
@@ -159,6 +163,7 @@ impl App {
             model_cursor: snapshot.selected_model.unwrap_or(0),
             snapshot: snapshot.clone(),
             replay_cursor: 0,
+            record_cursor: 0,
             help_scroll: 0,
             keymap,
             camera_names: Vec::new(),
@@ -191,9 +196,10 @@ impl App {
                 self.popup = Some(Popup::Scoring(ScoringPopup {
                     trial: p.trial,
                     auto_outcome: p.auto_outcome,
-                    outcome: p.auto_outcome,
+                    outcome: p.stopped.as_ref().map(|s| s.0).or(p.auto_outcome),
                     note: String::new(),
                     editing_note: false,
+                    stopped: p.stopped.as_ref().map(|s| s.1.clone()),
                 }));
             }
             None => {
@@ -209,6 +215,9 @@ impl App {
         self.replay_cursor = self
             .replay_cursor
             .min(snapshot.replay_episodes.len().saturating_sub(1));
+        self.record_cursor = self
+            .record_cursor
+            .min(snapshot.recorded_episodes.len().saturating_sub(1));
         self.snapshot = snapshot;
     }
 

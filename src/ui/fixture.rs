@@ -220,6 +220,7 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
         trials,
         successes,
         partials,
+        ..ResultCell::default()
     };
     let results = vec![
         cell("feeding", "act", 64, true, 10, 7, 1),
@@ -290,6 +291,15 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
         pending_trial: None,
         preflight_failures: Vec::new(),
         replay_episodes: vec![(0, 1200), (1, 1187), (2, 1200)],
+        recorded_episodes: [(1200, false), (1187, true), (1200, false)]
+            .iter()
+            .enumerate()
+            .map(|(index, &(frames, failed))| crate::dataset::EpisodeSummary {
+                index,
+                frames,
+                failed,
+            })
+            .collect(),
         replay: None,
         models: Arc::new(models),
         selected_model: Some(1),

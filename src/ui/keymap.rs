@@ -312,8 +312,13 @@ impl Keymap {
                 ("x", A::StopRecording),
                 ("esc", A::StopRecording),
                 ("f", A::MarkFailed),
-                ("m", A::MarkFailed),
-                ("d", A::DiscardEpisode),
+                // the saved episodes' list (capitals: they change what is on disk)
+                ("up", A::CursorUp),
+                ("down", A::CursorDown),
+                ("k", A::CursorUp),
+                ("j", A::CursorDown),
+                ("D", A::DeleteEpisode),
+                ("R", A::RedoEpisode),
             ],
         );
         km.bind_all(Layer::Screen(ScreenId::Replay), lists);
@@ -329,6 +334,7 @@ impl Keymap {
                 ("a", A::Arm),
                 ("t", A::ToggleTemporalEnsemble),
                 ("o", A::OpenScoring),
+                ("x", A::AbortTrial),
             ],
         );
         km.bind_all(Layer::Screen(ScreenId::Help), lists);

@@ -146,6 +146,7 @@ impl App {
                 let (cursor, len) = match self.screen {
                     ScreenId::Models => (&mut self.model_cursor, snap.models.len()),
                     ScreenId::Replay => (&mut self.replay_cursor, snap.replay_episodes.len()),
+                    ScreenId::Record => (&mut self.record_cursor, snap.recorded_episodes.len()),
                     ScreenId::Help => (
                         &mut self.help_scroll,
                         super::screens::help::line_count(&self.keymap),
@@ -185,7 +186,21 @@ impl App {
             Action::ReRecord => vec![Command::ReRecord],
             Action::StopRecording => vec![Command::StopRecording],
             Action::MarkFailed => vec![Command::MarkFailed],
-            Action::DiscardEpisode => vec![Command::DiscardEpisode],
+            Action::DeleteEpisode | Action::RedoEpisode => {
+                // only with the arm disarmed, on an episode the list shows
+                let Some(ep) = snap.recorded_episodes.get(self.record_cursor) else {
+                    return Vec::new();
+                };
+                if snap.safety != SafetyState::Disarmed || self.pending_arm.is_some() {
+                    return Vec::new();
+                }
+                if action == Action::DeleteEpisode {
+                    vec![Command::DeleteEpisode(ep.index)]
+                } else {
+                    self.pending_arm = Some(snap.seq);
+                    vec![Command::RedoEpisode(ep.index)]
+                }
+            }
             Action::ToggleTemporalEnsemble => match &snap.policy {
                 Some(p) => vec![Command::SetTemporalEnsemble(!p.temporal_ensemble)],
                 None => self.note("no policy loaded: pick a checkpoint and press Enter first"),
@@ -223,13 +238,20 @@ impl App {
                 }
                 Vec::new()
             }
+            Action::AbortTrial => match snap.safety {
+                SafetyState::Armed(ArmedMode::Policy) => vec![Command::AbortTrial],
+                _ => Vec::new(),
+            },
             Action::ScoreSuccess | Action::ScorePartial | Action::ScoreFail => {
+                // A stopped trial's outcome is fixed (intervention or aborted failure).
                 if let Some(Popup::Scoring(p)) = &mut self.popup {
-                    p.outcome = Some(match action {
-                        Action::ScoreSuccess => TrialOutcome::Success,
-                        Action::ScorePartial => TrialOutcome::Partial,
-                        _ => TrialOutcome::Fail,
-                    });
+                    if p.stopped.is_none() {
+                        p.outcome = Some(match action {
+                            Action::ScoreSuccess => TrialOutcome::Success,
+                            Action::ScorePartial => TrialOutcome::Partial,
+                            _ => TrialOutcome::Fail,
+                        });
+                    }
                 }
                 Vec::new()
             }

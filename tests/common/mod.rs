@@ -261,6 +261,8 @@ pub struct MemorySink {
     pub open: Option<Vec<FrameRecord>>,
     pub saved: Arc<Mutex<Vec<Vec<FrameRecord>>>>,
     pub discarded: Arc<Mutex<usize>>,
+    /// Indices of the episodes saved as failed demonstrations.
+    pub failed: Arc<Mutex<Vec<usize>>>,
 }
 
 impl EpisodeSink for MemorySink {
@@ -277,6 +279,11 @@ impl EpisodeSink for MemorySink {
         let mut s = self.saved.lock().unwrap();
         s.push(ep);
         Ok(s.len() - 1)
+    }
+    fn save_failed_episode(&mut self) -> Result<usize, DatasetError> {
+        let k = self.save_episode()?;
+        self.failed.lock().unwrap().push(k);
+        Ok(k)
     }
     fn discard_episode(&mut self) -> Result<(), DatasetError> {
         self.open = None;

@@ -37,11 +37,15 @@ impl ControlLoop {
             Command::ReRecord => self.record_control(RecordControl::ReRecord),
             Command::StopRecording => self.record_control(RecordControl::Stop),
             Command::MarkFailed => self.record_control(RecordControl::MarkFailed),
-            Command::DiscardEpisode => self.record_control(RecordControl::Discard),
+            Command::DeleteEpisode(k) => {
+                self.delete_episode(k);
+            }
+            Command::RedoEpisode(k) => self.redo_episode(k),
             Command::SelectReplayEpisode(k) => self.select_replay(k),
             Command::LoadPolicy(dir) => self.load_policy(dir),
             Command::SetTemporalEnsemble(on) => self.set_temporal_ensemble(on),
             Command::ScoreTrial { outcome, note } => self.score_trial(outcome, note, "operator"),
+            Command::AbortTrial => self.abort_trial(),
             Command::RefreshModels => self.refresh_models(),
             Command::StartCalibration(arm) => self.start_calibration(arm),
             Command::ConfirmCalibrationStep => self.confirm_calibration_step(),
@@ -133,14 +137,14 @@ impl ControlLoop {
                 format!("E-STOP ({reason}): torque-off write failed: {e}; retrying"),
             ),
         }
-        self.abort_mode();
+        self.abort_mode(&reason);
         self.parking = None;
         self.goal = None;
     }
 
     /// Drop the active mode without finishing it: a recording's episode is abandoned and a
-    /// policy trial is left unscored.
-    fn abort_mode(&mut self) {
+    /// policy trial is logged as an intervention with the e-stop's `reason`.
+    fn abort_mode(&mut self, reason: &str) {
         let active = std::mem::replace(&mut self.active, Active::None);
         match active {
             Active::Record(mut r) => {
@@ -148,9 +152,7 @@ impl ControlLoop {
                 r.abort(&mut ctx.ctx());
             }
             Active::Policy(p) => {
-                // The trial was cut short: scored by the operator, if at all.
-                self.runner = Some(p.into_runner());
-                self.drop_trial_episode();
+                self.stop_trial(p, super::trial_book::Stop::EStop(reason.to_string()));
             }
             _ => {}
         }

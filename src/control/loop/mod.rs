@@ -17,6 +17,7 @@
 mod arming;
 mod calibrate;
 mod commands;
+mod episode_list;
 mod inputs;
 mod parking;
 mod policy_select;

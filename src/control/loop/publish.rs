@@ -121,6 +121,12 @@ impl ControlLoop {
                 .as_ref()
                 .map(|r| r.episodes())
                 .unwrap_or_default(),
+            recorded_episodes: self
+                .opts
+                .sink
+                .as_ref()
+                .map(|s| s.episode_list())
+                .unwrap_or_default(),
             replay: self.replay_view,
             models: Arc::clone(&self.models),
             selected_model: self
@@ -164,6 +170,7 @@ pub(crate) fn empty_snapshot(session: &Session) -> Snapshot {
         pending_trial: None,
         preflight_failures: Vec::new(),
         replay_episodes: Vec::new(),
+        recorded_episodes: Vec::new(),
         replay: None,
         models: Arc::new(Vec::new()),
         selected_model: None,

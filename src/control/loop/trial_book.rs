@@ -1,5 +1,7 @@
 //! The trial book: which policy trial comes next, the one waiting for the operator's score,
-//! and the session's trials file with the accuracy-table cells derived from it.
+//! and the session's trials file with the accuracy-table cells derived from it. A trial cut
+//! short is written at once with a fixed outcome: an e-stop makes it an intervention (the
+//! e-stop's cause is its reason), the operator's abort a failure; the operator may add a note.
 
 use std::sync::Arc;
 
@@ -20,7 +22,7 @@ pub(super) struct TrialBook {
     pub(super) results: Arc<Vec<ResultCell>>,
 }
 
-/// Scored trials in the book: (successes, failures, partials).
+/// Scored trials in the book: (successes, failures and interventions, partials).
 pub(super) type Tally = (usize, usize, usize);
 
 impl TrialBook {
@@ -60,17 +62,23 @@ impl TrialBook {
         self.results = Arc::new(trials::result_cells(&all));
         all.iter().fold((0, 0, 0), |(s, f, p), r| match r.outcome {
             TrialOutcome::Success => (s + 1, f, p),
-            TrialOutcome::Fail => (s, f + 1, p),
+            TrialOutcome::Fail | TrialOutcome::Intervention => (s, f + 1, p),
             TrialOutcome::Partial => (s, f, p + 1),
         })
     }
 }
 
+/// How a trial that did not end on its own was stopped.
+pub(super) enum Stop {
+    /// E-stopped (by the operator or a watchdog), with the e-stop's cause.
+    EStop(String),
+    /// Aborted by the operator, who parks the arm.
+    Abort,
+}
+
 impl ControlLoop {
-    /// A policy trial ended: build its record (auto-scored on the sim), save its episode,
-    /// and keep it pending for the operator.
-    pub(super) fn end_trial(&mut self, mode: Box<PolicyMode>, end: TrialEnd) {
-        let t = self.now();
+    /// The record and pending entry of the trial `mode` is running (auto-scored on the sim).
+    fn trial_record(&self, mode: &PolicyMode) -> (PendingTrial, TrialRecord) {
         let index = self.trials.index;
         let spec = mode.runner().spec().clone();
         let frames = mode.frame();
@@ -111,22 +119,86 @@ impl ControlLoop {
             frames,
             stages_reached: stages.clone(),
             wall_time: trials::unix_now(),
+            reason: None,
+            aborted: false,
         };
-        self.events.info(
-            t,
-            format!("trial {index} ended ({end:?}) after {frames} frames; auto score {auto:?}"),
-        );
         let pending = PendingTrial {
             trial: index,
             auto_outcome: auto,
             stages_reached: stages,
+            stopped: None,
         };
+        (pending, record)
+    }
+
+    /// A policy trial ended: build its record (auto-scored on the sim), save its episode,
+    /// and keep it pending for the operator.
+    pub(super) fn end_trial(&mut self, mode: Box<PolicyMode>, end: TrialEnd) {
+        let t = self.now();
+        let (pending, record) = self.trial_record(&mode);
+        let auto = record.auto_outcome;
+        self.events.info(
+            t,
+            format!(
+                "trial {} ended ({end:?}) after {} frames; auto score {auto:?}",
+                pending.trial, record.frames
+            ),
+        );
         self.runner = Some(mode.into_runner());
         self.save_trial_episode();
         self.trials.index += 1;
         self.trials.pending = Some((pending, record.clone()));
         if auto.is_some() {
             self.write_trial(record);
+        }
+    }
+
+    /// A trial was stopped before it ended: it is written now with its fixed outcome
+    /// (intervention or aborted failure) and stays pending for the operator's note. Its
+    /// episode, cut short, is not kept.
+    pub(super) fn stop_trial(&mut self, mode: Box<PolicyMode>, stop: Stop) {
+        let t = self.now();
+        let (mut pending, mut record) = self.trial_record(&mode);
+        let (outcome, reason, by) = match stop {
+            Stop::EStop(cause) => (TrialOutcome::Intervention, cause, "e-stop"),
+            Stop::Abort => (
+                TrialOutcome::Fail,
+                "aborted by the operator".into(),
+                "operator",
+            ),
+        };
+        record.outcome = outcome;
+        record.reason = Some(reason.clone());
+        record.aborted = by == "operator";
+        record.scored_by = by.into();
+        self.events.info(
+            t,
+            format!(
+                "trial {} stopped after {} frames ({reason}): logged as {outcome:?}",
+                pending.trial, record.frames
+            ),
+        );
+        pending.stopped = Some((outcome, reason));
+        self.runner = Some(mode.into_runner());
+        self.drop_trial_episode();
+        self.trials.index += 1;
+        self.trials.pending = Some((pending, record.clone()));
+        self.write_trial(record);
+    }
+
+    /// The operator's abort key: end the running trial as an aborted failure, then park.
+    pub(super) fn abort_trial(&mut self) {
+        let t = self.now();
+        let active = std::mem::replace(&mut self.active, super::Active::None);
+        match active {
+            super::Active::Policy(p) if self.safety.state().is_armed() => {
+                self.stop_trial(p, Stop::Abort);
+                self.park("trial aborted");
+            }
+            other => {
+                self.active = other;
+                self.events.warn(t, "no policy trial is running to abort");
+            }
         }
     }
 
@@ -145,7 +217,19 @@ impl ControlLoop {
             self.events.warn(t, "no trial is waiting for a score");
             return;
         };
-        rec.outcome = outcome;
+        if let Some((fixed, reason)) = &pending.stopped {
+            if outcome != *fixed {
+                self.events.warn(
+                    t,
+                    format!(
+                        "trial {} stays {fixed:?} ({reason}); the note is saved",
+                        pending.trial
+                    ),
+                );
+            }
+        } else {
+            rec.outcome = outcome;
+        }
         rec.note = note;
         rec.scored_by = by.to_string();
         rec.wall_time = trials::unix_now();

@@ -1,7 +1,8 @@
 //! Recording: episodes of `episode_time_s` then a reset phase of `reset_time_s` (teleop, not
-//! recorded), for the planned number of episodes. Keys: next (end the phase early), re-record
-//! (discard and redo after a reset), stop (save and finish), mark failed (discard, count it,
-//! redo), discard (drop the buffer and restart the episode at once). Each recorded tick pushes
+//! recorded), for the planned number of episodes. Controls: next (save the episode, or end the
+//! reset early), failed (save the episode tagged as a failed demonstration: it stays in the
+//! dataset, training skips it), re-record (drop the episode and record it again after a
+//! reset), stop (save and finish). Each recorded tick pushes
 //! a [`FrameRecord`] with the clamped sent action, the raw leader action and the sim stage.
 //! In the sim the scene is reset per episode with seed = session seed + episode index.
 //! A failed save (or frame, or episode start) ends the recording with a true count in the
@@ -34,7 +35,6 @@ pub enum RecordControl {
     ReRecord,
     Stop,
     MarkFailed,
-    Discard,
 }
 
 /// The recorder state.
@@ -161,7 +161,12 @@ impl RecordMode {
         self.prepare(done);
     }
 
-    fn save(&mut self, ctx: &mut ModeCtx<'_>) {
+    /// Restrict this recording to `n` more episodes (re-recording one episode).
+    pub fn record_only(&mut self, n: usize) {
+        self.plan.episodes = n.max(1);
+    }
+
+    fn save(&mut self, ctx: &mut ModeCtx<'_>, failed: bool) {
         if !self.open {
             return;
         }
@@ -173,11 +178,24 @@ impl RecordMode {
             let _ = sink.discard_episode();
             return;
         }
-        match sink.save_episode() {
+        let r = if failed {
+            sink.save_failed_episode()
+        } else {
+            sink.save_episode()
+        };
+        match r {
             Ok(k) => {
                 self.saved += 1;
-                ctx.events
-                    .info(ctx.t, format!("saved episode {k} ({} frames)", self.frames));
+                let tag = if failed {
+                    self.failures += 1;
+                    ", tagged a failed demonstration"
+                } else {
+                    ""
+                };
+                ctx.events.info(
+                    ctx.t,
+                    format!("saved episode {k} ({} frames{tag})", self.frames),
+                );
             }
             Err(e) => {
                 let n = self.frames;
@@ -207,9 +225,10 @@ impl RecordMode {
         self.frames = 0;
     }
 
-    fn end_episode(&mut self, ctx: &mut ModeCtx<'_>) {
-        self.save(ctx);
-        if self.saved >= self.plan.episodes {
+    fn end_episode(&mut self, ctx: &mut ModeCtx<'_>, failed: bool) {
+        self.save(ctx, failed);
+        // a failed demonstration is kept but recorded again: it does not count towards the plan
+        if self.saved - self.failures >= self.plan.episodes {
             self.done = true;
         } else {
             self.start_reset_phase(ctx);
@@ -219,7 +238,7 @@ impl RecordMode {
     /// An operator control.
     pub fn control(&mut self, c: RecordControl, ctx: &mut ModeCtx<'_>) {
         match (c, self.phase) {
-            (RecordControl::Next, RecordPhase::Episode) => self.end_episode(ctx),
+            (RecordControl::Next, RecordPhase::Episode) => self.end_episode(ctx, false),
             (RecordControl::Next, RecordPhase::Reset) => self.start_next_episode(ctx),
             (RecordControl::ReRecord, RecordPhase::Episode) => {
                 self.discard(ctx, "re-record");
@@ -233,23 +252,15 @@ impl RecordMode {
             (RecordControl::Stop, _) if self.stopped => {}
             (RecordControl::Stop, _) => {
                 self.stopped = true;
-                self.save(ctx);
+                self.save(ctx, false);
                 self.done = true;
                 ctx.events.info(
                     ctx.t,
                     format!("recording stopped after {} episodes", self.saved),
                 );
             }
-            (RecordControl::MarkFailed, RecordPhase::Episode) => {
-                self.discard(ctx, "marked failed");
-                self.failures += 1;
-                self.start_reset_phase(ctx);
-            }
-            (RecordControl::Discard, RecordPhase::Episode) => {
-                self.discard(ctx, "discarded by the operator");
-                self.start_next_episode(ctx);
-            }
-            (RecordControl::MarkFailed | RecordControl::Discard, RecordPhase::Reset) => ctx
+            (RecordControl::MarkFailed, RecordPhase::Episode) => self.end_episode(ctx, true),
+            (RecordControl::MarkFailed, RecordPhase::Reset) => ctx
                 .events
                 .warn(ctx.t, "no episode is recording (reset phase)"),
         }
@@ -293,7 +304,7 @@ impl RecordMode {
                 } else if self.phase_ticks >= self.episode_ticks()
                     || self.settled_after_success(ctx.status.is_some_and(|s| s.success))
                 {
-                    self.end_episode(ctx);
+                    self.end_episode(ctx, false);
                     if self.done {
                         return Proposal::finished();
                     }
@@ -367,7 +378,8 @@ impl RecordMode {
             elapsed_s: self.phase_ticks as f64 / fps,
             record_phase: Some(self.phase),
             remaining_s: phase_len.saturating_sub(self.phase_ticks) as f64 / fps,
-            successes: self.saved,
+            // saved good demonstrations, and the failed ones kept beside them
+            successes: self.saved - self.failures,
             failures: self.failures,
             partials: 0,
             dataset_episodes: totals.0,

@@ -48,6 +48,10 @@ pub trait EpisodeSource: Send {
     fn episodes(&self) -> Vec<(usize, usize)>;
     /// Load one episode's actions.
     fn load(&mut self, index: usize) -> Result<ReplayEpisode, String>;
+    /// Read the episode list again (after episodes were deleted).
+    fn refresh(&mut self) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// Episodes held in memory.

@@ -14,6 +14,16 @@ use crate::policy::phase::phase_of;
 use crate::policy::runtime::frame_to_chw;
 use crate::policy::PolicyError;
 
+/// The episodes of an `n`-episode dataset to train on, and those skipped: episodes tagged as
+/// failed demonstrations (`failed`) are left out unless `include_failed`.
+pub fn training_episodes(
+    n: usize,
+    failed: &[usize],
+    include_failed: bool,
+) -> (Vec<usize>, Vec<usize>) {
+    (0..n).partition(|k| include_failed || !failed.contains(k))
+}
+
 /// One training sample: an episode and a frame in it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SampleRef {
@@ -272,5 +282,15 @@ mod tests {
         assert!(a.val.iter().all(|v| !a.train.contains(v)));
         assert_eq!(split_episodes(1, 0.5, 0).train, vec![0]);
         assert_eq!(split_episodes(3, 0.0, 0).val.len(), 0);
+    }
+
+    #[test]
+    fn failed_demonstrations_are_skipped_unless_included() {
+        assert_eq!(
+            training_episodes(5, &[1, 3], false),
+            (vec![0, 2, 4], vec![1, 3])
+        );
+        assert_eq!(training_episodes(3, &[1], true), (vec![0, 1, 2], vec![]));
+        assert_eq!(training_episodes(2, &[], false), (vec![0, 1], vec![]));
     }
 }

@@ -1,6 +1,7 @@
 //! Recording: the episode / reset phase with its countdown (only while a recording is running:
-//! armed in record mode), the phase clock, session counters, compact joints, the events and
-//! the cameras when there is room.
+//! armed in record mode), the phase clock, session counters, the saved episodes (failed
+//! demonstrations tagged; the cursor picks one to delete or redo), compact joints, the events
+//! and the cameras when there is room.
 
 use ratatui::layout::{Alignment, Constraint, Layout, Rect};
 use ratatui::text::{Line, Span};
@@ -64,6 +65,50 @@ fn banner_lines<'a>(app: &App, theme: &Theme) -> Vec<Line<'a>> {
     ]
 }
 
+/// The saved episodes, a window around the cursor; failed demonstrations are tagged.
+fn draw_episodes(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
+    let eps = &app.snapshot.recorded_episodes;
+    let failed = eps.iter().filter(|e| e.failed).count();
+    // the delete / redo keys are in the footer while they can be used (disarmed)
+    let title = format!("Saved episodes: {} ({failed} failed)", eps.len());
+    let rows = area.height.saturating_sub(2) as usize;
+    let lines: Vec<Line> = if eps.is_empty() {
+        vec![Line::styled(
+            "no episodes saved yet",
+            theme.style(Role::Muted),
+        )]
+    } else {
+        let cur = app.record_cursor.min(eps.len() - 1);
+        let first = cur.saturating_sub(rows.saturating_sub(1));
+        eps.iter()
+            .skip(first)
+            .take(rows.max(1))
+            .map(|e| {
+                let here = e.index == eps[cur].index;
+                let style = if here {
+                    theme.style(Role::Focus)
+                } else {
+                    theme.style(Role::Text)
+                };
+                let mut spans = vec![Span::styled(
+                    format!(
+                        "{} {:>4} {:>6} frames",
+                        if here { "▶" } else { " " },
+                        e.index,
+                        e.frames
+                    ),
+                    style,
+                )];
+                if e.failed {
+                    spans.push(Span::styled(" FAILED", theme.style(Role::Warn)));
+                }
+                Line::from(spans)
+            })
+            .collect()
+    };
+    f.render_widget(Paragraph::new(lines).block(panel(&title, theme)), area);
+}
+
 pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     let snap = &app.snapshot;
     let e = &snap.episode;
@@ -75,7 +120,10 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     ])
     .areas(area);
     f.render_widget(
-        Paragraph::new(banner_lines(app, theme)).block(panel("Record", theme).title_bottom(crate::ui::widgets::paths::recording_line(app, theme))),
+        Paragraph::new(banner_lines(app, theme)).block(
+            panel("Record", theme)
+                .title_bottom(crate::ui::widgets::paths::recording_line(app, theme)),
+        ),
         banner,
     );
     phase_clock::draw(f, phase, &snap.phase, snap.stats.nominal_hz, theme);
@@ -86,13 +134,15 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         let [left, right] =
             Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)])
                 .areas(rest);
-        let [count, joints, events] = Layout::vertical([
+        let [count, list, joints, events] = Layout::vertical([
             Constraint::Length(6),
+            Constraint::Length(8),
             Constraint::Length(9),
             Constraint::Min(0),
         ])
         .areas(left);
         counters::draw(f, count, e, live, theme);
+        draw_episodes(f, list, app, theme);
         joint_table::draw(f, joints, &snap.joints, app.selected_joint, true, theme);
         if events.height >= 3 {
             event_log::draw(f, events, &snap.events, theme);
@@ -101,7 +151,10 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
     } else if rest.height >= 9 {
         let [count, events] =
             Layout::vertical([Constraint::Length(6), Constraint::Min(0)]).areas(rest);
+        let [count, list] =
+            Layout::horizontal([Constraint::Min(0), Constraint::Length(40)]).areas(count);
         counters::draw(f, count, e, live, theme);
+        draw_episodes(f, list, app, theme);
         event_log::draw(f, events, &snap.events, theme);
     } else {
         counters::draw(f, rest, e, live, theme);

@@ -1,5 +1,7 @@
 //! Results: this session's scored trials as the paper's accuracy table (dims × {ACT, ACT+TE,
 //! PACT, PACT+TE} per task, success rate in %), with Wilson 95 % intervals when there is room.
+//! Interventions (e-stopped trials) and aborted trials count as trials that did not succeed
+//! and are tallied apart.
 
 use std::collections::BTreeSet;
 
@@ -109,7 +111,12 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         Constraint::Length(cell_w),
         tasks.len() * 4,
     ));
-    let block = panel("Accuracy (% success; _ = no trials)", theme);
+    let stops: usize = cells.iter().map(|c| c.interventions).sum();
+    let title = match stops {
+        0 => "Accuracy (% success; _ = no trials)".to_string(),
+        n => format!("Accuracy (% success of all trials, {n} e-stopped; _ = no trials)"),
+    };
+    let block = panel(&title, theme);
     let inner = block.inner(table_area);
     f.render_widget(block, table_area);
     let [head, body] = Layout::vertical([Constraint::Length(1), Constraint::Min(0)]).areas(inner);
@@ -153,8 +160,18 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
                 ),
                 Span::styled(
                     format!(
-                        " {}/{} success, {} partial  ",
-                        c.successes, c.trials, c.partials
+                        " {}/{} success, {} partial{}{}  ",
+                        c.successes,
+                        c.trials,
+                        c.partials,
+                        match c.interventions {
+                            0 => String::new(),
+                            n => format!(", {n} intervention"),
+                        },
+                        match c.aborted {
+                            0 => String::new(),
+                            n => format!(", {n} aborted"),
+                        }
                     ),
                     theme.style(Role::Title),
                 ),

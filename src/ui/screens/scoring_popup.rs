@@ -1,5 +1,7 @@
 //! The trial-scoring popup, opened when a trial ends: the sim detector's verdict, the stages
-//! reached, s / p / f to choose, n to type a note, Enter to submit, Esc to score later. The
+//! reached, s / p / f to choose, n to type a note, Enter to submit, Esc to score later. A
+//! trial stopped by an e-stop (intervention) or aborted (failure) shows why; its outcome is
+//! fixed and only the note is added. The
 //! note says whether it takes text: only with the arm parked (torque off), when Space types a
 //! space; while anything can move it is read-only and Space is the e-stop.
 
@@ -18,11 +20,12 @@ fn outcome_text(o: TrialOutcome) -> (&'static str, Role) {
         TrialOutcome::Success => ("SUCCESS", Role::Armed),
         TrialOutcome::Partial => ("PARTIAL", Role::Warn),
         TrialOutcome::Fail => ("FAIL", Role::EStop),
+        TrialOutcome::Intervention => ("INTERVENTION", Role::EStop),
     }
 }
 
 pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Theme) {
-    let r = super::centred(area, 66, 11);
+    let r = super::centred(area, 66, if p.stopped.is_some() { 12 } else { 11 });
     f.render_widget(Clear, r);
     let m = theme.style(Role::Muted);
     let t = theme.style(Role::Text);
@@ -66,12 +69,16 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
             Role::Muted,
         ),
         (true, false) => (read_only_reason(&app.snapshot.safety), Role::Warn),
+        (false, _) if p.stopped.is_some() => (
+            "outcome fixed · n note · enter ok · esc later".to_string(),
+            Role::Muted,
+        ),
         (false, _) => (
             "s success · p partial · f fail · n note · enter ok · esc later".to_string(),
             Role::Muted,
         ),
     };
-    let lines = vec![
+    let mut lines = vec![
         Line::from(vec![Span::styled("sim detector: ", m), auto]),
         Line::from(vec![
             Span::styled("stages reached: ", m),
@@ -92,6 +99,15 @@ pub fn draw(f: &mut Frame, area: Rect, p: &ScoringPopup, app: &App, theme: &Them
         Line::raw(""),
         Line::styled(hint, theme.style(hint_role)),
     ];
+    if let Some(why) = &p.stopped {
+        lines.insert(
+            0,
+            Line::from(vec![
+                Span::styled("stopped: ", m),
+                Span::styled(why.clone(), theme.style(Role::Warn)),
+            ]),
+        );
+    }
     f.render_widget(
         Paragraph::new(lines)
             .wrap(Wrap { trim: true })

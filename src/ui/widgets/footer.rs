@@ -9,7 +9,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::Paragraph;
 use ratatui::Frame;
 
-use crate::control::snapshot::{Level, SafetyState};
+use crate::control::snapshot::{ArmedMode, Level, SafetyState};
 use crate::ui::action::Action;
 use crate::ui::app::{App, ScreenId, FEEDBACK_S};
 use crate::ui::keymap::{Key, Layer};
@@ -78,11 +78,20 @@ fn pointless(app: &App, a: Action) -> bool {
     let snap = &app.snapshot;
     match a {
         Action::Arm => matches!(snap.safety, SafetyState::Armed(_) | SafetyState::Arming(_)),
-        Action::NextEpisode
-        | Action::ReRecord
-        | Action::StopRecording
-        | Action::MarkFailed
-        | Action::DiscardEpisode => !recording_live(snap),
+        Action::AbortTrial => snap.safety != SafetyState::Armed(ArmedMode::Policy),
+        // a stopped trial's outcome is fixed: only the note is left to add
+        Action::ScoreSuccess | Action::ScorePartial | Action::ScoreFail => {
+            app.scoring().is_some_and(|p| p.stopped.is_some())
+        }
+        Action::NextEpisode | Action::ReRecord | Action::StopRecording | Action::MarkFailed => {
+            !recording_live(snap)
+        }
+        Action::DeleteEpisode | Action::RedoEpisode => {
+            snap.safety != SafetyState::Disarmed || snap.recorded_episodes.is_empty()
+        }
+        Action::CursorUp | Action::CursorDown if app.screen == ScreenId::Record => {
+            snap.recorded_episodes.len() < 2
+        }
         _ => false,
     }
 }
