@@ -23,6 +23,13 @@ pub(crate) fn threads() -> usize {
     rayon::current_num_threads()
 }
 
+/// Whether `t` is a contiguous f32 CPU tensor, which [`with_tensor`] and [`with_tensor_mut`]
+/// read in place (the optimizer's and the gradient sum's in-place passes; anything else takes
+/// tensor ops).
+pub(crate) fn is_contiguous_cpu_f32(t: &Tensor) -> bool {
+    t.device().is_cpu() && t.dtype() == candle_core::DType::F32 && t.is_contiguous()
+}
+
 /// The contiguous f32 slice of a CPU storage as a custom op receives it.
 pub(crate) fn storage_slice<'a>(
     storage: &'a CpuStorage,

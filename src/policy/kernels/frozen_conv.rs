@@ -86,8 +86,8 @@ impl FrozenConv {
     /// `weight`: (O, C, k, k), `bias`: (O). Both are detached; on the CPU (f32) they are
     /// packed once here.
     pub fn new(weight: &Tensor, bias: &Tensor, geometry: ConvGeometry) -> Result<FrozenConv> {
-        let pack = weight.device().is_cpu() && weight.dtype() == candle_core::DType::F32;
-        FrozenConv::with_packing(weight, bias, geometry, pack)
+        let kernels = super::Kernels::select(weight.device(), weight.dtype());
+        FrozenConv::with_packing(weight, bias, geometry, kernels.is_fast())
     }
 
     /// [`FrozenConv::new`], packed for the CPU kernels (f32 CPU tensors) or not.

@@ -5,12 +5,12 @@
 use std::mem::MaybeUninit;
 
 use candle_core::backprop::GradStore;
-use candle_core::{DType, Tensor, Var};
+use candle_core::{Tensor, Var};
 use rayon::prelude::*;
 
 use super::optim::{block_sum_of_squares, BLOCK};
 use crate::policy::act::layers::Part;
-use crate::policy::kernels::cpu_f32::{share_out, with_tensor};
+use crate::policy::kernels::cpu_f32::{is_contiguous_cpu_f32, share_out, with_tensor};
 use crate::policy::PolicyError;
 
 /// The most micro-batches a step is split into. Each holds a gradient of every parameter
@@ -99,10 +99,7 @@ pub(super) fn sum_gradients(
 /// (each element and the total the same whatever the thread count). Otherwise candle's add
 /// and no Σ x².
 fn add(a: &Tensor, b: &Tensor) -> Result<(Tensor, Option<f64>), PolicyError> {
-    let fast = a.dims() == b.dims()
-        && [a, b]
-            .iter()
-            .all(|t| t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous());
+    let fast = a.dims() == b.dims() && [a, b].iter().all(|t| is_contiguous_cpu_f32(t));
     if !fast {
         return Ok(((a + b).map_err(PolicyError::from)?, None));
     }
@@ -154,7 +151,7 @@ fn add_block(o: &mut [MaybeUninit<f32>], x: &[f32], y: &[f32]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::Device;
+    use candle_core::{DType, Device};
 
     #[test]
     fn micro_batches_cover_the_batch_in_runs_differing_by_at_most_one() {

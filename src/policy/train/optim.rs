@@ -6,10 +6,12 @@
 use std::collections::HashMap;
 
 use candle_core::backprop::GradStore;
-use candle_core::{DType, Result, Tensor, Var};
+use candle_core::{Result, Tensor, Var};
 use rayon::prelude::*;
 
-use crate::policy::kernels::cpu_f32::{share_out, with_tensor, with_tensor_mut};
+use crate::policy::kernels::cpu_f32::{
+    is_contiguous_cpu_f32, share_out, with_tensor, with_tensor_mut,
+};
 use crate::policy::kernels::{simd, Kernels};
 
 /// Elements per block of the update and of the gradient norm's partial sums. The blocks are
@@ -40,9 +42,8 @@ struct Coefs {
 
 /// True when every tensor is a contiguous f32 CPU tensor of `n` elements.
 fn fusable(n: usize, ts: &[&Tensor]) -> bool {
-    ts.iter().all(|t| {
-        t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous() && t.elem_count() == n
-    })
+    ts.iter()
+        .all(|t| is_contiguous_cpu_f32(t) && t.elem_count() == n)
 }
 
 /// One AdamW update of `p` and its moments `m`, `v`, in place and in a single pass over their
