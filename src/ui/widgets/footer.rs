@@ -140,6 +140,7 @@ pub fn hints(app: &App) -> Vec<Hint> {
         (Action::NextScreen, RANK_NAV),
         (Action::NextJoint, RANK_NAV),
         (Action::ShowHelp, RANK_NAV),
+        (Action::ToggleAllJoints, RANK_NAV),
         (Action::Quit, RANK_ESSENTIAL),
     ];
     for (a, rank) in global {
@@ -159,6 +160,8 @@ pub fn hints(app: &App) -> Vec<Hint> {
                 }
             ),
             Action::Park => matches!(safety, SafetyState::Armed(_) | SafetyState::Arming(_)),
+            // the screens with action traces
+            Action::ToggleAllJoints => matches!(app.screen, ScreenId::Run | ScreenId::Dashboard),
             _ => true,
         };
         if !relevant || seen.contains(&a) {
