@@ -389,3 +389,27 @@ fn preflight_refuses_an_env_state_checkpoint_the_session_cannot_feed() {
         assert!(seen.lock().unwrap().is_empty(), "nothing ran");
     }
 }
+
+#[test]
+fn pact_eval_feeds_the_environment_state_of_the_task() {
+    use pact::control::eval::{evaluate, EvalError, EvalOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let opts = |out: &str| EvalOptions {
+        trials: 1,
+        out: Some(dir.path().join(out)),
+        episode_time_s: 1.0,
+        ..Default::default()
+    };
+    let s = evaluate(&fixture(), TaskKind::Wiping, &opts("wiping"), |_| {}).unwrap();
+    assert_eq!((s.trials, s.outcomes.len()), (1, 1));
+    // Feeding publishes five values; the model reads four.
+    match evaluate(&fixture(), TaskKind::Feeding, &opts("feeding"), |_| {}) {
+        Err(EvalError::Refused { reasons, .. }) => {
+            assert!(
+                reasons.contains("environment state: model 4 values | bench 5"),
+                "{reasons}"
+            )
+        }
+        other => panic!("expected a pre-flight refusal, got {other:?}"),
+    }
+}

@@ -171,7 +171,11 @@ pub fn evaluate(
         message: e.to_string(),
     })?;
     let spec = policy.spec().clone();
-    let session = eval_session(task, opts, &spec.cameras)?;
+    let mut session = eval_session(task, opts, &spec.cameras)?;
+    if let Some(sim) = session.sim.as_mut().filter(|_| spec.env_state_dim > 0) {
+        // The model reads the scene's object positions (pre-flight checks the length).
+        sim.environment_state = true;
+    }
     let out = opts
         .out
         .clone()
