@@ -301,6 +301,8 @@ pub struct PolicySection {
     /// Use temporal ensembling (model every tick).
     pub temporal_ensemble: Option<bool>,
     pub temporal_ensemble_coeff: Option<f32>,
+    /// Where the model runs: `cpu` (absent: the CPU) or `cuda[:N]`.
+    pub device: Option<crate::policy::PolicyDevice>,
 }
 
 /// `[ui]`: console look and keys.

@@ -16,6 +16,7 @@ use pact::experiment::policy_trainer::PolicyTrainer;
 use pact::experiment::runner::Worker;
 use pact::experiment::sim_stages::{SimEvaluator, SimRecorder};
 use pact::experiment::{run_bench, BenchEvent, BenchPlan, Profile, TeMode};
+use pact::policy::PolicyDevice;
 use pact::report::line::{line_plot, Series};
 use pact::report::table::{read_results_json, Arch, VARIANTS};
 
@@ -101,6 +102,9 @@ pub struct TableArgs {
     /// Results directory (state file, datasets, models, tables, plots).
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
+    /// Where the models train and run: cpu, or cuda[:N] (needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    pub device: PolicyDevice,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -259,9 +263,18 @@ fn table(a: TableArgs) -> anyhow::Result<()> {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
     let mut recorder = SimRecorder::default();
-    let mut trainers: Vec<PolicyTrainer> = (0..a.jobs).map(|_| PolicyTrainer::default()).collect();
-    let mut evaluators: Vec<SimEvaluator> =
-        (0..a.jobs).map(|_| SimEvaluator::new(&plan.out)).collect();
+    // A device this build or machine cannot run fails before any work.
+    a.device.device()?;
+    let trainer = PolicyTrainer {
+        device: a.device,
+        ..PolicyTrainer::default()
+    };
+    let mut trainers: Vec<PolicyTrainer> = (0..a.jobs).map(|_| trainer.clone()).collect();
+    let evaluator = SimEvaluator {
+        device: a.device,
+        ..SimEvaluator::new(&plan.out)
+    };
+    let mut evaluators: Vec<SimEvaluator> = (0..a.jobs).map(|_| evaluator.clone()).collect();
     let mut workers: Vec<Worker> = trainers
         .iter_mut()
         .zip(evaluators.iter_mut())

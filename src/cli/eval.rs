@@ -7,10 +7,11 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use pact::control::eval::{default_out, evaluate, EvalError, EvalOptions};
+use pact::control::eval::{default_out, evaluate_on, EvalError, EvalOptions};
 use pact::control::signals;
 use pact::control::snapshot::TrialOutcome;
 use pact::control::trials::TrialLog;
+use pact::policy::PolicyDevice;
 use pact::session::TaskKind;
 
 /// On/off switch for `--te`.
@@ -48,12 +49,17 @@ pub struct Args {
     /// the trials log is written beside it as <dir>.trials.jsonl.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Where the model runs: cpu, or cuda[:N] (needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    pub device: PolicyDevice,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.episode_time.is_finite() || args.episode_time <= 0.0 {
         anyhow::bail!("--episode-time must be positive seconds");
     }
+    // A device this build or machine cannot run fails before the checkpoint is read.
+    args.device.device()?;
     let opts = EvalOptions {
         trials: args.trials,
         te: args.te == Switch::On,
@@ -74,7 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Ctrl-C ends the trial in progress; the finished ones stay saved and are named.
     let _signals = signals::install_stop_flag().context("installing the signal handler")?;
     let mut done = (0, 0);
-    let summary = evaluate(&args.policy, args.task, &opts, |p| {
+    let summary = evaluate_on(&args.policy, args.device, args.task, &opts, |p| {
         done = (p.trial, p.successes);
         bar.set_position(p.trial as u64);
         bar.set_message(format!(

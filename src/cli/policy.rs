@@ -13,7 +13,7 @@ use pact::policy::ensemble::{ActionSelector, Execution};
 use pact::policy::runtime::{
     predict_from_safetensors, select_action_step, synthetic_input, ActPolicy,
 };
-use pact::policy::{Policy, PolicyInput};
+use pact::policy::{Policy, PolicyDevice, PolicyInput};
 
 /// Arguments of `pact policy`.
 #[derive(clap::Args, Debug)]
@@ -36,6 +36,9 @@ pub enum Cmd {
         /// Output safetensors; holds `action` [chunk_size, A].
         #[arg(long)]
         out: PathBuf,
+        /// Where to run: cpu, or cuda[:N] (needs a build with --features cuda).
+        #[arg(long, default_value = "cpu")]
+        device: PolicyDevice,
     },
     /// Time control steps with temporal ensembling on (model every step), synthetic inputs.
     Bench {
@@ -53,6 +56,9 @@ pub enum Cmd {
         /// Print one JSON line.
         #[arg(long)]
         json: bool,
+        /// Where to run: cpu, or cuda[:N] (needs a build with --features cuda).
+        #[arg(long, default_value = "cpu")]
+        device: PolicyDevice,
     },
 }
 
@@ -62,8 +68,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             checkpoint,
             obs,
             out,
+            device,
         } => {
-            let mut p = ActPolicy::from_dir(&checkpoint)?;
+            let mut p = ActPolicy::from_dir_on(&checkpoint, device)?;
             check_observation(&obs, p.config())?;
             let chunk = predict_from_safetensors(&mut p, &obs)?;
             let (c, a) = (chunk.len(), chunk.first().map(|r| r.len()).unwrap_or(0));
@@ -82,12 +89,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             steps,
             threads,
             json,
+            device,
         } => {
             if let Some(t) = threads {
                 // Must happen before the first candle op creates the thread pool.
                 std::env::set_var("RAYON_NUM_THREADS", t.to_string());
             }
-            let mut p = ActPolicy::from_dir(&checkpoint)?;
+            let mut p = ActPolicy::from_dir_on(&checkpoint, device)?;
             let spec = p.spec().clone();
             let coeff = spec.temporal_ensemble_coeff.unwrap_or(0.01);
             let mut sel =

@@ -17,6 +17,7 @@ use pact::policy::registry::describe_checkpoint;
 use pact::policy::train::data::resize_episode_images;
 use pact::policy::train::trainer::TRAINING_STATE;
 use pact::policy::train::{TrainOptions, Trainer};
+use pact::policy::PolicyDevice;
 
 /// Arguments of `pact train`.
 #[derive(clap::Args, Debug)]
@@ -81,6 +82,10 @@ pub struct Args {
     /// Output checkpoint directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// Where to train: cpu (the hand-written kernels), or cuda[:N] (candle's ops on GPU N;
+    /// needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    pub device: PolicyDevice,
 }
 
 fn parse_dim(s: &str) -> Result<usize, String> {
@@ -173,6 +178,8 @@ fn remove_old_run(out: &Path) -> anyhow::Result<()> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     check_out(&args)?;
+    // A device this build or machine cannot run fails before the dataset is read.
+    args.device.device()?;
     // Ctrl-C stops between steps (a step is never cut half-way) and says what was kept.
     let _signals = signals::install_stop_flag().context("installing the signal handler")?;
     let reader = DatasetReader::open(&args.root)
@@ -244,6 +251,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_episode_length: args
             .max_episode_length
             .or(reader.info().max_episode_frames()),
+        device: args.device,
         ..TrainOptions::default()
     };
     if opts.pact {

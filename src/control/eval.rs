@@ -13,6 +13,7 @@ use crate::stats::wilson_95;
 use super::snapshot::{ArmedMode, Command, SafetyState, TrialOutcome};
 use super::wiring;
 use crate::dataset::DatasetError;
+use crate::policy::{load_policy_on, PolicyDevice};
 use crate::session::{Session, TaskKind};
 
 /// First evaluation seed; recordings use the session seed (0 by default) + episode index.
@@ -161,12 +162,23 @@ pub fn evaluate(
     policy_dir: &Path,
     task: TaskKind,
     opts: &EvalOptions,
+    progress: impl FnMut(EvalProgress),
+) -> Result<EvalSummary, EvalError> {
+    evaluate_on(policy_dir, PolicyDevice::Cpu, task, opts, progress)
+}
+
+/// [`evaluate`] with the model on `device` (`pact eval --device`).
+pub fn evaluate_on(
+    policy_dir: &Path,
+    device: PolicyDevice,
+    task: TaskKind,
+    opts: &EvalOptions,
     mut progress: impl FnMut(EvalProgress),
 ) -> Result<EvalSummary, EvalError> {
     if opts.trials == 0 {
         return Err(EvalError::NoTrials);
     }
-    let policy = crate::policy::load_policy(policy_dir).map_err(|e| EvalError::Policy {
+    let policy = load_policy_on(policy_dir, device).map_err(|e| EvalError::Policy {
         path: policy_dir.display().to_string(),
         message: e.to_string(),
     })?;

@@ -153,9 +153,10 @@ pub fn model_entries(roots: &[PathBuf]) -> Vec<ModelEntry> {
 /// trials file next to the session, and — when `[dataset]` is set — the dataset as both the
 /// recording sink and the replay source. A dataset that cannot be opened is an error.
 pub fn session_options(session: &Session) -> Result<ControlOptions, WiringError> {
+    let device = session.policy.device.unwrap_or_default();
     let mut opts = ControlOptions {
-        loader: Some(Box::new(|dir: &Path| {
-            crate::policy::load_policy(dir).map_err(|e| e.to_string())
+        loader: Some(Box::new(move |dir: &Path| {
+            crate::policy::load_policy_on(dir, device).map_err(|e| e.to_string())
         })),
         live_saliency: true,
         ..Default::default()
@@ -172,7 +173,7 @@ pub fn session_options(session: &Session) -> Result<ControlOptions, WiringError>
         }
     }
     if let Some(ckpt) = &session.policy.checkpoint {
-        match crate::policy::load_policy(ckpt) {
+        match crate::policy::load_policy_on(ckpt, device) {
             Ok(p) => {
                 opts.policy = Some(p);
                 opts.policy_dir = Some(ckpt.clone());

@@ -10,6 +10,7 @@ use super::stages::{StageError, TrainSummary, Trainer};
 use crate::dataset::reader::DatasetReader;
 use crate::policy::train::trainer::TRAINING_STATE;
 use crate::policy::train::{TrainOptions, Trainer as ModelTrainer};
+use crate::policy::PolicyDevice;
 use crate::report::table::Arch;
 use crate::robot::sim::expert::builtin_session;
 use crate::session::TaskKind;
@@ -21,6 +22,8 @@ pub struct PolicyTrainer {
     pub save_every: usize,
     /// Action chunk length.
     pub chunk: usize,
+    /// Where the models train (`pact bench table --device`).
+    pub device: PolicyDevice,
 }
 
 impl Default for PolicyTrainer {
@@ -28,6 +31,7 @@ impl Default for PolicyTrainer {
         PolicyTrainer {
             save_every: 250,
             chunk: 50,
+            device: PolicyDevice::Cpu,
         }
     }
 }
@@ -51,6 +55,7 @@ impl PolicyTrainer {
                 let s = builtin_session(k).session;
                 (s.episode_time_s * s.fps as f64).round() as usize
             }),
+            device: self.device,
             ..TrainOptions::default()
         }
     }
@@ -182,6 +187,7 @@ mod tests {
         let mut t = PolicyTrainer {
             save_every: 1,
             chunk: 4,
+            device: PolicyDevice::Cpu,
         };
         let mut seen = Vec::new();
         let s = t

@@ -9,10 +9,11 @@ use std::path::{Path, PathBuf};
 
 use super::plan::{EvalJob, TrainJob};
 use super::stages::{ActionTrace, EvalSummary, Evaluator, Recorder, StageError};
-use crate::control::eval::{evaluate, EvalOptions};
+use crate::control::eval::{evaluate_on, EvalOptions};
 use crate::control::snapshot::{ArmedMode, Command, SafetyState};
 use crate::control::{wiring, ControlLoop, ControlOptions};
 use crate::dataset::reader::DatasetReader;
+use crate::policy::PolicyDevice;
 use crate::robot::sim::expert::builtin_session;
 use crate::session::{Session, TaskKind};
 
@@ -117,12 +118,15 @@ impl Recorder for SimRecorder {
 pub struct SimEvaluator {
     /// Directory for the rollout datasets (one per cell).
     pub rollouts: PathBuf,
+    /// Where the models run (`pact bench table --device`).
+    pub device: PolicyDevice,
 }
 
 impl SimEvaluator {
     pub fn new(out: &Path) -> SimEvaluator {
         SimEvaluator {
             rollouts: out.join("rollouts"),
+            device: PolicyDevice::Cpu,
         }
     }
 }
@@ -164,7 +168,8 @@ impl Evaluator for SimEvaluator {
             episode_time_s: task_episode_time(&job.train.task)?,
             ..Default::default()
         };
-        let s = evaluate(checkpoint, task_kind(&job.train.task)?, &opts, |_| {})?;
+        let task = task_kind(&job.train.task)?;
+        let s = evaluate_on(checkpoint, self.device, task, &opts, |_| {})?;
         Ok(EvalSummary {
             trials: s.trials,
             successes: s.successes,

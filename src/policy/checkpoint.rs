@@ -17,7 +17,7 @@ use super::act::config::{ActConfig, FeatureType};
 use super::act::model::ActModel;
 use super::act::normalize::{legacy_stats, Stats};
 use super::kernels::Kernels;
-use super::{PolicyDevice, PolicyError};
+use super::PolicyError;
 
 pub const CONFIG: &str = "config.json";
 pub const MODEL: &str = "model.safetensors";
@@ -302,13 +302,14 @@ pub fn build_inference_model(ck: &Checkpoint, dev: &Device) -> Result<ActModel, 
     build_model(ck, &ck.cfg, dev, false, kernels)
 }
 
-/// [`build_inference_model`] on `device` (its kernels: see [`PolicyDevice`]).
-pub fn build_inference_model_on(
+/// [`build_inference_model`] computing through `kernels` (a
+/// [`PolicyDevice`](super::PolicyDevice) opens both).
+pub(crate) fn build_inference_model_on(
     ck: &Checkpoint,
-    device: PolicyDevice,
+    dev: &Device,
+    kernels: Kernels,
 ) -> Result<ActModel, PolicyError> {
-    let (dev, kernels) = device.open()?;
-    build_model(ck, &ck.cfg, &dev, false, kernels)
+    build_model(ck, &ck.cfg, dev, false, kernels)
 }
 
 /// The same weights with every kernel differentiable (unfolded backbone norms, composed

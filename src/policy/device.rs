@@ -61,7 +61,7 @@ impl fmt::Display for PolicyDevice {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             PolicyDevice::Cpu => write!(f, "cpu"),
-            PolicyDevice::CpuCandle => write!(f, "cpu (candle ops)"),
+            PolicyDevice::CpuCandle => write!(f, "cpu-candle"),
             PolicyDevice::Cuda(0) => write!(f, "cuda"),
             PolicyDevice::Cuda(n) => write!(f, "cuda:{n}"),
         }
@@ -82,6 +82,20 @@ impl FromStr for PolicyDevice {
                 None => Err(bad()),
             },
         }
+    }
+}
+
+/// As its `--device` text (`[policy] device = "cuda:1"`).
+impl serde::Serialize for PolicyDevice {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.to_string())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for PolicyDevice {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<PolicyDevice, D::Error> {
+        let text = String::deserialize(d)?;
+        text.parse().map_err(serde::de::Error::custom)
     }
 }
 

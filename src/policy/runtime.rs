@@ -92,9 +92,10 @@ impl ActPolicy {
 
     /// [`ActPolicy::from_dir`] on `device` (`--device`).
     pub fn from_dir_on(dir: &Path, device: PolicyDevice) -> Result<ActPolicy, PolicyError> {
+        // A device this build or machine cannot run fails before the checkpoint is read.
+        let (device, kernels) = device.open()?;
         let ck = read_checkpoint(dir)?;
-        let model = build_inference_model_on(&ck, device)?;
-        let device = model.device().clone();
+        let model = build_inference_model_on(&ck, &device, kernels)?;
         let norm = Normalizer::from_stats(&ck.cfg, &ck.stats, &dir.display().to_string())?;
         let num_parameters = count_parameters(&ck.tensors);
         let spec = spec_of(&ck.cfg, num_parameters);
