@@ -107,6 +107,9 @@ impl<S: EpisodeSink> EpisodeSink for CountingSink<S> {
     fn discard_episode(&mut self) -> Result<(), DatasetError> {
         self.inner.discard_episode()
     }
+    fn check_task(&self, task: &str) -> Result<(), String> {
+        self.inner.check_task(task)
+    }
     fn episode_list(&self) -> Vec<pact::dataset::EpisodeSummary> {
         self.inner.episode_list()
     }
@@ -161,7 +164,7 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
         }
     }
     let bench = pact::robot::sim::build_bench(&s)?;
-    let sink = wiring::open_sink(&s, args.root.as_deref(), true)
+    let mut sink = wiring::open_sink(&s, args.root.as_deref(), true)
         .with_context(|| format!("opening the dataset for {}", path.display()))?;
     let task = s.task_string();
     let held = sink.tasks().to_vec();
@@ -179,6 +182,9 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
             held.len() + 1,
             held[0]
         );
+    }
+    if args.force {
+        sink.allow_new_task();
     }
     if !sink.recovery_report().is_clean() {
         eprintln!(

@@ -132,6 +132,11 @@ pub trait EpisodeSink: Send {
     }
     /// Drop the episode in progress.
     fn discard_episode(&mut self) -> Result<(), DatasetError>;
+    /// Whether a recording of `task` may start: refused (with the fix) when the dataset
+    /// holds episodes of other tasks only and a new task was not allowed.
+    fn check_task(&self, _task: &str) -> Result<(), String> {
+        Ok(())
+    }
     /// The saved episodes, in order.
     fn episode_list(&self) -> Vec<EpisodeSummary> {
         Vec::new()

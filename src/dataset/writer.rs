@@ -71,6 +71,8 @@ pub struct DatasetWriter {
     lock: Option<WriterLock>,
     /// Frames of each saved episode, in order (for the Record screen's list).
     lengths: Vec<u64>,
+    /// A recording may add a task to a dataset of other tasks (`pact record --force`).
+    allow_new_task: bool,
 }
 
 /// Remove what an interrupted first save left (its marker says the files are ours).
@@ -277,11 +279,7 @@ impl DatasetWriter {
     }
 
     /// The next data, episodes and per-camera video files after `episodes`.
-    fn next_files(
-        info: &Info,
-        spec: &DatasetSpec,
-        episodes: &[EpisodeMeta],
-    ) -> NextFiles {
+    fn next_files(info: &Info, spec: &DatasetSpec, episodes: &[EpisodeMeta]) -> NextFiles {
         let cs = info.chunks_size;
         let after =
             |cf: Option<(u64, u64)>| cf.map(|(c, f)| next_chunk_file(c, f, cs)).unwrap_or((0, 0));
@@ -307,6 +305,11 @@ impl DatasetWriter {
     /// The tasks the dataset holds (saved episodes' and the one in progress).
     pub fn tasks(&self) -> &[String] {
         &self.tasks
+    }
+
+    /// Let recordings add a task to a dataset of other tasks (see [`EpisodeSink::check_task`]).
+    pub fn allow_new_task(&mut self) {
+        self.allow_new_task = true;
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -348,6 +351,7 @@ impl DatasetWriter {
             made_root: false,
             lock: None,
             lengths: episodes.iter().map(|e| e.length).collect(),
+            allow_new_task: false,
         }
     }
 
@@ -831,6 +835,22 @@ impl EpisodeSink for DatasetWriter {
 
     fn save_failed_episode(&mut self) -> Result<usize, DatasetError> {
         self.save_current(true)
+    }
+
+    fn check_task(&self, task: &str) -> Result<(), String> {
+        let saved = &self.tasks[..(self.info.total_tasks as usize).min(self.tasks.len())];
+        if self.info.total_episodes == 0 || self.allow_new_task || saved.iter().any(|t| t == task) {
+            return Ok(());
+        }
+        Err(format!(
+            "{}: the dataset holds episodes of {}; recording {task:?} would make it a dataset of {} tasks. \
+             Name the dataset's task in the session ([dataset] task = {:?}), record into another \
+             [dataset] root, or add the task deliberately with `pact record --force`",
+            self.root.display(),
+            saved.iter().map(|t| format!("{t:?}")).collect::<Vec<_>>().join(", "),
+            saved.len() + 1,
+            saved.first().cloned().unwrap_or_default()
+        ))
     }
 
     fn episode_list(&self) -> Vec<EpisodeSummary> {

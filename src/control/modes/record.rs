@@ -2,7 +2,8 @@
 //! recorded), for the planned number of episodes. Controls: next (save the episode, or end the
 //! reset early), failed (save the episode tagged as a failed demonstration: it stays in the
 //! dataset, training skips it), re-record (drop the episode and record it again after a
-//! reset), stop (save and finish). Each recorded tick pushes
+//! reset), stop (save and finish). A dataset that holds other tasks only is not recorded into
+//! unless its sink allows a new task (the sink's `check_task`). Each recorded tick pushes
 //! a [`FrameRecord`] with the clamped sent action, the raw leader action and the sim stage.
 //! In the sim the scene is reset per episode with seed = session seed + episode index.
 //! A failed save (or frame, or episode start) ends the recording with a true count in the
@@ -284,6 +285,11 @@ impl RecordMode {
                 if self.begin_next {
                     self.begin_next = false;
                     let task = self.plan.task.clone();
+                    if let Some(Err(why)) = ctx.sink.as_deref().map(|s| s.check_task(&task)) {
+                        ctx.events.error(ctx.t, format!("not recording: {why}"));
+                        self.done = true;
+                        return Proposal::finished();
+                    }
                     match ctx.sink.as_deref_mut().map(|s| s.begin_episode(&task)) {
                         Some(Ok(())) => {
                             self.open = true;
