@@ -281,10 +281,13 @@ fn the_environment_state_moves_with_the_objects() {
     assert!(area(&cleaner) < area(&dirty), "{dirty:?} → {cleaner:?}");
 }
 
+/// The environment state of every input a [`Recording`] policy was given.
+type Seen = Arc<Mutex<Vec<Option<Vec<f32>>>>>;
+
 /// Delegates to the loaded checkpoint and keeps every input's environment state.
 struct Recording {
     inner: Box<dyn Policy>,
-    seen: Arc<Mutex<Vec<Option<Vec<f32>>>>>,
+    seen: Seen,
 }
 
 impl Policy for Recording {
@@ -298,7 +301,7 @@ impl Policy for Recording {
 }
 
 /// A control loop on `session` with the env fixture loaded (recording its inputs).
-fn control_loop(session: &Session, dir: &Path) -> (ControlLoop, Arc<Mutex<Vec<Option<Vec<f32>>>>>) {
+fn control_loop(session: &Session, dir: &Path) -> (ControlLoop, Seen) {
     let seen = Arc::new(Mutex::new(Vec::new()));
     let policy = Recording {
         inner: load_policy(&fixture()).unwrap(),
