@@ -6,6 +6,9 @@
 //! open for writing or by `pact dataset repair` (the reader refuses it meanwhile, naming the
 //! repair); one interrupted before its plan leaves the dataset as it was.
 
+#[path = "common/ffmpeg.rs"]
+mod ffmpeg;
+
 use std::path::Path;
 use std::process::Command;
 use std::sync::Arc;
@@ -24,6 +27,13 @@ fn spec() -> DatasetSpec {
         cameras: vec![("top".into(), 12, 16)],
         video: false,
         record_stage: false,
+    }
+}
+
+fn video_spec() -> DatasetSpec {
+    DatasetSpec {
+        video: true,
+        ..spec()
     }
 }
 
@@ -55,7 +65,11 @@ fn frame(ep: usize, i: usize) -> FrameRecord {
 
 /// Episodes of `lens[k]` frames; those in `failed` saved as failed demonstrations.
 fn dataset(root: &Path, lens: &[usize], failed: &[usize]) {
-    let mut w = DatasetWriter::open_or_create(root, "local/test", spec()).unwrap();
+    dataset_with(root, spec(), lens, failed)
+}
+
+fn dataset_with(root: &Path, spec: DatasetSpec, lens: &[usize], failed: &[usize]) {
+    let mut w = DatasetWriter::open_or_create(root, "local/test", spec).unwrap();
     for (ep, &n) in lens.iter().enumerate() {
         w.begin_episode("feed the patient").unwrap();
         for i in 0..n {
@@ -294,4 +308,35 @@ fn pact_dataset_shows_the_tags_and_deletes() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["episodes"], 2);
     assert_eq!(v["failed_episodes"], serde_json::json!([]));
+}
+
+#[test]
+fn deleting_from_a_video_dataset_removes_its_mp4_and_keeps_the_others_aligned() {
+    if !ffmpeg::required("deleting_from_a_video_dataset") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    dataset_with(&root, video_spec(), &[6, 7, 8], &[0]);
+    let videos = |root: &Path| {
+        pact::dataset::episodes::sorted_nested(&root.join("videos/observation.images.top"), "mp4")
+            .unwrap()
+            .len()
+    };
+    assert_eq!(videos(&root), 3);
+    let d = delete::delete_episode(&root, 0).unwrap();
+    assert!(d.failed);
+    assert_eq!(videos(&root), 2, "the deleted episode's video is removed");
+    assert_valid(&root);
+    let r = DatasetReader::open(&root).unwrap();
+    assert_eq!((r.num_episodes(), r.num_frames()), (2, 15));
+    assert!(r.failed_episodes().is_empty());
+    let e = r.load_episode(1).unwrap();
+    assert_eq!(e.states[0], frame(2, 0).state);
+    assert_eq!(
+        e.images[0].1.len(),
+        8,
+        "every frame of the moved episode decodes"
+    );
+    lerobot_loads(&root, 2, 15);
 }
