@@ -154,6 +154,12 @@ fn a_refused_key_is_answered_on_the_screen_where_it_was_pressed() {
             "{w}x{h}: {footer}"
         );
     }
+    // The essential keys stay beside the answer where it fits.
+    let footer = screen_text(&app, 100, 40).pop().unwrap();
+    assert!(
+        footer.contains("p park") && footer.contains("q quit"),
+        "{footer}"
+    );
     // Only where it was pressed: the dashboard's footer shows its keys.
     app.screen = pact::ui::ScreenId::Dashboard;
     let footer = screen_text(&app, 100, 40).pop().unwrap();

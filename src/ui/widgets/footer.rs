@@ -1,8 +1,9 @@
 //! The footer: key hints generated from the keymap for the current screen or popup, so they
 //! are always accurate; E-STOP first. Each hint has a rank; when the row is too narrow the
 //! lesser hints go first, so E-STOP, quit and the screen's primary actions stay at 80 columns.
-//! For a few seconds after a key that asked for something, the row answers it instead (a
-//! refusal, "armed", a save), on the screen where the key was pressed; E-STOP stays first.
+//! For a few seconds after a key that asked for something, the row answers it (a refusal,
+//! "armed", a save) on the screen where the key was pressed: E-STOP first, the answer, then
+//! the essential keys where the whole answer fits beside them; never over a popup.
 
 use ratatui::layout::Rect;
 use ratatui::text::{Line, Span};
@@ -197,6 +198,9 @@ pub fn fitting(hints: Vec<Hint>, width: usize) -> Vec<Hint> {
 /// The answer to the last command key while it is fresh and this is the screen it was
 /// pressed on: the console's own note, or the loop's newest event since the key.
 pub fn feedback(app: &App) -> Option<(String, Level)> {
+    if app.popup.is_some() {
+        return None;
+    }
     let fb = app.feedback.as_ref()?;
     let now = app.snapshot.t;
     if fb.screen != app.screen || now - fb.since_t > FEEDBACK_S {
@@ -222,23 +226,37 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
             Level::Warn => Role::Warn,
             Level::Error => Role::Error,
         };
-        let key = format!(" {} ", Key::SPACE);
-        let head = format!("{} │ ", Action::EStop.label());
-        let room = (area.width as usize).saturating_sub(key.chars().count() + head.chars().count());
-        spans.push(Span::styled(key, theme.style(Role::EStop)));
-        spans.push(Span::styled(
-            format!("{} ", Action::EStop.label()),
-            theme.style(Role::Muted),
-        ));
+        // E-STOP, the answer, then the essential keys.
+        let width = area.width as usize;
+        let (estop, mut rest): (Vec<Hint>, Vec<Hint>) = hints(app)
+            .into_iter()
+            .filter(|h| h.rank <= RANK_ESSENTIAL)
+            .partition(|h| h.rank == RANK_ALWAYS);
+        let fixed = |hs: &[Hint]| hs.iter().map(Hint::width).sum::<usize>();
+        // the essential keys only where the whole answer fits beside them
+        if width.saturating_sub(fixed(&estop) + fixed(&rest) + 4) < text.chars().count() {
+            rest.clear();
+        }
+        let room = width.saturating_sub(fixed(&estop) + fixed(&rest) + 4);
+        push_hints(&mut spans, &estop, theme);
         spans.push(Span::styled("│ ", theme.style(Role::Muted)));
-        spans.push(Span::styled(
-            super::text::ellipsize(&text, room),
-            theme.style(role),
-        ));
+        let msg = super::text::ellipsize(&text, room);
+        let pad = room.saturating_sub(msg.chars().count());
+        spans.push(Span::styled(msg, theme.style(role)));
+        if !rest.is_empty() {
+            spans.push(Span::raw(" ".repeat(pad)));
+            spans.push(Span::styled(" │", theme.style(Role::Muted)));
+            push_hints(&mut spans, &rest, theme);
+        }
         f.render_widget(Paragraph::new(Line::from(spans)), area);
         return;
     }
-    for h in fitting(hints(app), area.width as usize) {
+    push_hints(&mut spans, &fitting(hints(app), area.width as usize), theme);
+    f.render_widget(Paragraph::new(Line::from(spans)), area);
+}
+
+fn push_hints(spans: &mut Vec<Span<'static>>, hints: &[Hint], theme: &Theme) {
+    for h in hints {
         let key_role = if h.estop { Role::EStop } else { Role::Focus };
         spans.push(Span::styled(format!(" {} ", h.key), theme.style(key_role)));
         spans.push(Span::styled(
@@ -246,7 +264,6 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
             theme.style(Role::Muted),
         ));
     }
-    f.render_widget(Paragraph::new(Line::from(spans)), area);
 }
 
 #[cfg(test)]
