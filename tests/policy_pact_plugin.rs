@@ -30,8 +30,11 @@ fn max_abs(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// pact's flattened chunk for one input file, and the committed one it must match.
+type ChunkPair = (Vec<f32>, Vec<f32>);
+
 /// pact's chunks for every `inputs_<k>` of a case, next to the committed `expected_<k>`.
-fn run_case(name: &str) -> (ActPolicy, Vec<(Vec<f32>, Vec<f32>)>) {
+fn run_case(name: &str) -> (ActPolicy, Vec<ChunkPair>) {
     let dir = case_dir(name);
     let mut policy = ActPolicy::from_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
     let mut pairs = Vec::new();
