@@ -2,7 +2,7 @@
 //! output path is shown where it is written and printed at quit, and checkpoints are looked
 //! for by the one rule `pact models` uses — the session's `[policy] search`, then `--models`.
 //! The Models screen names the directories it searched, the Record screen the dataset it
-//! saves to, the Run screen the trials log; after `q` the terminal gets both paths.
+//! saves to, the Run and Results screens the trials log; after `q` the terminal gets both paths.
 
 mod common;
 
@@ -57,6 +57,12 @@ fn the_console_shows_where_it_writes_and_searches_as_pact_models_does() {
     console.wait_for("the trials log's path", t, |c| {
         c.shown()
             .contains("scores to data/sim-feeding.trials.jsonl")
+    });
+
+    console.keys.write_all(b"7").unwrap();
+    console.wait_for("the trials log's path on Results", t, |c| {
+        let s = c.shown();
+        s.contains("Accuracy") && s.contains("scores to data/sim-feeding.trials.jsonl")
     });
 
     console.keys.write_all(b"q").unwrap();

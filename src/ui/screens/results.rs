@@ -116,7 +116,8 @@ pub fn draw(f: &mut Frame, area: Rect, app: &App, theme: &Theme) {
         0 => "Accuracy (% success; _ = no trials)".to_string(),
         n => format!("Accuracy (% success of all trials, {n} e-stopped; _ = no trials)"),
     };
-    let block = panel(&title, theme);
+    let block =
+        panel(&title, theme).title_bottom(crate::ui::widgets::paths::trials_line(app, theme));
     let inner = block.inner(table_area);
     f.render_widget(block, table_area);
     let [head, body] = Layout::vertical([Constraint::Length(1), Constraint::Min(0)]).areas(inner);
