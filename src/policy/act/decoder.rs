@@ -176,18 +176,8 @@ impl Decoder {
         Ok(())
     }
 
-    /// `mem`: encoder output (B, S, D); `mem_pos`: (1, S, D); `qpos`: (1, C, D). → (B, C, D)
-    pub fn forward(
-        &self,
-        mem: &Tensor,
-        mem_pos: &Tensor,
-        qpos: &Tensor,
-        ctx: &mut Ctx,
-    ) -> Result<Tensor> {
-        self.forward_kept(mem, mem_pos, qpos, None, ctx)
-    }
-
-    /// [`Decoder::forward`]; in training with `kept`, the last layer's cross-attention
+    /// `mem`: encoder output (B, S, D); `mem_pos`: (1, S, D); `qpos`: (1, C, D) → (B, C, D).
+    /// In training with `kept`, the last layer's cross-attention
     /// output projection, feed-forward block and norms, and the final norm, run on the kept
     /// query rows only (each query's output depends on the others only through the
     /// self-attention before them). The rows left out come back as zeros: the loss masks

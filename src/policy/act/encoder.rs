@@ -33,17 +33,6 @@ impl EncoderLayer {
         })
     }
 
-    /// `x`: (B, S, D); `pos`: (1 or B, S, D); `mask`: additive key-padding mask.
-    pub fn forward(
-        &self,
-        x: &Tensor,
-        pos: &Tensor,
-        mask: Option<&Tensor>,
-        ctx: &mut Ctx,
-    ) -> Result<Tensor> {
-        self.forward_leading(x, pos, mask, ctx, x.dim(1)?)
-    }
-
     /// The layer's output for the first `rows` tokens only, (B, rows, D): every token is
     /// still a key and a value, but the queries, the feed-forward block and the norms run on
     /// those rows alone (everything after attention is row by row).

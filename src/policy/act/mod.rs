@@ -2,16 +2,16 @@
 //! `model.safetensors` loads through a VarBuilder. PACT reuses this model with its phase token
 //! switched on (see [`crate::policy::phase`]).
 
-pub mod backbone;
+pub(crate) mod backbone;
 pub mod config;
-pub mod decoder;
-pub mod encoder;
+pub(crate) mod decoder;
+pub(crate) mod encoder;
 pub mod layers;
 pub mod model;
 pub mod normalize;
-pub mod position;
-pub mod row_pack;
-pub mod small_backbone;
+pub(crate) mod position;
+pub(crate) mod row_pack;
+pub(crate) mod small_backbone;
 #[cfg(test)]
 pub(crate) mod test_util;
-pub mod vae;
+pub(crate) mod vae;

@@ -39,10 +39,6 @@ impl SmallBackbone {
         }
         Ok(x)
     }
-
-    pub fn out_size(&self, n: usize) -> usize {
-        small_out(n, self.convs.len())
-    }
 }
 
 /// `relu?(conv2d(x, w, stride 2, padding 1) + b)` for a 3×3 kernel
