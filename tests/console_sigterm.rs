@@ -15,108 +15,17 @@
 mod common;
 
 use std::io::{Read, Write};
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::fd::AsRawFd;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use common::emulated::{calibrated_emulator, save_calibration, SO_CAL};
+use common::pty::{drain, open_terminal, screen_text};
 use pact::robot::emulator::EmulatorHandle;
 use pact::robot::protocol::Protocol;
-
-/// A pseudo-terminal for the child: the master stays here, the slave becomes its terminal.
-fn open_terminal(cols: u16, rows: u16) -> (OwnedFd, OwnedFd) {
-    let mut master: libc::c_int = -1;
-    let mut slave: libc::c_int = -1;
-    let ws = libc::winsize {
-        ws_row: rows,
-        ws_col: cols,
-        ws_xpixel: 0,
-        ws_ypixel: 0,
-    };
-    // SAFETY: openpty writes two fds into the ints; name and termios are null, ws is valid.
-    let rc = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            std::ptr::null_mut(),
-            std::ptr::null(),
-            &ws,
-        )
-    };
-    assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
-    // SAFETY: both fds were just returned by openpty and are owned by nobody else.
-    unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) }
-}
-
-/// Everything the console drew, kept by a thread that drains the master side (a full pty
-/// would block the child's writes).
-fn drain(master: std::fs::File) -> Arc<Mutex<Vec<u8>>> {
-    let out = Arc::new(Mutex::new(Vec::new()));
-    let sink = Arc::clone(&out);
-    std::thread::spawn(move || {
-        let mut master = master;
-        let mut buf = [0u8; 4096];
-        // Ends with EIO once the child has exited and no slave fd is left open.
-        while let Ok(n) = master.read(&mut buf) {
-            if n == 0 {
-                break;
-            }
-            sink.lock().unwrap().extend_from_slice(&buf[..n]);
-        }
-    });
-    out
-}
-
-/// The screen as the console drew it, replayed onto a `cols` × `rows` grid: ratatui's
-/// crossterm backend positions the cursor (`ESC [ row ; col H`) and prints; colours and other
-/// sequences are skipped. Enough to read the screen in a failure message and look for words.
-fn screen_text(raw: &[u8], cols: usize, rows: usize) -> String {
-    let s = String::from_utf8_lossy(raw);
-    let mut grid = vec![vec![' '; cols]; rows];
-    let (mut r, mut c) = (0usize, 0usize);
-    let mut chars = s.chars().peekable();
-    while let Some(ch) = chars.next() {
-        if ch == '\x1b' {
-            if chars.peek() != Some(&'[') {
-                chars.next();
-                continue;
-            }
-            chars.next();
-            let mut params = String::new();
-            let mut fin = ' ';
-            for d in chars.by_ref() {
-                if ('@'..='~').contains(&d) {
-                    fin = d;
-                    break;
-                }
-                params.push(d);
-            }
-            if fin == 'H' {
-                let mut it = params.split(';').map(|v| v.parse::<usize>().unwrap_or(1));
-                r = it.next().unwrap_or(1).saturating_sub(1);
-                c = it.next().unwrap_or(1).saturating_sub(1);
-            } else if fin == 'J' && params == "2" {
-                grid = vec![vec![' '; cols]; rows];
-            }
-        } else if ch == '\r' {
-            c = 0;
-        } else if ch == '\n' {
-            r += 1;
-        } else if !ch.is_control() {
-            if r < rows && c < cols {
-                grid[r][c] = ch;
-            }
-            c += 1;
-        }
-    }
-    grid.iter()
-        .map(|row| row.iter().collect::<String>().trim_end().to_string())
-        .collect::<Vec<_>>()
-        .join("\n")
-}
 
 const COLS: u16 = 120;
 const ROWS: u16 = 40;
