@@ -121,14 +121,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     serde_json::json!({"checkpoint": checkpoint.display().to_string(), "arch": spec.arch,
                         "dim": spec.dim, "cameras": spec.cameras, "steps": ms.len(), "median_ms": median,
                         "p90_ms": p90, "min_ms": ms[0], "threads": threads, "temporal_ensemble_coeff": coeff,
-                        "env_state": env_source})
+                        "env_state": env_source, "device": device.to_string()})
                 );
             } else {
                 if let Some(src) = &env_source {
                     println!("environment state ({} values): {src}", spec.env_state_dim);
                 }
                 println!(
-                    "{} d={} {} camera(s): median {median:.2} ms, p90 {p90:.2} ms over {} steps (TE {coeff}, model every step)",
+                    "{} d={} {} camera(s) on {device}: median {median:.2} ms, p90 {p90:.2} ms over {} steps (TE {coeff}, model every step)",
                     spec.arch,
                     spec.dim,
                     spec.cameras.len(),
