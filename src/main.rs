@@ -48,8 +48,8 @@ enum Cmd {
     Eval(cli::eval::Args),
     /// Saliency maps of a policy on a recorded episode (image heatmaps, phase gradient).
     Saliency(cli::saliency::Args),
-    /// Benchmarks: reproduce the paper's accuracy table in the simulator.
-    Bench(cli::bench::Args),
+    /// Experiments: the paper's accuracy table in the simulator, and success vs training steps.
+    Experiment(cli::experiment::Args),
     /// Calibrate a real arm (LeRobot calibration files).
     Calibrate(cli::calibrate::Args),
     /// List serial ports and the arms on them.
@@ -184,7 +184,7 @@ fn run(args: Cli) -> anyhow::Result<()> {
         Some(Cmd::Models(a)) => cli::models::run(a, args.session),
         Some(Cmd::Eval(a)) => cli::eval::run(a),
         Some(Cmd::Saliency(a)) => cli::saliency::run(a, args.session),
-        Some(Cmd::Bench(a)) => cli::bench::run(a),
+        Some(Cmd::Experiment(a)) => cli::experiment::run(a),
         Some(Cmd::Calibrate(a)) => cli::calibrate::run(a),
         Some(Cmd::Ports(a)) => cli::ports::run(a),
         Some(Cmd::Emulate(a)) => cli::emulate::run(a),

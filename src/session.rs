@@ -545,10 +545,16 @@ task = "feeding"
 
     #[test]
     fn environment_state_is_a_boolean() {
-        let on = MIN.replace("task = \"feeding\"", "task = \"feeding\"\nenvironment_state = true");
+        let on = MIN.replace(
+            "task = \"feeding\"",
+            "task = \"feeding\"\nenvironment_state = true",
+        );
         let s = Session::parse(&on, Path::new("t.toml")).unwrap();
         assert!(s.sim.unwrap().environment_state);
-        let bad = MIN.replace("task = \"feeding\"", "task = \"feeding\"\nenvironment_state = \"yes\"");
+        let bad = MIN.replace(
+            "task = \"feeding\"",
+            "task = \"feeding\"\nenvironment_state = \"yes\"",
+        );
         let e = Session::parse(&bad, Path::new("bad.toml"))
             .unwrap_err()
             .to_string();

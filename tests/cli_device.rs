@@ -1,5 +1,5 @@
 //! `--device cpu|cuda[:N]` of `pact train`, `pact eval`, `pact policy infer|bench` and
-//! `pact bench table`, and the session's `[policy] device`: a device this build cannot run
+//! `pact experiment table`, and the session's `[policy] device`: a device this build cannot run
 //! fails in one line naming the fix, before any file is read; a misspelt one is refused by
 //! the parser. (`--device cpu`, the default, is what every other CLI test runs.)
 
@@ -51,13 +51,13 @@ fn cuda_without_the_feature_fails_in_one_line_before_reading_anything() {
         ],
         &[
             "policy",
-            "bench",
+            "latency",
             "--checkpoint",
             missing,
             "--device",
             "cuda",
         ],
-        &["bench", "table", "--out", out, "--device", "cuda:1"],
+        &["experiment", "table", "--out", out, "--device", "cuda:1"],
     ];
     for args in runs {
         let o = pact(args);
@@ -78,7 +78,7 @@ fn cuda_without_the_feature_fails_in_one_line_before_reading_anything() {
 
 #[test]
 fn a_misspelt_device_is_refused_naming_the_choices() {
-    let o = pact(&["policy", "bench", "--checkpoint", "x", "--device", "gpu"]);
+    let o = pact(&["policy", "latency", "--checkpoint", "x", "--device", "gpu"]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("expected cpu, cuda or cuda:N"), "{err}");

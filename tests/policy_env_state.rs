@@ -1,5 +1,5 @@
 //! Checkpoints with an `observation.environment_state` input (LeRobot's env fixtures): the
-//! runtime feeds the input's environment state and matches LeRobot, `pact policy bench` runs
+//! runtime feeds the input's environment state and matches LeRobot, `pact policy latency` runs
 //! them on an observation file's values or zeros, the sim publishes each task's documented
 //! object positions with `[sim] environment_state = true`, such a checkpoint runs in the
 //! control loop on it, and pre-flight refuses a session that gives none or another length.
@@ -82,7 +82,7 @@ fn predict_chunk_feeds_the_environment_state_and_matches_lerobot() {
 fn policy_bench_runs_an_env_state_checkpoint_on_zeros_or_the_observation_file() {
     let ck = fixture();
     let ck = ck.to_str().unwrap();
-    let o = pact(&["policy", "bench", "--checkpoint", ck, "--steps", "3"]);
+    let o = pact(&["policy", "latency", "--checkpoint", ck, "--steps", "3"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -99,7 +99,7 @@ fn policy_bench_runs_an_env_state_checkpoint_on_zeros_or_the_observation_file() 
     let obs = obs.to_str().unwrap();
     let o = pact(&[
         "policy",
-        "bench",
+        "latency",
         "--checkpoint",
         ck,
         "--steps",
@@ -121,7 +121,7 @@ fn policy_bench_runs_an_env_state_checkpoint_on_zeros_or_the_observation_file() 
     );
     let o = pact(&[
         "policy",
-        "bench",
+        "latency",
         "--checkpoint",
         ck,
         "--steps",
@@ -142,7 +142,7 @@ fn policy_bench_runs_an_env_state_checkpoint_on_zeros_or_the_observation_file() 
     let no_env = fixture().join("expected_0.safetensors");
     let o = pact(&[
         "policy",
-        "bench",
+        "latency",
         "--checkpoint",
         ck,
         "--obs",
@@ -158,7 +158,7 @@ fn policy_bench_runs_an_env_state_checkpoint_on_zeros_or_the_observation_file() 
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/act/r18_post_1cam");
     let o = pact(&[
         "policy",
-        "bench",
+        "latency",
         "--checkpoint",
         camera_model.to_str().unwrap(),
         "--obs",

@@ -10,7 +10,9 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use anyhow::Context;
-use pact::robot::calibration::procedure::{build, calibration_path, Procedure, ProcedureView, Step};
+use pact::robot::calibration::procedure::{
+    build, calibration_path, Procedure, ProcedureView, Step,
+};
 use pact::robot::serial_arm::{ArmSpec, SerialArm};
 use pact::robot::{koch, so_arm, JOINT_NAMES};
 

@@ -1,13 +1,13 @@
 //! Subcommand front ends: argument parsing, progress output and error context. The work
 //! itself lives in the library modules.
 
-pub mod bench;
 pub mod calibrate;
 pub mod cameras;
 pub mod console;
 pub mod dataset;
 pub mod emulate;
 pub mod eval;
+pub mod experiment;
 pub mod models;
 pub mod policy;
 pub mod ports;

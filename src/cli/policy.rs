@@ -1,5 +1,5 @@
 //! `pact policy infer` (one chunk from an observation file, for parity checks) and
-//! `pact policy bench` (median / p90 latency of a control step with temporal ensembling on;
+//! `pact policy latency` (median / p90 latency of a control step with temporal ensembling on;
 //! a model's environment-state input gets an observation file's values or zeros).
 
 use std::path::{Path, PathBuf};
@@ -41,7 +41,7 @@ pub enum Cmd {
         device: PolicyDevice,
     },
     /// Time control steps with temporal ensembling on (model every step), synthetic inputs.
-    Bench {
+    Latency {
         #[arg(long)]
         checkpoint: PathBuf,
         /// Observation file (as for `infer`) whose `observation.environment_state` is fed to a
@@ -83,7 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             eprintln!("wrote {} (action [{c}, {a}])", out.display());
             Ok(())
         }
-        Cmd::Bench {
+        Cmd::Latency {
             checkpoint,
             obs,
             steps,
@@ -140,7 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-/// Give a model with an environment-state input the `want` values `pact policy bench` feeds:
+/// Give a model with an environment-state input the `want` values `pact policy latency` feeds:
 /// the observation file's `observation.environment_state`, else zeros. Returns what was fed
 /// (None for a model without that input; then `--obs` is refused, it would not be used).
 fn bench_env_state(

@@ -9,12 +9,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::control_loop::{ControlError, ControlLoop, ControlOptions};
-use crate::stats::wilson_95;
 use super::snapshot::{ArmedMode, Command, SafetyState, TrialOutcome};
 use super::wiring;
 use crate::dataset::DatasetError;
 use crate::policy::{load_policy_on, PolicyDevice};
 use crate::session::{Session, TaskKind};
+use crate::stats::wilson_95;
 
 /// First evaluation seed; recordings use the session seed (0 by default) + episode index.
 pub const EVAL_SEED_BASE: u64 = 1_000_000;
@@ -32,7 +32,7 @@ pub struct EvalOptions {
     pub te: bool,
     pub seed: u64,
     /// Sim seed of the first trial (trial k uses `first_seed + k`); default
-    /// [`eval_seed`]`(seed, 0)`. Callers with their own seed plan (`pact bench table`) set it.
+    /// [`eval_seed`]`(seed, 0)`. Callers with their own seed plan (`pact experiment table`) set it.
     pub first_seed: Option<u64>,
     /// Dataset directory for the rollouts (default [`default_out`]:
     /// `data/eval/<checkpoint name>-<task>-<te|chunked>`).

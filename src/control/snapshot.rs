@@ -268,7 +268,10 @@ pub struct CalibrationView {
     /// Arms of this bench that can be calibrated (none on the simulated bench).
     pub arms: Vec<CalibrationArm>,
     /// The procedure in progress (or just finished) and its arm.
-    pub procedure: Option<(CalibrationArm, crate::robot::calibration::procedure::ProcedureView)>,
+    pub procedure: Option<(
+        CalibrationArm,
+        crate::robot::calibration::procedure::ProcedureView,
+    )>,
 }
 
 impl CalibrationView {

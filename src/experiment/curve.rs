@@ -1,4 +1,4 @@
-//! The learning curve of a bench run: success vs training steps. The bench's trainer keeps a
+//! The learning curve of a table run: success vs training steps. The table's trainer keeps a
 //! checkpoint every 250 steps (`models/<task>-<arch>-<dim>/checkpoints/<step>/`), so
 //! the curve evaluates those of one dim, with the table's trial seeds, and shows whether a
 //! cell is limited by its training budget or by the method. Rows are written to
@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::plan::{EvalJob, TeMode, TrainJob, EVAL_SEED_BASE, SEEDS_PER_SLOT};
 use super::stages::Evaluator;
 use super::ExperimentError;
-use crate::report::table::{Arch, BenchCell};
+use crate::report::table::{Arch, TableCell};
 
 /// One point: `successes` of `trials` for a model after `steps` training steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -39,9 +39,9 @@ impl CurveRow {
 /// What to evaluate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CurvePlan {
-    /// The bench run's results directory (its `models/`), and where the curve is written.
-    pub bench: PathBuf,
-    /// In the bench run's order: a task's trial seeds depend on its position.
+    /// The table run's results directory (its `models/`), and where the curve is written.
+    pub table: PathBuf,
+    /// In the table run's order: a task's trial seeds depend on its position.
     pub tasks: Vec<String>,
     pub archs: Vec<Arch>,
     pub dim: usize,
@@ -76,8 +76,8 @@ impl std::fmt::Display for CurvePoint {
 }
 
 /// The file the rows go to.
-pub fn curve_path(bench: &Path) -> PathBuf {
-    bench.join("learning_curve.json")
+pub fn curve_path(table: &Path) -> PathBuf {
+    table.join("learning_curve.json")
 }
 
 /// The checkpoint of the model in `model_dir` after `step` steps: the periodic one, or the
@@ -105,12 +105,12 @@ impl CurvePlan {
         let mut points = Vec::new();
         let mut missing = Vec::new();
         for (ti, task) in self.tasks.iter().enumerate() {
-            // The table's seeds for this task (plan::BenchPlan::eval_jobs).
+            // The table's seeds for this task (plan::TablePlan::eval_jobs).
             let base = EVAL_SEED_BASE + ti as u64 * SEEDS_PER_SLOT;
             let seeds: Vec<u64> = (0..self.trials as u64).map(|k| base + k).collect();
             for arch in &self.archs {
                 let model = self
-                    .bench
+                    .table
                     .join("models")
                     .join(format!("{task}-{arch}-{}", self.dim));
                 for &steps in &self.steps {
@@ -134,7 +134,7 @@ impl CurvePlan {
         }
         if !missing.is_empty() {
             return bad(format!(
-                "no checkpoint for {} (train the bench run further, or pick --steps at its checkpoints)",
+                "no checkpoint for {} (train the table run further, or pick --steps at its checkpoints)",
                 missing.join(", ")
             ));
         }
@@ -145,7 +145,7 @@ impl CurvePlan {
 /// The table's own cells as curve points: a final model evaluated with the curve's trial
 /// count is the curve's point at its step count (same checkpoint, same trial seeds), so it is
 /// not evaluated twice. Cells of other dims or trial counts are left out.
-pub fn rows_from_table(cells: &[BenchCell], dim: usize, trials: usize) -> Vec<CurveRow> {
+pub fn rows_from_table(cells: &[TableCell], dim: usize, trials: usize) -> Vec<CurveRow> {
     cells
         .iter()
         .filter(|c| c.dim == dim && c.trials == trials)
@@ -228,7 +228,7 @@ pub fn run_curve<E: Evaluator>(
     evaluator_for: &(dyn Fn(&CurvePoint) -> E + Sync),
     on_event: &(dyn Fn(CurveEvent) + Sync),
 ) -> Result<Vec<CurveRow>, ExperimentError> {
-    let path = curve_path(&plan.bench);
+    let path = curve_path(&plan.table);
     let rows = read_rows(&path)?;
     let mut todo = Vec::new();
     for p in plan.points()? {
@@ -345,8 +345,8 @@ mod tests {
         }
     }
 
-    fn fake_model(bench: &Path, key: &str, periodic: &[usize], last: usize) {
-        let m = bench.join("models").join(key);
+    fn fake_model(table: &Path, key: &str, periodic: &[usize], last: usize) {
+        let m = table.join("models").join(key);
         for s in periodic {
             let d = m.join("checkpoints").join(format!("{s:06}"));
             std::fs::create_dir_all(&d).unwrap();
@@ -357,20 +357,20 @@ mod tests {
     }
 
     /// The dim-64 models of [`plan`]'s tasks and archs.
-    fn fake_models(bench: &Path, periodic: &[usize], last: usize) {
+    fn fake_models(table: &Path, periodic: &[usize], last: usize) {
         for key in [
             "feeding-act-64",
             "feeding-pact-64",
             "wiping-act-64",
             "wiping-pact-64",
         ] {
-            fake_model(bench, key, periodic, last);
+            fake_model(table, key, periodic, last);
         }
     }
 
-    fn plan(bench: &Path, steps: Vec<usize>) -> CurvePlan {
+    fn plan(table: &Path, steps: Vec<usize>) -> CurvePlan {
         CurvePlan {
-            bench: bench.to_path_buf(),
+            table: table.to_path_buf(),
             tasks: vec!["feeding".into(), "wiping".into()],
             archs: vec![Arch::Act, Arch::Pact],
             dim: 64,
@@ -424,9 +424,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         fake_models(dir.path(), &[1000], 2000);
         let cells = vec![
-            BenchCell::new("feeding", Arch::Pact, 64, true, 5, 4, 2000, 7),
-            BenchCell::new("feeding", Arch::Pact, 32, true, 5, 1, 2000, 7),
-            BenchCell::new("wiping", Arch::Act, 64, false, 10, 1, 2000, 7),
+            TableCell::new("feeding", Arch::Pact, 64, true, 5, 4, 2000, 7),
+            TableCell::new("feeding", Arch::Pact, 32, true, 5, 1, 2000, 7),
+            TableCell::new("wiping", Arch::Act, 64, false, 10, 1, 2000, 7),
         ];
         let rows = rows_from_table(&cells, 64, 5);
         assert_eq!(rows.len(), 1);

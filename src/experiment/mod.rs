@@ -1,4 +1,4 @@
-//! Experiments: the `pact bench table` grid that reproduces the paper's Table 1 in the
+//! Experiments: the `pact experiment table` grid that reproduces the paper's Table 1 in the
 //! simulator. [`plan`] enumerates the cells and their seeds, [`state`] keeps the resumable
 //! progress file, [`stages`] are the seams to the recorder / trainer / evaluator (the real
 //! ones: [`sim_stages`] and [`policy_trainer`]), and [`runner`] drives them and writes `table.md`, `results.json` and the plots.
@@ -13,17 +13,17 @@ pub mod state;
 
 use std::path::PathBuf;
 
-pub use plan::{BenchPlan, EvalJob, Profile, TeMode, TrainJob};
-pub use runner::{run_bench, BenchEvent};
+pub use plan::{EvalJob, Profile, TablePlan, TeMode, TrainJob};
+pub use runner::{run_table, TableEvent};
 pub use stages::{
     ActionTrace, EvalSummary, Evaluator, Recorder, StageError, TrainSummary, Trainer,
 };
-pub use state::BenchState;
+pub use state::TableState;
 
-/// What stops a bench run.
+/// What stops a table run.
 #[derive(Debug, thiserror::Error)]
 pub enum ExperimentError {
-    #[error("bad bench plan: {0}")]
+    #[error("bad table plan: {0}")]
     Plan(String),
     #[error(
         "{path}: this results directory was started with different settings ({detail}); \

@@ -1,4 +1,4 @@
-//! The bench grid: which (task, arch, dim) models to train, which (…, TE) cells to evaluate,
+//! The table grid: which (task, arch, dim) models to train, which (…, TE) cells to evaluate,
 //! with how many demos / steps / trials, and the seeds. Recording, training and evaluation
 //! seeds live in disjoint ranges, so no evaluation episode repeats a demonstration or a
 //! training draw.
@@ -40,12 +40,12 @@ impl TeMode {
 
 /// Default settings of a run.
 ///
-/// Sized by measurement on the 2-core CPU this project runs on (`pact bench table --jobs 2`:
+/// Sized by measurement on the 2-core CPU this project runs on (`pact experiment table --jobs 2`:
 /// two models at once, one thread each; two 48×64 cameras, small backbone, chunk 50,
 /// batch 8). Seconds per training step with two models training side by side (a release
 /// build of an earlier trainer, `pact train … --steps N` pairs, validation and loading
 /// included): 0.065–0.10 / 0.125 / 0.15 / 0.38 / 1.2–1.45 at dims 32 / 64 / 128 / 256 / 512.
-/// One TE control step (the model runs every tick, `pact policy bench`): 2 ms at dim 32,
+/// One TE control step (the model runs every tick, `pact policy latency`): 2 ms at dim 32,
 /// 28 ms at 512.
 /// Evaluation with TE at dim 512 is the largest single cost (10 trials × up to 900 ticks ×
 /// 28 ms ≈ 4–5 min per cell, about 100 CPU-minutes of evaluation in all), so training gets
@@ -119,9 +119,9 @@ pub const EVAL_SEED_BASE: u64 = 3_000_000;
 /// Room for this many seeds per (task, cell) in each range.
 pub const SEEDS_PER_SLOT: u64 = 10_000;
 
-/// The full description of a bench run (what the state file fingerprints).
+/// The full description of a table run (what the state file fingerprints).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct BenchPlan {
+pub struct TablePlan {
     pub tasks: Vec<String>,
     pub dims: Vec<usize>,
     pub archs: Vec<Arch>,
@@ -203,7 +203,7 @@ impl std::fmt::Display for EvalJob {
     }
 }
 
-impl BenchPlan {
+impl TablePlan {
     /// A plan from the CLI's lists, filled in from `profile` where `steps` is not given.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
@@ -217,7 +217,7 @@ impl BenchPlan {
         lr: Option<f64>,
         profile: Profile,
         out: &Path,
-    ) -> Result<BenchPlan, ExperimentError> {
+    ) -> Result<TablePlan, ExperimentError> {
         let bad = |m: String| Err(ExperimentError::Plan(m));
         if tasks.is_empty() || dims.is_empty() || archs.is_empty() {
             return bad("--tasks, --dims and --archs each need at least one value".into());
@@ -275,7 +275,7 @@ impl BenchPlan {
             .iter()
             .map(|d| lr.unwrap_or_else(|| profile.train_lr(*d)))
             .collect();
-        Ok(BenchPlan {
+        Ok(TablePlan {
             tasks,
             dims,
             archs,
@@ -367,8 +367,8 @@ impl BenchPlan {
 mod tests {
     use super::*;
 
-    fn plan(profile: Profile) -> BenchPlan {
-        BenchPlan::new(
+    fn plan(profile: Profile) -> TablePlan {
+        TablePlan::new(
             vec!["feeding".into(), "wiping".into(), "fetching".into()],
             profile.dims(),
             vec![Arch::Pact, Arch::Act],
@@ -433,7 +433,7 @@ mod tests {
     #[test]
     fn bad_plans_are_explained() {
         let e = |dims: Vec<usize>, demos, trials, steps| {
-            BenchPlan::new(
+            TablePlan::new(
                 vec!["feeding".into()],
                 dims,
                 vec![Arch::Act],
@@ -453,7 +453,7 @@ mod tests {
         assert!(e(vec![32], 10, 0, None).contains("--trials"));
         assert!(e(vec![32], 10, 10, Some(0)).contains("--steps"));
         for lr in [0.0, -1e-3, 1.5, f64::NAN] {
-            let err = BenchPlan::new(
+            let err = TablePlan::new(
                 vec!["feeding".into()],
                 vec![32],
                 vec![Arch::Act],
@@ -469,7 +469,7 @@ mod tests {
             .to_string();
             assert!(err.contains("--lr"), "{err}");
         }
-        let p = BenchPlan::new(
+        let p = TablePlan::new(
             vec!["a".into(), "a".into()],
             vec![64, 32, 64],
             vec![Arch::Pact, Arch::Act, Arch::Pact],
@@ -497,7 +497,7 @@ mod tests {
     fn learning_rates_follow_the_dim_unless_given_and_reach_every_job() {
         let p = plan(Profile::Full);
         assert_eq!(p.train_lr, vec![1e-3, 1e-4, 1e-4, 1e-4, 1e-4]);
-        let lr_of = |p: &BenchPlan, key: &str| {
+        let lr_of = |p: &TablePlan, key: &str| {
             p.train_jobs()
                 .into_iter()
                 .find(|j| j.key() == key)
@@ -506,7 +506,7 @@ mod tests {
         assert_eq!(lr_of(&p, "wiping-act-32"), Some(1e-3));
         assert_eq!(lr_of(&p, "wiping-act-64"), Some(1e-4));
         assert_eq!(lr_of(&p, "fetching-pact-512"), Some(1e-4));
-        let fixed = BenchPlan::new(
+        let fixed = TablePlan::new(
             vec!["feeding".into()],
             vec![32, 512],
             vec![Arch::Pact],
@@ -523,7 +523,7 @@ mod tests {
         // A state file from before learning rates were planned: LeRobot's 1e-4 everywhere.
         let mut json = serde_json::to_value(&p).unwrap();
         json.as_object_mut().unwrap().remove("train_lr");
-        let old: BenchPlan = serde_json::from_value(json).unwrap();
+        let old: TablePlan = serde_json::from_value(json).unwrap();
         assert_eq!(old.lr_at(0), LEGACY_LR);
         assert_eq!(old.train_jobs()[0].lr, 1e-4);
     }

@@ -22,7 +22,7 @@ pub struct PolicyTrainer {
     pub save_every: usize,
     /// Action chunk length.
     pub chunk: usize,
-    /// Where the models train (`pact bench table --device`).
+    /// Where the models train (`pact experiment table --device`).
     pub device: PolicyDevice,
 }
 
@@ -91,7 +91,7 @@ impl Trainer for PolicyTrainer {
             progress(r.step, job.steps);
             if self.save_every > 0 && r.step % self.save_every == 0 && r.step < job.steps {
                 tr.save(out)?;
-                // Kept for `pact bench curve`: the model as it was at this step.
+                // Kept for `pact experiment curve`: the model as it was at this step.
                 tr.save(&out.join("checkpoints").join(format!("{:06}", r.step)))?;
             }
         }
@@ -133,7 +133,7 @@ mod tests {
             video: false,
             record_stage: false,
         };
-        let mut w = DatasetWriter::create(root, "local/bench-test", spec).unwrap();
+        let mut w = DatasetWriter::create(root, "local/table-test", spec).unwrap();
         for ep in 0..episodes {
             w.begin_episode("feeding").unwrap();
             for i in 0..len {

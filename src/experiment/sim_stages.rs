@@ -1,8 +1,8 @@
-//! The real recorder and evaluator of a bench run, on the simulated bench: demonstrations are
+//! The real recorder and evaluator of a table run, on the simulated bench: demonstrations are
 //! recorded through the control loop in Record mode with the scripted demonstrator as the
 //! leader (what `pact record` does), and every cell is scored by `control::eval::evaluate`
 //! (what `pact eval` does). Both run the loop synchronously on the unpaced sim clock, so a
-//! seed reproduces a run exactly. Camera images are rendered at the bench's size (smaller than
+//! seed reproduces a run exactly. Camera images are rendered at the table's size (smaller than
 //! the console's default, to keep training inside the time budget).
 
 use std::path::{Path, PathBuf};
@@ -17,15 +17,15 @@ use crate::policy::PolicyDevice;
 use crate::robot::sim::expert::builtin_session;
 use crate::session::{Session, TaskKind};
 
-/// Camera size (height, width) of bench recordings and evaluations.
-pub const BENCH_CAMERA_HW: (u32, u32) = (48, 64);
+/// Camera size (height, width) of the table's recordings and evaluations.
+pub const TABLE_CAMERA_HW: (u32, u32) = (48, 64);
 
 fn task_kind(task: &str) -> Result<TaskKind, StageError> {
     Ok(task.parse::<TaskKind>()?)
 }
 
-/// The built-in session of a task, unpaced, with the bench's camera size.
-pub fn bench_session(task: &str, seed: u64, camera_hw: (u32, u32)) -> Result<Session, StageError> {
+/// The built-in session of a task, unpaced, with the table's camera size.
+pub fn table_session(task: &str, seed: u64, camera_hw: (u32, u32)) -> Result<Session, StageError> {
     let mut s = builtin_session(task_kind(task)?);
     if let Some(sim) = s.sim.as_mut() {
         sim.seed = seed;
@@ -58,7 +58,7 @@ pub struct SimRecorder {
 impl Default for SimRecorder {
     fn default() -> Self {
         SimRecorder {
-            camera_hw: BENCH_CAMERA_HW,
+            camera_hw: TABLE_CAMERA_HW,
         }
     }
 }
@@ -71,7 +71,7 @@ impl Recorder for SimRecorder {
         seed: u64,
         root: &Path,
     ) -> Result<usize, StageError> {
-        let mut session = bench_session(task, seed, self.camera_hw)?;
+        let mut session = table_session(task, seed, self.camera_hw)?;
         session.session.episodes = demos;
         let bench = crate::robot::sim::build_bench(&session)?;
         let sink = wiring::open_sink(&session, Some(root), true)?;
@@ -118,7 +118,7 @@ impl Recorder for SimRecorder {
 pub struct SimEvaluator {
     /// Directory for the rollout datasets (one per cell).
     pub rollouts: PathBuf,
-    /// Where the models run (`pact bench table --device`).
+    /// Where the models run (`pact experiment table --device`).
     pub device: PolicyDevice,
 }
 
@@ -184,7 +184,7 @@ impl Evaluator for SimEvaluator {
     ) -> Result<ActionTrace, StageError> {
         let policy = crate::policy::load_policy(checkpoint)
             .map_err(|e| format!("{}: {e}", checkpoint.display()))?;
-        let mut session = bench_session(&job.task, seed, self.camera_hw_of(&*policy))?;
+        let mut session = table_session(&job.task, seed, self.camera_hw_of(&*policy))?;
         session.policy.temporal_ensemble = Some(true);
         let bench = crate::robot::sim::build_bench(&session)?;
         // The trial log goes with the rollouts, not next to the built-in session's path.
@@ -231,13 +231,13 @@ impl Evaluator for SimEvaluator {
 }
 
 impl SimEvaluator {
-    /// The camera size a policy was trained on (its first camera), or the bench default.
+    /// The camera size a policy was trained on (its first camera), or the table default.
     fn camera_hw_of(&self, policy: &dyn crate::policy::Policy) -> (u32, u32) {
         policy
             .spec()
             .cameras
             .first()
             .map(|(_, [_, h, w])| (*h as u32, *w as u32))
-            .unwrap_or(BENCH_CAMERA_HW)
+            .unwrap_or(TABLE_CAMERA_HW)
     }
 }

@@ -1,4 +1,4 @@
-//! The three seams of a bench run. The runner only talks to these traits; the real
+//! The three seams of a table run. The runner only talks to these traits; the real
 //! implementations are the sim recorder (headless recording on `robot::sim`), the policy
 //! trainer ([`super::policy_trainer::PolicyTrainer`]) and the sim evaluator (scored trials
 //! through the control loop). Tests drive the runner with fakes.

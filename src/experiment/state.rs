@@ -1,4 +1,4 @@
-//! The resumable progress file of a bench run (`OUT/bench_state.json`): the plan it belongs
+//! The resumable progress file of a table run (`OUT/table_state.json`): the plan it belongs
 //! to, the finished datasets and models, and the finished cells. Written atomically after
 //! every unit of work, so a killed run resumes where it stopped.
 
@@ -7,11 +7,14 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::plan::BenchPlan;
+use super::plan::TablePlan;
 use super::ExperimentError;
-use crate::report::table::BenchCell;
+use crate::report::table::TableCell;
 
-pub const STATE_FILE: &str = "bench_state.json";
+pub const STATE_FILE: &str = "table_state.json";
+/// The state file's name before `pact bench` became `pact experiment`; opened under the new
+/// name, so a run started by an older pact resumes.
+const OLD_STATE_FILE: &str = "bench_state.json";
 
 /// A finished dataset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,29 +35,36 @@ pub struct ModelDone {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct BenchState {
-    pub plan: BenchPlan,
+pub struct TableState {
+    pub plan: TablePlan,
     pub datasets: BTreeMap<String, DatasetDone>,
     pub models: BTreeMap<String, ModelDone>,
     /// Finished evaluation cells by `EvalJob::key()`, with their wall time.
-    pub cells: BTreeMap<String, (BenchCell, f64)>,
+    pub cells: BTreeMap<String, (TableCell, f64)>,
     /// Set once the TE vs raw trace was written.
     pub trace_done: bool,
 }
 
-impl BenchState {
+impl TableState {
     pub fn path(out: &Path) -> PathBuf {
         out.join(STATE_FILE)
     }
 
     /// Load the state in `plan.out`, or a fresh one. A state from a different plan is an
     /// error naming what differs (a finished cell must never be mixed with other settings).
-    pub fn open(plan: &BenchPlan) -> Result<BenchState, ExperimentError> {
+    pub fn open(plan: &TablePlan) -> Result<TableState, ExperimentError> {
         let path = Self::path(&plan.out);
+        let old = plan.out.join(OLD_STATE_FILE);
+        if !path.exists() && old.exists() {
+            std::fs::rename(&old, &path).map_err(|e| ExperimentError::State {
+                path: old.clone(),
+                message: format!("renaming it to {STATE_FILE}: {e}"),
+            })?;
+        }
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Ok(BenchState {
+                return Ok(TableState {
                     plan: plan.clone(),
                     datasets: BTreeMap::new(),
                     models: BTreeMap::new(),
@@ -69,7 +79,7 @@ impl BenchState {
                 })
             }
         };
-        let mut st: BenchState =
+        let mut st: TableState =
             serde_json::from_str(&text).map_err(|e| ExperimentError::State {
                 path: path.clone(),
                 message: format!("{e}; the progress file is damaged — delete it to start over"),
@@ -103,14 +113,14 @@ impl BenchState {
     }
 
     /// The finished cells, in `results.json` order.
-    pub fn results(&self) -> Vec<BenchCell> {
-        let mut cells: Vec<BenchCell> = self.cells.values().map(|(c, _)| c.clone()).collect();
+    pub fn results(&self) -> Vec<TableCell> {
+        let mut cells: Vec<TableCell> = self.cells.values().map(|(c, _)| c.clone()).collect();
         crate::report::table::sort_cells(&mut cells);
         cells
     }
 }
 
-fn describe_difference(old: &BenchPlan, new: &BenchPlan) -> String {
+fn describe_difference(old: &TablePlan, new: &TablePlan) -> String {
     let mut d = Vec::new();
     if old.tasks != new.tasks {
         d.push(format!("tasks {:?} vs {:?}", old.tasks, new.tasks));
@@ -151,8 +161,8 @@ mod tests {
     use crate::experiment::plan::{Profile, TeMode};
     use crate::report::table::Arch;
 
-    fn plan(out: &Path, lr: Option<f64>) -> BenchPlan {
-        BenchPlan::new(
+    fn plan(out: &Path, lr: Option<f64>) -> TablePlan {
+        TablePlan::new(
             vec!["feeding".into()],
             vec![32, 64],
             vec![Arch::Pact],
@@ -171,17 +181,17 @@ mod tests {
     fn a_state_from_before_learning_rates_resumes_only_at_the_legacy_rate() {
         let dir = tempfile::tempdir().unwrap();
         let legacy = plan(dir.path(), Some(1e-4));
-        let st = BenchState::open(&legacy).unwrap();
+        let st = TableState::open(&legacy).unwrap();
         st.save().unwrap();
         // Strip the field, as a state file of the earlier format has it.
-        let path = BenchState::path(dir.path());
+        let path = TableState::path(dir.path());
         let mut json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         json["plan"].as_object_mut().unwrap().remove("train_lr");
         std::fs::write(&path, json.to_string()).unwrap();
 
-        assert!(BenchState::open(&legacy).is_ok());
-        let err = BenchState::open(&plan(dir.path(), None))
+        assert!(TableState::open(&legacy).is_ok());
+        let err = TableState::open(&plan(dir.path(), None))
             .unwrap_err()
             .to_string();
         assert!(

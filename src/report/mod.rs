@@ -23,7 +23,7 @@ pub use heatmap::{heatmap_overlay, overlay_image};
 pub use line::{line_plot, Band, Series};
 pub use raster::RgbImage;
 pub use success::success_vs_dim;
-pub use table::{Arch, BenchCell};
+pub use table::{Arch, TableCell};
 
 /// What can go wrong while drawing or writing a report.
 #[derive(Debug, thiserror::Error)]

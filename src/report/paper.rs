@@ -2,7 +2,7 @@
 //! view that prints this project's measured cells next to it, so docs can compare them.
 //! "—" in the paper (ACT and PACT without TE at dims 32 and 64) means "unstable, not run".
 
-use super::table::{task_order, task_title, Arch, BenchCell, VARIANTS};
+use super::table::{task_order, task_title, Arch, TableCell, VARIANTS};
 
 /// Dims of the paper's table.
 pub const PAPER_DIMS: [usize; 5] = [32, 64, 128, 256, 512];
@@ -53,7 +53,7 @@ pub fn paper_accuracy(task: &str, arch: Arch, te: bool, dim: usize) -> Option<f6
 
 /// Per task a table with, for each column, "ours" (rate % [Wilson 95 %]) and the paper's
 /// number side by side; rows are the union of the paper's dims and the measured ones.
-pub fn render_comparison_md(cells: &[BenchCell], tasks: &[&str]) -> String {
+pub fn render_comparison_md(cells: &[TableCell], tasks: &[&str]) -> String {
     let mut out = String::new();
     for task in task_order(cells, tasks) {
         out.push_str(&format!(
@@ -115,7 +115,7 @@ mod tests {
 
     #[test]
     fn comparison_puts_ours_next_to_the_paper() {
-        let cells = vec![BenchCell::new(
+        let cells = vec![TableCell::new(
             "feeding",
             Arch::Pact,
             32,

@@ -6,7 +6,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::raster::render;
-use super::table::{task_title, BenchCell, VARIANTS};
+use super::table::{task_title, TableCell, VARIANTS};
 use super::{font::FAMILY, palette, ReportError};
 
 /// Figure size in pixels.
@@ -15,8 +15,8 @@ pub const SUCCESS_SIZE: (u32, u32) = (900, 600);
 /// Plot the cells of `task` (others are ignored) and write a PNG of [`SUCCESS_SIZE`]. The x
 /// axis is log2(dim) spanning at least 32..512; the four variants are nudged sideways a little
 /// so their error bars do not hide each other.
-pub fn success_vs_dim(path: &Path, task: &str, cells: &[BenchCell]) -> Result<(), ReportError> {
-    let mine: Vec<&BenchCell> = cells
+pub fn success_vs_dim(path: &Path, task: &str, cells: &[TableCell]) -> Result<(), ReportError> {
+    let mine: Vec<&TableCell> = cells
         .iter()
         .filter(|c| c.task == task && c.trials > 0 && c.dim > 0)
         .collect();
@@ -77,7 +77,7 @@ pub fn success_vs_dim(path: &Path, task: &str, cells: &[BenchCell]) -> Result<()
             .draw()
             .map_err(|e| err(&e))?;
         for (i, (arch, te)) in VARIANTS.iter().enumerate() {
-            let mut pts: Vec<&BenchCell> = mine
+            let mut pts: Vec<&TableCell> = mine
                 .iter()
                 .copied()
                 .filter(|c| c.arch == *arch && c.te == *te)
@@ -153,11 +153,11 @@ mod tests {
         for (k, dim) in [32usize, 64, 128, 256, 512].into_iter().enumerate() {
             for (j, (arch, te)) in VARIANTS.into_iter().enumerate() {
                 let s = (10 + 8 * k + 5 * j).min(50);
-                cells.push(BenchCell::new("feeding", arch, dim, te, 50, s, 2000, 1));
+                cells.push(TableCell::new("feeding", arch, dim, te, 50, s, 2000, 1));
             }
         }
         // A cell of another task must not disturb the plot.
-        cells.push(BenchCell::new(
+        cells.push(TableCell::new(
             "wiping",
             Arch::Act,
             1024,

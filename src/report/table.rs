@@ -1,4 +1,4 @@
-//! The results table: one [`BenchCell`] per (task, arch, dim, TE) exactly as `results.json`
+//! The results table: one [`TableCell`] per (task, arch, dim, TE) exactly as `results.json`
 //! stores it, Wilson 95 % intervals (from [`crate::control::scoring`]), and `table.md` in the
 //! paper's layout (per task: rows = dims, columns ACT, ACT+TE, PACT, PACT+TE).
 
@@ -61,7 +61,7 @@ pub const VARIANTS: [(Arch, bool); 4] = [
 /// `{"task","arch","dim","te","trials","successes","rate","ci95":[lo,hi],"train_steps","seed"}`.
 /// `rate` and `ci95` are fractions in [0, 1]; `seed` is the training seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct BenchCell {
+pub struct TableCell {
     pub task: String,
     pub arch: Arch,
     pub dim: usize,
@@ -74,7 +74,7 @@ pub struct BenchCell {
     pub seed: u64,
 }
 
-impl BenchCell {
+impl TableCell {
     /// A cell from counts; `rate` and the Wilson interval are derived.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
@@ -94,7 +94,7 @@ impl BenchCell {
             successes as f64 / trials as f64
         };
         let (lo, hi) = wilson_95(successes, trials);
-        BenchCell {
+        TableCell {
             task: task.into(),
             arch,
             dim,
@@ -124,12 +124,12 @@ impl BenchCell {
 }
 
 /// Sort cells by (task, arch, dim, te) — the order `results.json` is written in.
-pub fn sort_cells(cells: &mut [BenchCell]) {
+pub fn sort_cells(cells: &mut [TableCell]) {
     cells.sort_by(|a, b| a.key().cmp(&b.key()));
 }
 
 /// Write `results.json` (a pretty-printed list, sorted) atomically (temp file + rename).
-pub fn write_results_json(path: &Path, cells: &[BenchCell]) -> Result<(), ReportError> {
+pub fn write_results_json(path: &Path, cells: &[TableCell]) -> Result<(), ReportError> {
     let mut sorted = cells.to_vec();
     sort_cells(&mut sorted);
     let text = serde_json::to_string_pretty(&sorted)
@@ -138,7 +138,7 @@ pub fn write_results_json(path: &Path, cells: &[BenchCell]) -> Result<(), Report
 }
 
 /// Read a `results.json` written by [`write_results_json`].
-pub fn read_results_json(path: &Path) -> Result<Vec<BenchCell>, ReportError> {
+pub fn read_results_json(path: &Path) -> Result<Vec<TableCell>, ReportError> {
     let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
         path: path.to_path_buf(),
         source,
@@ -175,7 +175,7 @@ pub fn task_title(task: &str) -> String {
 }
 
 /// The tasks in `order` first, then any other task present in `cells`.
-pub fn task_order(cells: &[BenchCell], order: &[&str]) -> Vec<String> {
+pub fn task_order(cells: &[TableCell], order: &[&str]) -> Vec<String> {
     let mut tasks: Vec<String> = order.iter().map(|t| t.to_string()).collect();
     for c in cells {
         if !tasks.contains(&c.task) {
@@ -188,10 +188,10 @@ pub fn task_order(cells: &[BenchCell], order: &[&str]) -> Vec<String> {
 /// `table.md` in the paper's layout: a section per task, rows = dims (ascending), columns
 /// ACT, ACT+TE, PACT, PACT+TE, cells "rate % [lo–hi]" (Wilson 95 %), `—` where nothing was
 /// evaluated, the best rate of a row in bold (as in the paper). Tasks with no cell are left out.
-pub fn render_table_md(cells: &[BenchCell], tasks: &[&str]) -> String {
+pub fn render_table_md(cells: &[TableCell], tasks: &[&str]) -> String {
     let mut out = String::new();
     for task in task_order(cells, tasks) {
-        let of_task: Vec<&BenchCell> = cells.iter().filter(|c| c.task == task).collect();
+        let of_task: Vec<&TableCell> = cells.iter().filter(|c| c.task == task).collect();
         if of_task.is_empty() {
             continue;
         }
@@ -208,7 +208,7 @@ pub fn render_table_md(cells: &[BenchCell], tasks: &[&str]) -> String {
         out.push_str("| Dim | ACT | ACT+TE | PACT | PACT+TE |\n|---:|---:|---:|---:|---:|\n");
         let dims: BTreeSet<usize> = of_task.iter().map(|c| c.dim).collect();
         for dim in dims {
-            let row: Vec<Option<&BenchCell>> = VARIANTS
+            let row: Vec<Option<&TableCell>> = VARIANTS
                 .iter()
                 .map(|(a, te)| {
                     of_task
@@ -244,8 +244,8 @@ pub fn render_table_md(cells: &[BenchCell], tasks: &[&str]) -> String {
 mod tests {
     use super::*;
 
-    fn cell(arch: Arch, dim: usize, te: bool, s: usize, n: usize) -> BenchCell {
-        BenchCell::new("feeding", arch, dim, te, n, s, 3000, 7)
+    fn cell(arch: Arch, dim: usize, te: bool, s: usize, n: usize) -> TableCell {
+        TableCell::new("feeding", arch, dim, te, n, s, 3000, 7)
     }
 
     #[test]
@@ -273,9 +273,9 @@ mod tests {
         assert_eq!(v["rate"], 0.8);
         // Wilson 95 % for 8/10 (statsmodels proportion_confint(..., method="wilson")).
         assert!((c.ci95[0] - 0.4902).abs() < 1e-4 && (c.ci95[1] - 0.9433).abs() < 1e-4);
-        let back: BenchCell = serde_json::from_value(v).unwrap();
+        let back: TableCell = serde_json::from_value(v).unwrap();
         assert_eq!(back, c);
-        assert!(serde_json::from_str::<BenchCell>(
+        assert!(serde_json::from_str::<TableCell>(
             &serde_json::to_string(&c).unwrap().replace("pact", "xact")
         )
         .is_err());
@@ -301,7 +301,7 @@ mod tests {
             cell(Arch::Act, 32, true, 5, 10),
             cell(Arch::Pact, 32, true, 8, 10),
             cell(Arch::Act, 32, false, 0, 10),
-            BenchCell::new("wiping", Arch::Act, 32, false, 10, 3, 3000, 7),
+            TableCell::new("wiping", Arch::Act, 32, false, 10, 3, 3000, 7),
         ];
         let md = render_table_md(&cells, &["feeding", "wiping", "fetching"]);
         let expected = "\

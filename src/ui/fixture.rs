@@ -294,11 +294,13 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
         recorded_episodes: [(1200, false), (1187, true), (1200, false)]
             .iter()
             .enumerate()
-            .map(|(index, &(frames, failed))| crate::dataset::EpisodeSummary {
-                index,
-                frames,
-                failed,
-            })
+            .map(
+                |(index, &(frames, failed))| crate::dataset::EpisodeSummary {
+                    index,
+                    frames,
+                    failed,
+                },
+            )
             .collect(),
         replay: None,
         models: Arc::new(models),

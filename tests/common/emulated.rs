@@ -40,7 +40,12 @@ pub const KOCH_CAL: CalValues = [
 pub fn calibration(values: CalValues) -> Calibration {
     let offsets = values.map(|(off, _, _)| off);
     let ranges = values.map(|(_, lo, hi)| (lo, hi));
-    pact::robot::calibration::procedure::build("so101_follower", [1, 2, 3, 4, 5, 6], &offsets, &ranges)
+    pact::robot::calibration::procedure::build(
+        "so101_follower",
+        [1, 2, 3, 4, 5, 6],
+        &offsets,
+        &ranges,
+    )
 }
 
 /// An emulated 6-servo chain (ids 1–6), with `tweak` applied to its configuration.

@@ -1,5 +1,5 @@
 #!/bin/bash
-# Two pact builds alternating A B B A on one `pact policy bench` configuration, ROUNDS times;
+# Two pact builds alternating A B B A on one `pact policy latency` configuration, ROUNDS times;
 # one line per run: build, median ms, min ms. One thread on core 1 by default; T=2 CORES=0,1
 # for two threads. STEPS (default 60) control steps per run.
 #   tools/peer_bench/ab_step.sh CHECKPOINT_DIR ROUNDS PACT_A PACT_B

@@ -126,7 +126,7 @@ def make_policy(dim: int, h: int, w: int, args, *, te: bool) -> tuple[ACTPolicy,
 
 
 def save_checkpoints(out_dir: Path, args) -> None:
-    """Write the benchmarked models as LeRobot checkpoints, for ``pact policy bench --checkpoint DIR``.
+    """Write the benchmarked models as LeRobot checkpoints, for ``pact policy latency --checkpoint DIR``.
 
     One directory per configuration (``sim_d<dim>`` and ``default_d512``), TE settings included, written by
     LeRobot's ``save_pretrained`` plus its processors, so pact times exactly the architecture timed here.
@@ -293,7 +293,7 @@ def main() -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="only write the benchmarked models as LeRobot checkpoints under DIR (for pact policy bench), then exit",
+        help="only write the benchmarked models as LeRobot checkpoints under DIR (for pact policy latency), then exit",
     )
     args = parser.parse_args()
     if args.save_checkpoints is not None:

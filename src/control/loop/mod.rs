@@ -41,7 +41,6 @@ use std::time::Duration;
 
 use self::parking::Parking;
 use self::trial_book::TrialBook;
-use calibrate::Calibrator;
 use super::clamp::GoalClamp;
 use super::events::EventLog;
 use super::guard::TorqueGuard;
@@ -61,6 +60,7 @@ use crate::policy::Policy;
 use crate::robot::bench::{Bench, BenchClock, TaskOracle, TaskStatus};
 use crate::robot::{Joints, Leader, RobotError, NUM_JOINTS};
 use crate::session::Session;
+use calibrate::Calibrator;
 
 /// Loads a policy checkpoint directory (the console passes `policy::load_policy`).
 pub type PolicyLoader = Box<dyn FnMut(&std::path::Path) -> Result<Box<dyn Policy>, String> + Send>;

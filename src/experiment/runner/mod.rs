@@ -1,4 +1,4 @@
-//! Drives a bench run: record each task's demonstrations, train each model, evaluate each
+//! Drives a table run: record each task's demonstrations, train each model, evaluate each
 //! cell with TE on and off, and after every cell rewrite `table.md`, `results.json` and
 //! `paper_comparison.md`; at the end draw the success-vs-dim plots and the TE vs raw trace.
 //! Every finished unit is recorded in the state file first, so a rerun skips it. Several
@@ -11,17 +11,17 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{mpsc, Mutex};
 use std::time::Instant;
 
-use super::plan::{BenchPlan, EvalJob, TrainJob};
+use super::plan::{EvalJob, TablePlan, TrainJob};
 use super::stages::{ActionTrace, Evaluator, Recorder, Trainer};
-use super::state::{BenchState, DatasetDone, ModelDone};
+use super::state::{DatasetDone, ModelDone, TableState};
 use super::ExperimentError;
-use crate::report::table::{render_table_md, write_atomic, write_results_json, Arch, BenchCell};
+use crate::report::table::{render_table_md, write_atomic, write_results_json, Arch, TableCell};
 use crate::report::{line_plot, paper::render_comparison_md, success_vs_dim, Series};
 
 /// Progress of a run, for the front end. `done`/`total` count units (datasets, models,
 /// evaluation cells) over the whole run.
 #[derive(Debug, Clone, PartialEq)]
-pub enum BenchEvent {
+pub enum TableEvent {
     /// Already finished in an earlier run.
     Skipped {
         done: usize,
@@ -43,7 +43,7 @@ pub enum BenchEvent {
         total: usize,
         what: String,
         seconds: f64,
-        cell: Option<BenchCell>,
+        cell: Option<TableCell>,
     },
     Wrote {
         path: PathBuf,
@@ -59,8 +59,8 @@ pub struct Worker<'a> {
 
 /// What the workers share: the state file, the unit counter, the stop flag.
 struct Shared<'p> {
-    plan: &'p BenchPlan,
-    state: Mutex<BenchState>,
+    plan: &'p TablePlan,
+    state: Mutex<TableState>,
     done: AtomicUsize,
     total: usize,
     failed: AtomicBool,
@@ -73,26 +73,26 @@ impl Shared<'_> {
     fn done(&self) -> usize {
         self.done.load(Ordering::SeqCst)
     }
-    fn lock(&self) -> Result<std::sync::MutexGuard<'_, BenchState>, ExperimentError> {
+    fn lock(&self) -> Result<std::sync::MutexGuard<'_, TableState>, ExperimentError> {
         self.state.lock().map_err(|_| ExperimentError::State {
-            path: BenchState::path(&self.plan.out),
+            path: TableState::path(&self.plan.out),
             message: "a worker panicked while holding the progress state".into(),
         })
     }
 }
 
-/// Run (or resume) the bench described by `plan`, writing into `plan.out`, with one thread
+/// Run (or resume) the table run described by `plan`, writing into `plan.out`, with one thread
 /// per worker (models are handed out largest first when there are several, so the run ends
 /// with small ones). Returns the finished cells in `results.json` order.
-pub fn run_bench(
-    plan: &BenchPlan,
+pub fn run_table(
+    plan: &TablePlan,
     recorder: &mut dyn Recorder,
     workers: &mut [Worker<'_>],
-    on_event: &mut dyn FnMut(BenchEvent),
-) -> Result<Vec<BenchCell>, ExperimentError> {
+    on_event: &mut dyn FnMut(TableEvent),
+) -> Result<Vec<TableCell>, ExperimentError> {
     if workers.is_empty() {
         return Err(ExperimentError::Plan(
-            "a bench run needs at least one worker".into(),
+            "a table run needs at least one worker".into(),
         ));
     }
     std::fs::create_dir_all(&plan.out).map_err(|e| ExperimentError::State {
@@ -101,7 +101,7 @@ pub fn run_bench(
     })?;
     let shared = Shared {
         plan,
-        state: Mutex::new(BenchState::open(plan)?),
+        state: Mutex::new(TableState::open(plan)?),
         done: AtomicUsize::new(0),
         total: plan.total_units(),
         failed: AtomicBool::new(false),
@@ -117,7 +117,7 @@ pub fn run_bench(
             .sort_by_key(|j| std::cmp::Reverse(j.dim));
     }
     let queue = Mutex::new(jobs);
-    let (tx, rx) = mpsc::channel::<BenchEvent>();
+    let (tx, rx) = mpsc::channel::<TableEvent>();
     let results: Vec<Result<(), ExperimentError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = workers
             .iter_mut()
@@ -141,7 +141,7 @@ pub fn run_bench(
             .into_iter()
             .map(|h| {
                 h.join().unwrap_or_else(|_| {
-                    Err(ExperimentError::Plan("a bench worker panicked".into()))
+                    Err(ExperimentError::Plan("a table worker panicked".into()))
                 })
             })
             .collect()
@@ -153,13 +153,13 @@ pub fn run_bench(
         .state
         .into_inner()
         .map_err(|_| ExperimentError::State {
-            path: BenchState::path(&plan.out),
+            path: TableState::path(&plan.out),
             message: "a worker panicked while holding the progress state".into(),
         })?;
 
     let cells = st.results();
     for p in write_tables(plan, &cells)? {
-        on_event(BenchEvent::Wrote { path: p });
+        on_event(TableEvent::Wrote { path: p });
     }
     for task in &plan.tasks {
         if cells.iter().any(|c| &c.task == task) {
@@ -168,7 +168,7 @@ pub fn run_bench(
                 .join("plots")
                 .join(format!("success_vs_dim_{task}.png"));
             success_vs_dim(&p, task, &cells)?;
-            on_event(BenchEvent::Wrote { path: p });
+            on_event(TableEvent::Wrote { path: p });
         }
     }
     if let Some(job) = trace_job(plan) {
@@ -190,7 +190,7 @@ pub fn run_bench(
             st.trace_done = true;
             st.save()?;
         }
-        on_event(BenchEvent::Wrote { path: p });
+        on_event(TableEvent::Wrote { path: p });
     }
     Ok(cells)
 }
@@ -199,7 +199,7 @@ pub fn run_bench(
 fn record_all(
     sh: &Shared<'_>,
     recorder: &mut dyn Recorder,
-    send: &dyn Fn(BenchEvent),
+    send: &dyn Fn(TableEvent),
 ) -> Result<(), ExperimentError> {
     let plan = sh.plan;
     for task in &plan.tasks {
@@ -240,10 +240,10 @@ fn work(
     sh: &Shared<'_>,
     queue: &Mutex<VecDeque<TrainJob>>,
     w: &mut Worker<'_>,
-    tx: &mpsc::Sender<BenchEvent>,
+    tx: &mpsc::Sender<TableEvent>,
 ) -> Result<(), ExperimentError> {
     // A closed channel only means nobody listens any more; the work still counts.
-    let send = |ev: BenchEvent| {
+    let send = |ev: TableEvent| {
         let _ = tx.send(ev);
     };
     loop {
@@ -267,24 +267,24 @@ fn unit(
     sh: &Shared<'_>,
     what: String,
     finished_before: bool,
-    send: &dyn Fn(BenchEvent),
-    body: impl FnOnce(Instant) -> Result<(f64, Option<BenchCell>), ExperimentError>,
+    send: &dyn Fn(TableEvent),
+    body: impl FnOnce(Instant) -> Result<(f64, Option<TableCell>), ExperimentError>,
 ) -> Result<(), ExperimentError> {
     if finished_before {
-        send(BenchEvent::Skipped {
+        send(TableEvent::Skipped {
             done: sh.tick(),
             total: sh.total,
             what,
         });
         return Ok(());
     }
-    send(BenchEvent::Started {
+    send(TableEvent::Started {
         done: sh.done(),
         total: sh.total,
         what: what.clone(),
     });
     let (seconds, cell) = body(Instant::now())?;
-    send(BenchEvent::Finished {
+    send(TableEvent::Finished {
         done: sh.tick(),
         total: sh.total,
         what,
@@ -298,7 +298,7 @@ fn train_one(
     sh: &Shared<'_>,
     job: &TrainJob,
     w: &mut Worker<'_>,
-    send: &dyn Fn(BenchEvent),
+    send: &dyn Fn(TableEvent),
 ) -> Result<(), ExperimentError> {
     let plan = sh.plan;
     let dir = plan.model_dir(job);
@@ -313,7 +313,7 @@ fn train_one(
                 &plan.dataset_dir(&job.task),
                 &dir,
                 &mut |step, steps| {
-                    send(BenchEvent::TrainStep {
+                    send(TableEvent::TrainStep {
                         what: label.clone(),
                         step,
                         steps,
@@ -346,7 +346,7 @@ fn evaluate_one(
     job: &TrainJob,
     ev: &EvalJob,
     w: &mut Worker<'_>,
-    send: &dyn Fn(BenchEvent),
+    send: &dyn Fn(TableEvent),
 ) -> Result<(), ExperimentError> {
     let plan = sh.plan;
     let dir = plan.model_dir(job);
@@ -364,7 +364,7 @@ fn evaluate_one(
         let seconds = t0.elapsed().as_secs_f64();
         let mut st = sh.lock()?;
         let steps = st.models.get(&job.key()).map_or(job.steps, |m| m.steps);
-        let cell = BenchCell::new(
+        let cell = TableCell::new(
             &job.task,
             job.arch,
             job.dim,
@@ -383,7 +383,7 @@ fn evaluate_one(
 
 /// The model whose TE vs raw trace is drawn: the smallest PACT model of the first task
 /// (ACT when PACT is not in the plan).
-pub fn trace_job(plan: &BenchPlan) -> Option<TrainJob> {
+pub fn trace_job(plan: &TablePlan) -> Option<TrainJob> {
     let jobs = plan.train_jobs();
     let first = plan.tasks.first()?;
     let min_dim = *plan.dims.first()?;
@@ -396,7 +396,7 @@ pub fn trace_job(plan: &BenchPlan) -> Option<TrainJob> {
 }
 
 /// Write `table.md`, `results.json` and `paper_comparison.md`; returns their paths.
-fn write_tables(plan: &BenchPlan, cells: &[BenchCell]) -> Result<Vec<PathBuf>, ExperimentError> {
+fn write_tables(plan: &TablePlan, cells: &[TableCell]) -> Result<Vec<PathBuf>, ExperimentError> {
     let tasks: Vec<&str> = plan.tasks.iter().map(|s| s.as_str()).collect();
     let json = plan.out.join("results.json");
     write_results_json(&json, cells)?;

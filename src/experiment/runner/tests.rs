@@ -1,4 +1,4 @@
-//! The bench driver against fake stages: every output written, two workers sharing a run,
+//! The table driver against fake stages: every output written, two workers sharing a run,
 //! resuming after a crash, refusing a results dir from other settings, the trace model.
 
 use super::*;
@@ -96,8 +96,8 @@ impl Evaluator for FakeEvaluator {
     }
 }
 
-fn plan(out: &Path) -> BenchPlan {
-    BenchPlan::new(
+fn plan(out: &Path) -> TablePlan {
+    TablePlan::new(
         vec!["feeding".into(), "wiping".into()],
         vec![32, 128],
         vec![Arch::Act, Arch::Pact],
@@ -122,7 +122,7 @@ fn a_run_records_trains_evaluates_and_writes_every_output() {
         FakeEvaluator::default(),
     );
     let mut events = Vec::new();
-    let cells = run_bench(
+    let cells = run_table(
         &p,
         &mut r,
         &mut [Worker {
@@ -157,7 +157,7 @@ fn a_run_records_trains_evaluates_and_writes_every_output() {
         .find(|c| c.task == "feeding" && c.arch == Arch::Pact && c.dim == 128 && c.te)
         .unwrap();
     assert_eq!((c.trials, c.successes, c.train_steps), (8, 5, 3));
-    let json: Vec<BenchCell> =
+    let json: Vec<TableCell> =
         serde_json::from_str(&std::fs::read_to_string(p.out.join("results.json")).unwrap())
             .unwrap();
     assert_eq!(json, cells);
@@ -185,15 +185,15 @@ fn a_run_records_trains_evaluates_and_writes_every_output() {
     assert_png_legible(&p.out.join("plots/success_vs_dim_wiping.png"), 900, 600);
     let finished = events
         .iter()
-        .filter(|e| matches!(e, BenchEvent::Finished { .. }))
+        .filter(|e| matches!(e, TableEvent::Finished { .. }))
         .count();
     assert_eq!(finished, p.total_units());
     assert!(matches!(
         events
             .iter()
             .rev()
-            .find(|e| matches!(e, BenchEvent::Finished { .. })),
-        Some(BenchEvent::Finished {
+            .find(|e| matches!(e, TableEvent::Finished { .. })),
+        Some(TableEvent::Finished {
             done: 26,
             total: 26,
             ..
@@ -210,7 +210,7 @@ fn two_workers_share_the_run_and_write_the_same_table() {
     let (mut t2, mut e2) = (FakeTrainer::default(), FakeEvaluator::default());
     let mut finished = 0;
     let mut started: Vec<String> = Vec::new();
-    let cells = run_bench(
+    let cells = run_table(
         &p,
         &mut r,
         &mut [
@@ -224,8 +224,8 @@ fn two_workers_share_the_run_and_write_the_same_table() {
             },
         ],
         &mut |ev| match ev {
-            BenchEvent::Finished { .. } => finished += 1,
-            BenchEvent::Started { what, .. } if what.starts_with("train ") => started.push(what),
+            TableEvent::Finished { .. } => finished += 1,
+            TableEvent::Started { what, .. } if what.starts_with("train ") => started.push(what),
             _ => {}
         },
     )
@@ -258,7 +258,7 @@ fn two_workers_share_the_run_and_write_the_same_table() {
         FakeTrainer::default(),
         FakeEvaluator::default(),
     );
-    let seq = run_bench(
+    let seq = run_table(
         &sp,
         &mut r,
         &mut [Worker {
@@ -284,7 +284,7 @@ fn a_rerun_skips_finished_work_and_resumes_after_a_crash() {
         fail_on: Some("wiping-act-32".into()),
         ..Default::default()
     };
-    let err = run_bench(
+    let err = run_table(
         &p,
         &mut r,
         &mut [Worker {
@@ -301,10 +301,16 @@ fn a_rerun_skips_finished_work_and_resumes_after_a_crash() {
     );
     assert_eq!(e.calls.len(), 8);
     // The partial table is already on disk.
-    let partial: Vec<BenchCell> =
+    let partial: Vec<TableCell> =
         serde_json::from_str(&std::fs::read_to_string(p.out.join("results.json")).unwrap())
             .unwrap();
     assert_eq!(partial.len(), 8);
+    // The run resumes from an older pact's state file name too (renamed to the new one).
+    std::fs::rename(
+        p.out.join("table_state.json"),
+        p.out.join("bench_state.json"),
+    )
+    .unwrap();
 
     let (mut r2, mut t2, mut e2) = (
         FakeRecorder::default(),
@@ -312,7 +318,7 @@ fn a_rerun_skips_finished_work_and_resumes_after_a_crash() {
         FakeEvaluator::default(),
     );
     let mut skipped = 0;
-    let cells = run_bench(
+    let cells = run_table(
         &p,
         &mut r2,
         &mut [Worker {
@@ -320,13 +326,14 @@ fn a_rerun_skips_finished_work_and_resumes_after_a_crash() {
             evaluator: &mut e2,
         }],
         &mut |ev| {
-            if matches!(ev, BenchEvent::Skipped { .. }) {
+            if matches!(ev, TableEvent::Skipped { .. }) {
                 skipped += 1
             }
         },
     )
     .unwrap();
     assert!(r2.calls.is_empty(), "datasets re-recorded: {:?}", r2.calls);
+    assert!(p.out.join("table_state.json").exists() && !p.out.join("bench_state.json").exists());
     assert_eq!(
         t2.calls,
         [
@@ -346,7 +353,7 @@ fn a_rerun_skips_finished_work_and_resumes_after_a_crash() {
         FakeTrainer::default(),
         FakeEvaluator::default(),
     );
-    run_bench(
+    run_table(
         &p,
         &mut r3,
         &mut [Worker {
@@ -368,7 +375,7 @@ fn a_results_dir_from_other_settings_is_refused() {
         FakeTrainer::default(),
         FakeEvaluator::default(),
     );
-    run_bench(
+    run_table(
         &p,
         &mut r,
         &mut [Worker {
@@ -380,7 +387,7 @@ fn a_results_dir_from_other_settings_is_refused() {
     .unwrap();
     let mut other = p.clone();
     other.trials = 9;
-    let err = run_bench(
+    let err = run_table(
         &other,
         &mut r,
         &mut [Worker {
@@ -392,7 +399,7 @@ fn a_results_dir_from_other_settings_is_refused() {
     .unwrap_err()
     .to_string();
     assert!(
-        err.contains("trials 8 vs 9") && err.contains("bench_state.json"),
+        err.contains("trials 8 vs 9") && err.contains("table_state.json"),
         "{err}"
     );
 }

@@ -376,7 +376,9 @@ impl Follower for SerialArm {
     fn error_counters(&self) -> [u64; NUM_JOINTS] {
         self.counters()
     }
-    fn calibration_bus(&mut self) -> Option<&mut dyn crate::robot::calibration::procedure::CalibrationBus> {
+    fn calibration_bus(
+        &mut self,
+    ) -> Option<&mut dyn crate::robot::calibration::procedure::CalibrationBus> {
         Some(self)
     }
 }
@@ -405,7 +407,9 @@ impl Leader for SerialArm {
     fn disconnect(&mut self) -> Result<(), RobotError> {
         self.do_disconnect()
     }
-    fn calibration_bus(&mut self) -> Option<&mut dyn crate::robot::calibration::procedure::CalibrationBus> {
+    fn calibration_bus(
+        &mut self,
+    ) -> Option<&mut dyn crate::robot::calibration::procedure::CalibrationBus> {
         Some(self)
     }
 }

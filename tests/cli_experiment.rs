@@ -1,4 +1,4 @@
-//! `pact bench table` and `pact bench curve` front ends: the plan printed and the errors for bad flags.
+//! `pact experiment table` and `pact experiment curve` front ends: the plan printed and the errors for bad flags.
 
 use std::process::Command;
 
@@ -14,7 +14,7 @@ fn plan_only_prints_the_papers_grid_and_the_quick_one() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("results");
     let o = pact(&[
-        "bench",
+        "experiment",
         "table",
         "--plan-only",
         "--out",
@@ -38,7 +38,7 @@ fn plan_only_prints_the_papers_grid_and_the_quick_one() {
         "{text}"
     );
     let o = pact(&[
-        "bench",
+        "experiment",
         "table",
         "--plan-only",
         "--quick",
@@ -58,12 +58,12 @@ fn plan_only_prints_the_papers_grid_and_the_quick_one() {
 
 #[test]
 fn bad_flags_are_explained() {
-    let o = pact(&["bench", "table", "--plan-only", "--archs", "act,xact"]);
+    let o = pact(&["experiment", "table", "--plan-only", "--archs", "act,xact"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("\"xact\" is not act or pact"));
-    let o = pact(&["bench", "table", "--plan-only", "--te", "sometimes"]);
+    let o = pact(&["experiment", "table", "--plan-only", "--te", "sometimes"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("use on, off or both"));
-    let o = pact(&["bench", "table", "--plan-only", "--dims", "32,30"]);
+    let o = pact(&["experiment", "table", "--plan-only", "--dims", "32,30"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("dim 30"));
 }
 
@@ -72,7 +72,16 @@ fn curve_without_the_tables_checkpoints_names_them_and_fails() {
     let dir = tempfile::tempdir().unwrap();
     let from = dir.path().to_str().unwrap();
     let o = pact(&[
-        "bench", "curve", "--from", from, "--tasks", "feeding", "--archs", "pact", "--steps", "500",
+        "experiment",
+        "curve",
+        "--from",
+        from,
+        "--tasks",
+        "feeding",
+        "--archs",
+        "pact",
+        "--steps",
+        "500",
     ]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
@@ -80,7 +89,7 @@ fn curve_without_the_tables_checkpoints_names_them_and_fails() {
         err.contains("feeding-pact-64") && err.contains("step 500"),
         "{err}"
     );
-    let o = pact(&["bench", "curve", "--from", from, "--te", "maybe"]);
+    let o = pact(&["experiment", "curve", "--from", from, "--te", "maybe"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--te"));
 }

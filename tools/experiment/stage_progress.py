@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""Sub-task progress of every evaluated cell of a `pact bench table` run.
+"""Sub-task progress of every evaluated cell of a `pact experiment table` run.
 
 Success is all-or-nothing; the sim also logs which sub-task stages each trial reached
 (`stages_reached` in OUT/rollouts/<cell>.trials.jsonl). This prints, per task, a markdown table
 with rows = dims and columns ACT, ACT+TE, PACT, PACT+TE, each cell "mean stages reached /
 stages in the task (trials reaching stage 1)".
 
-    python3 tools/bench/stage_progress.py results > results/stage_progress.md
+    python3 tools/experiment/stage_progress.py results > results/stage_progress.md
 """
 
 import json
@@ -29,8 +29,8 @@ def main() -> None:
         trials = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
         reached = [len(t["stages_reached"]) for t in trials]
         cells[(task, arch, int(dim), te)] = reached
-    print("# Sub-task progress of the bench run\n")
-    print(f"Made by `python3 tools/bench/stage_progress.py {out}` from the rollouts' trial logs.")
+    print("# Sub-task progress of the table run\n")
+    print(f"Made by `python3 tools/experiment/stage_progress.py {out}` from the rollouts' trial logs.")
     print("Cell: mean number of stages reached per trial / stages in the task, and in brackets how")
     print("many trials completed at least the first stage.\n")
     for task, stages in STAGES.items():

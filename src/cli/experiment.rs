@@ -1,5 +1,5 @@
-//! `pact bench curve`: success vs training steps from a table run's checkpoints.
-//! `pact bench table`: the paper's Table 1 reproduced in the simulator in one command —
+//! `pact experiment curve`: success vs training steps from a table run's checkpoints.
+//! `pact experiment table`: the paper's Table 1 reproduced in the simulator in one command —
 //! record demos per task, train each (task, arch, dim), evaluate each with TE on and off,
 //! write `OUT/table.md`, `OUT/results.json`, `OUT/paper_comparison.md` and `OUT/plots/`.
 //! Resumable: rerun the same command and finished datasets, models and cells are skipped.
@@ -15,20 +15,20 @@ use pact::experiment::curve::{
 use pact::experiment::policy_trainer::PolicyTrainer;
 use pact::experiment::runner::Worker;
 use pact::experiment::sim_stages::{SimEvaluator, SimRecorder};
-use pact::experiment::{run_bench, BenchEvent, BenchPlan, Profile, TeMode};
+use pact::experiment::{run_table, Profile, TableEvent, TablePlan, TeMode};
 use pact::policy::PolicyDevice;
 use pact::report::line::{line_plot, Series};
 use pact::report::table::{read_results_json, Arch, VARIANTS};
 
-/// Arguments of `pact bench`.
+/// Arguments of `pact experiment`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[command(subcommand)]
-    pub command: BenchCmd,
+    pub command: ExperimentCmd,
 }
 
 #[derive(clap::Subcommand, Debug)]
-pub enum BenchCmd {
+pub enum ExperimentCmd {
     /// Reproduce the accuracy table (tasks × dims × {ACT, ACT+TE, PACT, PACT+TE}).
     Table(TableArgs),
     /// Success vs training steps: evaluate a table run's saved checkpoints of one dim.
@@ -109,12 +109,12 @@ pub struct TableArgs {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
-        BenchCmd::Table(a) => table(a),
-        BenchCmd::Curve(a) => curve(a),
+        ExperimentCmd::Table(a) => table(a),
+        ExperimentCmd::Curve(a) => curve(a),
     }
 }
 
-/// The `--archs` and `--te` flags of both bench commands.
+/// The `--archs` and `--te` flags of both experiment commands.
 fn archs_and_te(archs: &[String], te: &str) -> anyhow::Result<(Vec<Arch>, TeMode)> {
     let archs = archs
         .iter()
@@ -134,7 +134,7 @@ fn curve(a: CurveArgs) -> anyhow::Result<()> {
         bail!("--jobs must be at least 1");
     }
     let plan = CurvePlan {
-        bench: a.from.clone(),
+        table: a.from.clone(),
         tasks: a.tasks.iter().map(|t| t.trim().to_string()).collect(),
         archs,
         dim: a.dim,
@@ -227,7 +227,7 @@ fn curve(a: CurveArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn plan_from(a: &TableArgs) -> anyhow::Result<BenchPlan> {
+fn plan_from(a: &TableArgs) -> anyhow::Result<TablePlan> {
     let profile = if a.quick {
         Profile::Quick
     } else {
@@ -235,7 +235,7 @@ fn plan_from(a: &TableArgs) -> anyhow::Result<BenchPlan> {
     };
     let (archs, te) = archs_and_te(&a.archs, &a.te)?;
     let tasks = a.tasks.iter().map(|t| t.trim().to_string()).collect();
-    Ok(BenchPlan::new(
+    Ok(TablePlan::new(
         tasks,
         a.dims.clone().unwrap_or_else(|| profile.dims()),
         archs,
@@ -299,24 +299,24 @@ fn table(a: TableArgs) -> anyhow::Result<()> {
     };
     // What each worker is doing, shown together in the bar's message.
     let mut active: std::collections::BTreeMap<String, String> = Default::default();
-    let cells = run_bench(&plan, &mut recorder, &mut workers, &mut |ev| {
+    let cells = run_table(&plan, &mut recorder, &mut workers, &mut |ev| {
         match ev {
-            BenchEvent::Skipped { done, what, .. } => {
+            TableEvent::Skipped { done, what, .. } => {
                 bar.set_position(done as u64);
                 say(format!("skip  {what} (done in an earlier run)"));
             }
-            BenchEvent::Started { done, what, .. } => {
+            TableEvent::Started { done, what, .. } => {
                 bar.set_position(done as u64);
                 say(format!("start {what}"));
                 active.insert(unit_key(&what), what);
             }
-            BenchEvent::TrainStep { what, step, steps } => {
+            TableEvent::TrainStep { what, step, steps } => {
                 active.insert(
                     format!("train {what}"),
                     format!("train {what}: {step}/{steps}"),
                 );
             }
-            BenchEvent::Finished {
+            TableEvent::Finished {
                 done,
                 what,
                 seconds,
@@ -330,11 +330,11 @@ fn table(a: TableArgs) -> anyhow::Result<()> {
                     .unwrap_or_default();
                 say(format!("done  {what}{result} ({seconds:.0} s)"));
             }
-            BenchEvent::Wrote { path } => say(format!("wrote {}", path.display())),
+            TableEvent::Wrote { path } => say(format!("wrote {}", path.display())),
         }
         bar.set_message(active.values().cloned().collect::<Vec<_>>().join("  |  "));
     })
-    .with_context(|| format!("bench table into {}", plan.out.display()))?;
+    .with_context(|| format!("experiment table into {}", plan.out.display()))?;
     bar.finish_and_clear();
     println!(
         "{} cells in {:.1} min; table: {}",
@@ -345,11 +345,11 @@ fn table(a: TableArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_plan(plan: &BenchPlan) -> anyhow::Result<()> {
-    let state = pact::experiment::BenchState::open(plan)?;
+fn print_plan(plan: &TablePlan) -> anyhow::Result<()> {
+    let state = pact::experiment::TableState::open(plan)?;
     let jobs = plan.train_jobs();
     println!(
-        "bench table → {}: {} tasks × {} dims × {} archs = {} models, {} cells ({} demos/task, {} trials/cell)",
+        "experiment table → {}: {} tasks × {} dims × {} archs = {} models, {} cells ({} demos/task, {} trials/cell)",
         plan.out.display(),
         plan.tasks.len(),
         plan.dims.len(),
