@@ -3,9 +3,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
-use pact::robot::sim::build_bench;
-use pact::robot::sim::expert::builtin_session;
-use pact::session::TaskKind;
+use pact::control::bench::expert::builtin_session;
+use pact::control::bench::sim::build_sim_bench;
+use pact::robot::sim::TaskKind;
 
 fn sim_step(c: &mut Criterion) {
     for task in TaskKind::ALL {
@@ -18,7 +18,7 @@ fn sim_step(c: &mut Criterion) {
             cam.width = 128;
             cam.height = 96;
         }
-        let mut bench = match build_bench(&session) {
+        let mut bench = match build_sim_bench(&session) {
             Ok(b) => b,
             Err(e) => panic!("{e}"),
         };

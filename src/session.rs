@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::robot::config::{ArmConfig, BackendKind};
+use crate::robot::sim::{FaultConfig, TaskKind};
+
 /// A session profile file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -27,69 +30,6 @@ pub enum SessionError {
         key: String,
         message: String,
     },
-}
-
-/// Which robot backend a session drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum BackendKind {
-    Sim,
-    So100,
-    So101,
-    Koch,
-}
-
-impl BackendKind {
-    pub fn label(&self) -> &'static str {
-        match self {
-            BackendKind::Sim => "sim",
-            BackendKind::So100 => "so100",
-            BackendKind::So101 => "so101",
-            BackendKind::Koch => "koch",
-        }
-    }
-}
-
-/// Simulated tasks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Hash)]
-#[serde(rename_all = "kebab-case")]
-pub enum TaskKind {
-    Feeding,
-    Wiping,
-    Fetching,
-}
-
-impl TaskKind {
-    pub const ALL: [TaskKind; 3] = [TaskKind::Feeding, TaskKind::Wiping, TaskKind::Fetching];
-    pub fn name(&self) -> &'static str {
-        match self {
-            TaskKind::Feeding => "feeding",
-            TaskKind::Wiping => "wiping",
-            TaskKind::Fetching => "fetching",
-        }
-    }
-    /// The dataset task string recorded for this task.
-    pub fn instruction(&self) -> &'static str {
-        match self {
-            TaskKind::Feeding => "Scoop food from the bowl and bring it to the mouth, twice.",
-            TaskKind::Wiping => "Wipe the spill with the sponge until it is clean.",
-            TaskKind::Fetching => "Pick up the pill bottle and place it upright in the tray.",
-        }
-    }
-}
-
-impl std::str::FromStr for TaskKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "feeding" => Ok(TaskKind::Feeding),
-            "wiping" => Ok(TaskKind::Wiping),
-            "fetching" => Ok(TaskKind::Fetching),
-            other => Err(format!(
-                "unknown task `{other}`; allowed: feeding, wiping, fetching"
-            )),
-        }
-    }
 }
 
 /// `[session]`: rates and episode timing.
@@ -185,25 +125,6 @@ pub struct CameraSection {
     pub fps: u32,
 }
 
-/// `[robot]` / `[leader]`: a real arm on a serial bus.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ArmSection {
-    /// Serial port (prefer the stable /dev/serial/by-id/... path).
-    pub port: String,
-    /// Calibration id: the file `<id>.json` in the calibration directory.
-    pub id: String,
-    /// Override of LeRobot's calibration directory.
-    #[serde(default)]
-    pub calibration_dir: Option<PathBuf>,
-    #[serde(default = "default_baud")]
-    pub baud: u32,
-}
-
-fn default_baud() -> u32 {
-    1_000_000
-}
-
 /// `[safety]`: clamps and watchdog thresholds. Everything is on by default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -248,28 +169,6 @@ impl Default for SafetySection {
             park_time_s: 2.0,
         }
     }
-}
-
-/// `[faults]`: injected faults for the simulated bench (for watchdog tests and drills).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields, default)]
-pub struct FaultSection {
-    /// Added latency of every follower read, milliseconds.
-    pub read_latency_ms: f64,
-    /// Probability that a follower read fails with a timeout.
-    pub drop_read_rate: f64,
-    /// Servo error bits to report (e.g. 0x20 overload, 0x04 overheat) ...
-    pub error_bits: u8,
-    /// ... on this joint index (0–5) ...
-    pub error_joint: usize,
-    /// ... from this simulated time on (seconds; 0 = from the start).
-    pub error_after_s: f64,
-    /// Temperature the servos report, °C (0 = normal).
-    pub temperature_c: f32,
-    /// Camera stops delivering new frames after this many seconds (0 = never).
-    pub camera_stall_after_s: f64,
-    /// Name of the stalling camera (empty = all).
-    pub camera_stall_name: String,
 }
 
 /// `[dataset]`: where recordings go.
@@ -323,15 +222,15 @@ pub struct Session {
     #[serde(default)]
     pub sim: Option<SimSection>,
     #[serde(default)]
-    pub robot: Option<ArmSection>,
+    pub robot: Option<ArmConfig>,
     #[serde(default)]
-    pub leader: Option<ArmSection>,
+    pub leader: Option<ArmConfig>,
     #[serde(default)]
     pub cameras: Vec<CameraSection>,
     #[serde(default)]
     pub safety: SafetySection,
     #[serde(default)]
-    pub faults: FaultSection,
+    pub faults: FaultConfig,
     #[serde(default)]
     pub dataset: Option<DatasetSection>,
     #[serde(default)]

@@ -1,4 +1,4 @@
-//! `robot::build_bench` from session profiles: the simulated bench, an SO-101 follower + leader
+//! `control::bench::build_bench` from session profiles: the simulated bench, an SO-101 follower + leader
 //! and a Koch follower + leader against the in-process bus emulators (calibration files in a
 //! temp dir), and bad sessions that must give a message naming the file and key, not a panic.
 
@@ -7,9 +7,10 @@ mod common;
 use std::path::Path;
 
 use common::emulated::{calibrated_emulator, calibration, KOCH_CAL, SO_CAL};
+use pact::control::bench::{build_bench, BenchError};
 use pact::robot::bench::Bench;
+use pact::robot::clamp_to_limits;
 use pact::robot::protocol::Protocol;
-use pact::robot::{build_bench, clamp_to_limits, BenchError};
 use pact::session::Session;
 
 fn parse(text: &str, name: &str) -> Session {

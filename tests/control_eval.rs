@@ -10,7 +10,7 @@ use common::sim_demos;
 use pact::control::eval::{eval_seed, evaluate, EvalOptions};
 use pact::dataset::DatasetReader;
 use pact::policy::train::TrainOptions;
-use pact::session::TaskKind;
+use pact::robot::sim::TaskKind;
 
 /// Two one-second feeding demonstrations, recorded through the control loop.
 fn record(root: &Path, n: usize) {

@@ -63,7 +63,7 @@ fn live_phase_saliency_runs_off_the_loop() {
         .max_episode_length
         .unwrap_or(300) as f32;
     let s = sim_session(10.0);
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
+    let bench = pact::control::bench::sim::build_sim_bench(&s).unwrap();
     let opts = ControlOptions {
         policy: Some(pact::policy::load_policy(&pact_dir).unwrap()),
         policy_dir: Some(pact_dir.clone()),

@@ -6,8 +6,8 @@
 mod common;
 
 use common::sim_demos;
-use pact::robot::sim::expert::builtin_session;
-use pact::session::TaskKind;
+use pact::control::bench::expert::builtin_session;
+use pact::robot::sim::TaskKind;
 
 /// Record `episodes` feeding demonstrations; returns each episode's actions.
 fn record(pad: bool, episodes: usize) -> (Vec<Vec<Vec<f32>>>, f64, u32) {

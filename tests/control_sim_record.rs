@@ -1,16 +1,16 @@
-//! Recording on the real simulated bench (`robot::sim::build_bench`, built-in sim-feeding
+//! Recording on the real simulated bench (`control::bench::sim::build_sim_bench`, built-in sim-feeding
 //! session, realtime off). After idle time the scripted demonstrator (the leader) has wandered
 //! 20-40° from the resting follower — the console's old refusal — yet Record arms: arming
 //! resets the scene before pre-flight and the leader-distance check is waived for the
 //! demonstrator, while every goal stays within `max_relative_target` of the follower. Two
 //! episodes are recorded and the episode frame counter advances.
 
+use pact::control::bench::expert::builtin_session;
 use pact::control::snapshot::{ArmedMode, Command, RecordPhase, SafetyState};
 use pact::control::wiring::open_sink;
 use pact::control::{ControlLoop, ControlOptions};
 use pact::dataset::DatasetReader;
-use pact::robot::sim::expert::builtin_session;
-use pact::session::TaskKind;
+use pact::robot::sim::TaskKind;
 
 #[test]
 fn the_sim_demonstrator_arms_record_and_records_an_episode() {
@@ -22,7 +22,7 @@ fn the_sim_demonstrator_arms_record_and_records_an_episode() {
     s.session.episode_time_s = 1.0;
     s.session.reset_time_s = 0.0;
     let max_step = s.safety.max_relative_target;
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
+    let bench = pact::control::bench::sim::build_sim_bench(&s).unwrap();
     let opts = ControlOptions {
         sink: Some(Box::new(open_sink(&s, Some(&root), true).unwrap())),
         trials_path: Some(dir.path().join("t.jsonl")),

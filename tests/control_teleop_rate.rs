@@ -3,11 +3,11 @@
 //! real simulated bench with realtime off, so the period is read off the sim clock (each
 //! snapshot's `t`), never wall time; the snapshot's nominal and achieved rates report it.
 
+use pact::control::bench::expert::builtin_session;
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::wiring::open_sink;
 use pact::control::{ControlLoop, ControlOptions};
-use pact::robot::sim::expert::builtin_session;
-use pact::session::TaskKind;
+use pact::robot::sim::TaskKind;
 
 /// Tick `n + 1` times; the sim-clock period of the last `n` ticks. A snapshot carries the
 /// time its tick started, so the first tick after a mode change only closes the previous
@@ -45,7 +45,7 @@ fn plain_teleop_runs_at_teleop_fps_and_record_at_the_session_fps() {
     s.session.reset_time_s = 0.0;
     s.session.episodes = 1;
     s.safety.park_time_s = 0.2;
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
+    let bench = pact::control::bench::sim::build_sim_bench(&s).unwrap();
     let opts = ControlOptions {
         sink: Some(Box::new(
             open_sink(&s, Some(&dir.path().join("ds")), true).unwrap(),

@@ -399,7 +399,7 @@ impl Follower for Spy {
 #[test]
 fn the_simulated_bench_is_limp_while_disarmed_too() {
     let session = Session::load(Path::new("sessions/sim-feeding.toml")).unwrap();
-    let mut b = pact::robot::sim::build_bench(&session).unwrap();
+    let mut b = pact::control::bench::sim::build_sim_bench(&session).unwrap();
     let torque = Arc::new(Mutex::new(true));
     b.follower = Box::new(Spy {
         inner: b.follower,

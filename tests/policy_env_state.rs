@@ -12,12 +12,13 @@ use std::sync::{Arc, Mutex};
 
 use candle_core::{Device, Tensor};
 use common::cli::pact;
+use pact::control::bench::sim::build_sim_bench;
 use pact::control::control_loop::{ControlLoop, ControlOptions};
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::policy::{load_policy, Policy, PolicyError, PolicyInput, PolicySpec};
-use pact::robot::sim::build_bench;
 use pact::robot::sim::tasks::environment_state_names;
-use pact::session::{Session, TaskKind};
+use pact::robot::sim::TaskKind;
+use pact::session::Session;
 
 /// State 6, environment state 4, action 6, no camera, temporal ensembling 0.01.
 fn fixture() -> PathBuf {
@@ -184,7 +185,7 @@ fn session(task: &str, seed: u64, env_state: Option<bool>) -> Session {
 
 /// The follower's first reading on a fresh bench of `session`.
 fn first_env_state(session: &Session) -> Option<Vec<f32>> {
-    let mut bench = build_bench(session).unwrap();
+    let mut bench = build_sim_bench(session).unwrap();
     bench.follower.connect().unwrap();
     bench.follower.read().unwrap().env_state
 }
@@ -219,7 +220,7 @@ fn the_sim_publishes_each_tasks_documented_object_positions() {
 
     // The values follow the scene: the oracle's reset to another seed moves the objects.
     let s = session("fetching", 3, Some(true));
-    let mut bench = build_bench(&s).unwrap();
+    let mut bench = build_sim_bench(&s).unwrap();
     bench.follower.connect().unwrap();
     let before = bench.follower.read().unwrap().env_state.unwrap();
     bench.oracle.as_mut().unwrap().reset_episode(4);
@@ -258,7 +259,7 @@ fn follow_demonstrator(
 #[test]
 fn the_environment_state_moves_with_the_objects() {
     // Fetching: the lifted bottle rises with the gripper.
-    let mut bench = build_bench(&session("fetching", 3, Some(true))).unwrap();
+    let mut bench = build_sim_bench(&session("fetching", 3, Some(true))).unwrap();
     bench.follower.connect().unwrap();
     let standing = bench.follower.read().unwrap().env_state.unwrap();
     let lifted = follow_demonstrator(&mut bench, |s| s.stage_index >= 3, 30.0);
@@ -268,7 +269,7 @@ fn the_environment_state_moves_with_the_objects() {
     assert_eq!(lifted[3..], standing[3..], "the tray stays where it is");
 
     // Wiping: the box around the dirt still to clean shrinks as the sponge cleans.
-    let mut bench = build_bench(&session("wiping", 3, Some(true))).unwrap();
+    let mut bench = build_sim_bench(&session("wiping", 3, Some(true))).unwrap();
     bench.follower.connect().unwrap();
     let area = |b: &[f32]| (b[1] - b[0]) * (b[3] - b[2]);
     let dirty = bench.follower.read().unwrap().env_state.unwrap();
@@ -313,8 +314,8 @@ fn control_loop(session: &Session, dir: &Path) -> (ControlLoop, Seen) {
         trials_path: Some(dir.join("trials.jsonl")),
         ..Default::default()
     };
-    let lp =
-        ControlLoop::with_options(build_bench(session).unwrap(), session.clone(), opts).unwrap();
+    let lp = ControlLoop::with_options(build_sim_bench(session).unwrap(), session.clone(), opts)
+        .unwrap();
     (lp, seen)
 }
 

@@ -18,7 +18,7 @@ use std::path::Path;
 use common::sim_demos;
 use pact::control::eval::{evaluate, EvalOptions};
 use pact::policy::train::TrainOptions;
-use pact::session::TaskKind;
+use pact::robot::sim::TaskKind;
 
 const SEED: u64 = 40;
 const SECONDS: f64 = 4.0;

@@ -4,9 +4,11 @@
 
 use std::path::Path;
 
-use pact::robot::sim::{build_bench, rest_pose};
+use pact::control::bench::sim::build_sim_bench;
+use pact::robot::sim::rest_pose;
+use pact::robot::sim::TaskKind;
 use pact::robot::{RobotError, ServoErrorBits};
-use pact::session::{Session, TaskKind};
+use pact::session::Session;
 
 fn session(extra: &str) -> Session {
     let text = format!(
@@ -37,7 +39,7 @@ height = 48
 fn unknown_camera_name_says_which_names_exist() {
     let mut s = session("");
     s.cameras[1].name = "wrist".into();
-    let e = build_bench(&s).err().expect("must fail").to_string();
+    let e = build_sim_bench(&s).err().expect("must fail").to_string();
     assert!(
         e.contains("test.toml") && e.contains("cameras[1].name"),
         "{e}"
@@ -51,14 +53,14 @@ fn unknown_camera_name_says_which_names_exist() {
 #[test]
 fn hardware_backend_is_refused_with_the_key() {
     let mut s = session("");
-    s.session.backend = pact::session::BackendKind::So101;
-    let e = build_bench(&s).err().expect("must fail").to_string();
+    s.session.backend = pact::robot::config::BackendKind::So101;
+    let e = build_sim_bench(&s).err().expect("must fail").to_string();
     assert!(e.contains("session.backend"), "{e}");
 }
 
 #[test]
 fn follower_clamps_to_limits_and_tracks_goals() {
-    let mut b = build_bench(&session("")).unwrap();
+    let mut b = build_sim_bench(&session("")).unwrap();
     assert_eq!(b.backend, "sim");
     b.follower.connect().unwrap();
     let sent = b
@@ -82,7 +84,7 @@ fn follower_clamps_to_limits_and_tracks_goals() {
 
 #[test]
 fn leader_starts_at_rest_and_then_moves() {
-    let mut b = build_bench(&session("")).unwrap();
+    let mut b = build_sim_bench(&session("")).unwrap();
     let leader = b.leader.as_mut().unwrap();
     let rest = rest_pose(TaskKind::Fetching);
     let start = leader.read().unwrap();
@@ -102,7 +104,7 @@ fn leader_starts_at_rest_and_then_moves() {
 
 #[test]
 fn cameras_render_at_their_sizes_and_frames_advance_with_time() {
-    let mut b = build_bench(&session("")).unwrap();
+    let mut b = build_sim_bench(&session("")).unwrap();
     assert_eq!(b.cameras[0].name(), "top");
     assert_eq!(b.cameras[1].shape(), (48, 64));
     let f0 = b.cameras[1].latest().unwrap();
@@ -125,7 +127,7 @@ fn cameras_render_at_their_sizes_and_frames_advance_with_time() {
 
 #[test]
 fn dropped_reads_time_out() {
-    let mut b = build_bench(&session("[faults]\ndrop_read_rate = 1.0\n")).unwrap();
+    let mut b = build_sim_bench(&session("[faults]\ndrop_read_rate = 1.0\n")).unwrap();
     b.follower.connect().unwrap();
     match b.follower.read() {
         Err(RobotError::Timeout { .. }) => {}
@@ -137,7 +139,7 @@ fn dropped_reads_time_out() {
 fn error_bits_and_temperature_appear_after_the_configured_time() {
     let faults =
         "[faults]\nerror_bits = 0x20\nerror_joint = 3\nerror_after_s = 1.0\ntemperature_c = 58.0\n";
-    let mut b = build_bench(&session(faults)).unwrap();
+    let mut b = build_sim_bench(&session(faults)).unwrap();
     b.follower.connect().unwrap();
     let before = b.follower.read().unwrap();
     assert_eq!(before.health[3].error_bits, 0);
@@ -151,7 +153,7 @@ fn error_bits_and_temperature_appear_after_the_configured_time() {
 
 #[test]
 fn read_latency_is_added() {
-    let mut b = build_bench(&session("[faults]\nread_latency_ms = 20.0\n")).unwrap();
+    let mut b = build_sim_bench(&session("[faults]\nread_latency_ms = 20.0\n")).unwrap();
     b.follower.connect().unwrap();
     let t = std::time::Instant::now();
     b.follower.read().unwrap();
@@ -160,7 +162,7 @@ fn read_latency_is_added() {
 
 #[test]
 fn stalled_camera_repeats_its_last_frame() {
-    let mut b = build_bench(&session(
+    let mut b = build_sim_bench(&session(
         "[faults]\ncamera_stall_after_s = 0.5\ncamera_stall_name = \"top\"\n",
     ))
     .unwrap();
@@ -177,7 +179,7 @@ fn stalled_camera_repeats_its_last_frame() {
 
 #[test]
 fn oracle_resets_the_scene_and_reports_object_masks() {
-    let mut b = build_bench(&session("")).unwrap();
+    let mut b = build_sim_bench(&session("")).unwrap();
     let oracle = b.oracle.as_mut().unwrap();
     let st = oracle.status();
     assert_eq!(st.task, "fetching");
@@ -200,7 +202,7 @@ fn oracle_resets_the_scene_and_reports_object_masks() {
 
 #[test]
 fn torque_off_ignores_goals() {
-    let mut b = build_bench(&session("")).unwrap();
+    let mut b = build_sim_bench(&session("")).unwrap();
     b.follower.connect().unwrap();
     b.follower.set_torque(false).unwrap();
     assert!(!b.follower.torque_enabled());

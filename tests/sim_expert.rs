@@ -1,8 +1,8 @@
 //! Scripted expert episodes: success rate over seeds, determinism (same seed → identical frames
 //! and report), variety (different seeds → different scenes), stage names.
 
-use pact::robot::sim::expert::{builtin_session, run_expert_episode, EpisodeReport};
-use pact::session::TaskKind;
+use pact::control::bench::expert::{builtin_session, run_expert_episode, EpisodeReport};
+use pact::robot::sim::TaskKind;
 
 fn episode(task: TaskKind, seed: u64, keep_frames: bool) -> (EpisodeReport, Vec<Vec<u8>>) {
     let session = builtin_session(task);

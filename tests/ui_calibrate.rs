@@ -1,5 +1,5 @@
 //! The console's calibration procedure, key by key, against the Feetech bus emulator: the
-//! bench is built from a session exactly as the console builds it (`robot::build_bench` on an
+//! bench is built from a session exactly as the console builds it (`control::bench::build_bench` on an
 //! emulated SO-101 follower and leader), keys go through the default keymap and reducer, and
 //! the resulting commands into the control loop that owns the arms. The operator's hands are
 //! the emulator's `move_by_hand`. Checked: torque off and the registers reset on start, the
@@ -72,7 +72,7 @@ fn calibrating_the_follower_from_the_console_writes_the_recorded_ranges() {
     save_calibration(dir.path(), "follower", SO_CAL);
     save_calibration(dir.path(), "leader", SO_CAL);
     let s = session(&follower, &leader, dir.path());
-    let bench = pact::robot::build_bench(&s).expect("the emulated bench builds");
+    let bench = pact::control::bench::build_bench(&s).expect("the emulated bench builds");
     let mut lp = ControlLoop::new(bench, s).unwrap();
     let mut app = App::new(lp.snapshot(), Keymap::defaults());
     assert_eq!(
@@ -193,9 +193,9 @@ fn calibrating_the_follower_from_the_console_writes_the_recorded_ranges() {
 
 #[test]
 fn on_the_simulated_bench_there_is_nothing_to_calibrate() {
-    let mut s = pact::robot::sim::expert::builtin_session(pact::session::TaskKind::Feeding);
+    let mut s = pact::control::bench::expert::builtin_session(pact::robot::sim::TaskKind::Feeding);
     s.sim.as_mut().unwrap().realtime = false;
-    let bench = pact::robot::sim::build_bench(&s).unwrap();
+    let bench = pact::control::bench::sim::build_sim_bench(&s).unwrap();
     let mut lp = ControlLoop::new(bench, s).unwrap();
     let mut app = App::new(lp.snapshot(), Keymap::defaults());
     assert!(app.snapshot.calibration.arms.is_empty());

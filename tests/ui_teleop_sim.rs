@@ -6,11 +6,12 @@
 
 use std::sync::Arc;
 
+use pact::control::bench::expert::builtin_session;
+use pact::control::bench::sim::build_sim_bench;
 use pact::control::snapshot::{ArmedMode, SafetyState};
 use pact::control::ControlLoop;
-use pact::robot::sim::expert::builtin_session;
-use pact::robot::sim::{build_bench, rest_pose};
-use pact::session::TaskKind;
+use pact::robot::sim::rest_pose;
+use pact::robot::sim::TaskKind;
 use pact::ui::{App, Keymap, Theme};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
@@ -19,7 +20,7 @@ use ratatui::Terminal;
 fn console_on_sim() -> (ControlLoop, App) {
     let mut s = builtin_session(TaskKind::Feeding);
     s.sim.as_mut().unwrap().realtime = false;
-    let mut bench = build_bench(&s).unwrap();
+    let mut bench = build_sim_bench(&s).unwrap();
     bench.oracle.as_mut().unwrap().demonstrate_continuously();
     let lp = ControlLoop::new(bench, s.clone()).unwrap();
     let mut app = App::new(lp.snapshot(), Keymap::defaults());

@@ -145,7 +145,7 @@ pub fn run(session: Option<PathBuf>, models: Vec<PathBuf>) -> anyhow::Result<()>
             "the console needs an interactive terminal (stdout is not a tty); run it in a terminal, or use the headless subcommands (`pact --help`)"
         );
     }
-    let mut bench = pact::robot::build_bench(&session)?;
+    let mut bench = pact::control::bench::build_bench(&session)?;
     // The sim's operator demonstrates back to back while nobody records (teleop, idle).
     if let Some(o) = bench.oracle.as_mut() {
         o.demonstrate_continuously();

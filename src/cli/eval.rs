@@ -12,7 +12,7 @@ use pact::control::signals;
 use pact::control::snapshot::TrialOutcome;
 use pact::control::trials::TrialLog;
 use pact::policy::PolicyDevice;
-use pact::session::TaskKind;
+use pact::robot::sim::TaskKind;
 
 /// On/off switch for `--te`.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

@@ -18,7 +18,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::{signals, spawn_with, wiring, ControlOptions};
 use pact::dataset::{DatasetError, EpisodeSink, FrameRecord};
-use pact::session::{BackendKind, Session};
+use pact::robot::config::BackendKind;
+use pact::session::Session;
 
 /// Arguments of `pact record`.
 #[derive(clap::Args, Debug)]
@@ -163,7 +164,7 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
             }
         }
     }
-    let bench = pact::robot::sim::build_bench(&s)?;
+    let bench = pact::control::bench::sim::build_sim_bench(&s)?;
     let mut sink = wiring::open_sink(&s, args.root.as_deref(), true)
         .with_context(|| format!("opening the dataset for {}", path.display()))?;
     let task = s.task_string();

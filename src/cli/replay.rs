@@ -12,7 +12,8 @@ use pact::control::modes::replay::EpisodeSource;
 use pact::control::snapshot::{ArmedMode, Command, SafetyState};
 use pact::control::wiring::DatasetEpisodes;
 use pact::control::{signals, spawn_with, ControlOptions};
-use pact::session::{BackendKind, Session};
+use pact::robot::config::BackendKind;
+use pact::session::Session;
 
 /// Arguments of `pact replay`.
 #[derive(clap::Args, Debug)]
@@ -59,7 +60,7 @@ pub fn run(args: Args, session: Option<PathBuf>) -> anyhow::Result<()> {
             args.root.display()
         ),
     };
-    let bench = pact::robot::sim::build_bench(&s)?;
+    let bench = pact::control::bench::sim::build_sim_bench(&s)?;
     let opts = ControlOptions {
         replay: Some(Box::new(src)),
         ..Default::default()

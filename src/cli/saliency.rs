@@ -16,6 +16,7 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
+use pact::control::bench::replay::{pixel_agreement, replay_episode, stage_names};
 use pact::dataset::reader::DatasetReader;
 use pact::dataset::EpisodeData;
 use pact::policy::saliency::{SaliencyModel, Target};
@@ -23,9 +24,10 @@ use pact::report::saliency::{
     analyse, sample_frames, write_comparison, write_report, EpisodeMasks, EpisodeSaliency,
     ReportInputs,
 };
-use pact::robot::sim::replay::{pixel_agreement, replay_episode, stage_names};
+use pact::robot::config::BackendKind;
+use pact::robot::sim::TaskKind;
 use pact::robot::{Joints, JOINT_NAMES};
-use pact::session::{BackendKind, Session, TaskKind};
+use pact::session::Session;
 
 /// Arguments of `pact saliency`.
 #[derive(clap::Args, Debug)]

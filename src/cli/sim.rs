@@ -5,8 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use pact::robot::sim::expert::{builtin_session, run_expert_episode, EpisodeReport};
-use pact::session::{Session, TaskKind};
+use pact::control::bench::expert::{builtin_session, run_expert_episode, EpisodeReport};
+use pact::robot::sim::TaskKind;
+use pact::session::Session;
 
 /// Arguments of `pact sim`.
 #[derive(clap::Args, Debug)]

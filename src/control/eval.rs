@@ -13,7 +13,8 @@ use super::snapshot::{ArmedMode, Command, SafetyState, TrialOutcome};
 use super::wiring;
 use crate::dataset::DatasetError;
 use crate::policy::{load_policy_on, PolicyDevice};
-use crate::session::{Session, TaskKind};
+use crate::robot::sim::TaskKind;
+use crate::session::Session;
 use crate::stats::wilson_95;
 
 /// First evaluation seed; recordings use the session seed (0 by default) + episode index.
@@ -195,8 +196,8 @@ pub fn evaluate_on(
     if out.join("meta").join("info.json").exists() {
         return Err(EvalError::OutExists(out.display().to_string()));
     }
-    let bench =
-        crate::robot::sim::build_bench(&session).map_err(|e| EvalError::Session(e.to_string()))?;
+    let bench = crate::control::bench::sim::build_sim_bench(&session)
+        .map_err(|e| EvalError::Session(e.to_string()))?;
     let sink = wiring::open_sink(&session, Some(&out), true)?;
     let name = policy_dir
         .file_name()

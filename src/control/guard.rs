@@ -135,9 +135,9 @@ mod tests {
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     use super::*;
+    use crate::control::bench::expert::builtin_session;
     use crate::control::snapshot::SafetyState;
-    use crate::robot::sim::expert::builtin_session;
-    use crate::session::TaskKind;
+    use crate::robot::sim::TaskKind;
 
     #[test]
     fn a_panic_estops_the_armed_loop_once_then_runs_its_follow_up() {

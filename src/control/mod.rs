@@ -2,6 +2,7 @@
 //! (teleop, record, replay, policy), pre-flight checks, trial scoring and the console's
 //! calibration procedure.
 
+pub mod bench;
 pub mod clamp;
 #[path = "loop/mod.rs"]
 pub mod control_loop;

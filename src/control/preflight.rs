@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 
 use super::snapshot::ArmedMode;
 use crate::policy::PolicySpec;
+use crate::robot::config::BackendKind;
 use crate::robot::{Joints, JOINT_NAMES, NUM_JOINTS};
-use crate::session::{BackendKind, Session};
+use crate::session::Session;
 
 /// What the connected bench offers, gathered by the loop before the checks.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,8 +10,9 @@ use super::modes::replay::{EpisodeSource, ReplayEpisode};
 use super::snapshot::ModelEntry;
 use super::trials;
 use crate::dataset::{DatasetError, DatasetReader, DatasetSpec, DatasetWriter};
+use crate::robot::config::BackendKind;
 use crate::robot::JOINT_NAMES;
-use crate::session::{BackendKind, Session};
+use crate::session::Session;
 
 /// Why a session's wiring could not be built.
 #[derive(Debug, thiserror::Error)]

@@ -7,13 +7,13 @@ use std::time::Instant;
 
 use super::plan::TrainJob;
 use super::stages::{StageError, TrainSummary, Trainer};
+use crate::control::bench::expert::builtin_session;
 use crate::dataset::reader::DatasetReader;
 use crate::policy::train::trainer::TRAINING_STATE;
 use crate::policy::train::{TrainOptions, Trainer as ModelTrainer};
 use crate::policy::PolicyDevice;
 use crate::report::table::Arch;
-use crate::robot::sim::expert::builtin_session;
-use crate::session::TaskKind;
+use crate::robot::sim::TaskKind;
 
 /// Trains with the project's defaults (LeRobot's ACT recipe, small backbone).
 #[derive(Debug, Clone)]

@@ -9,13 +9,14 @@ use std::path::{Path, PathBuf};
 
 use super::plan::{EvalJob, TrainJob};
 use super::stages::{ActionTrace, EvalSummary, Evaluator, Recorder, StageError};
+use crate::control::bench::expert::builtin_session;
 use crate::control::eval::{evaluate_on, EvalOptions};
 use crate::control::snapshot::{ArmedMode, Command, SafetyState};
 use crate::control::{wiring, ControlLoop, ControlOptions};
 use crate::dataset::reader::DatasetReader;
 use crate::policy::PolicyDevice;
-use crate::robot::sim::expert::builtin_session;
-use crate::session::{Session, TaskKind};
+use crate::robot::sim::TaskKind;
+use crate::session::Session;
 
 /// Camera size (height, width) of the table's recordings and evaluations.
 pub const TABLE_CAMERA_HW: (u32, u32) = (48, 64);
@@ -73,7 +74,7 @@ impl Recorder for SimRecorder {
     ) -> Result<usize, StageError> {
         let mut session = table_session(task, seed, self.camera_hw)?;
         session.session.episodes = demos;
-        let bench = crate::robot::sim::build_bench(&session)?;
+        let bench = crate::control::bench::sim::build_sim_bench(&session)?;
         let sink = wiring::open_sink(&session, Some(root), true)?;
         let opts = ControlOptions {
             sink: Some(Box::new(sink)),
@@ -186,7 +187,7 @@ impl Evaluator for SimEvaluator {
             .map_err(|e| format!("{}: {e}", checkpoint.display()))?;
         let mut session = table_session(&job.task, seed, self.camera_hw_of(&*policy))?;
         session.policy.temporal_ensemble = Some(true);
-        let bench = crate::robot::sim::build_bench(&session)?;
+        let bench = crate::control::bench::sim::build_sim_bench(&session)?;
         // The trial log goes with the rollouts, not next to the built-in session's path.
         std::fs::create_dir_all(&self.rollouts)
             .map_err(|e| format!("{}: {e}", self.rollouts.display()))?;

@@ -5,9 +5,9 @@
 //! the five arm joints and 0–100 for the gripper (`RANGE_0_100`).
 
 pub mod bench;
-pub mod build;
 pub mod bus;
 pub mod calibration;
+pub mod config;
 pub use servo_wire::{dynamixel, feetech, frame, protocol};
 pub mod emulator;
 pub mod koch;
@@ -15,8 +15,6 @@ pub mod scan;
 pub mod serial_arm;
 pub mod sim;
 pub mod so_arm;
-
-pub use build::{build_bench, BenchError};
 
 use std::fmt;
 use std::time::Duration;

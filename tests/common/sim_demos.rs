@@ -31,7 +31,7 @@ pub fn session(name: &str, task: &str, seed: u64, seconds: f64, episodes: usize)
 /// disarms; asserts that every episode was saved.
 pub fn record(s: &Session, root: &Path) {
     let n = s.session.episodes;
-    let bench = pact::robot::sim::build_bench(s).unwrap();
+    let bench = pact::control::bench::sim::build_sim_bench(s).unwrap();
     let opts = ControlOptions {
         sink: Some(Box::new(open_sink(s, Some(root), true).unwrap())),
         trials_path: None,

@@ -8,8 +8,31 @@ use std::time::Duration;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg32;
 
+use serde::{Deserialize, Serialize};
+
 use crate::robot::{RobotError, ServoErrorBits};
-use crate::session::FaultSection;
+
+/// `[faults]`: injected faults for the simulated bench (for watchdog tests and drills).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultConfig {
+    /// Added latency of every follower read, milliseconds.
+    pub read_latency_ms: f64,
+    /// Probability that a follower read fails with a timeout.
+    pub drop_read_rate: f64,
+    /// Servo error bits to report (e.g. 0x20 overload, 0x04 overheat) ...
+    pub error_bits: u8,
+    /// ... on this joint index (0–5) ...
+    pub error_joint: usize,
+    /// ... from this simulated time on (seconds; 0 = from the start).
+    pub error_after_s: f64,
+    /// Temperature the servos report, °C (0 = normal).
+    pub temperature_c: f32,
+    /// Camera stops delivering new frames after this many seconds (0 = never).
+    pub camera_stall_after_s: f64,
+    /// Name of the stalling camera (empty = all).
+    pub camera_stall_name: String,
+}
 
 /// How long a dropped read waits before it times out (lerobot's patched Feetech timeout).
 pub const READ_TIMEOUT: Duration = Duration::from_micros(50_500);
@@ -17,19 +40,19 @@ pub const READ_TIMEOUT: Duration = Duration::from_micros(50_500);
 /// The active faults of one bench.
 #[derive(Debug, Clone)]
 pub struct Faults {
-    cfg: FaultSection,
+    cfg: FaultConfig,
     rng: Pcg32,
 }
 
 impl Faults {
-    pub fn new(cfg: &FaultSection, seed: u64) -> Faults {
+    pub fn new(cfg: &FaultConfig, seed: u64) -> Faults {
         Faults {
             cfg: cfg.clone(),
             rng: Pcg32::seed_from_u64(seed ^ 0xfa17),
         }
     }
 
-    pub fn config(&self) -> &FaultSection {
+    pub fn config(&self) -> &FaultConfig {
         &self.cfg
     }
 
@@ -86,7 +109,7 @@ mod tests {
 
     #[test]
     fn drop_rate_is_roughly_honoured_and_seeded() {
-        let cfg = FaultSection {
+        let cfg = FaultConfig {
             drop_read_rate: 0.25,
             ..Default::default()
         };
@@ -101,7 +124,7 @@ mod tests {
 
     #[test]
     fn error_bits_start_at_the_configured_time_on_one_joint() {
-        let cfg = FaultSection {
+        let cfg = FaultConfig {
             error_bits: ServoErrorBits::OVERHEAT,
             error_joint: 2,
             error_after_s: 1.5,

@@ -22,8 +22,9 @@ use super::servo::{ServoModel, ServoParams};
 use super::tasks::{self, Task, ToolState, REST_STAGE};
 use crate::camera::Frame;
 use crate::robot::bench::TaskStatus;
+use crate::robot::sim::FaultConfig;
+use crate::robot::sim::TaskKind;
 use crate::robot::{JointLimit, Joints, MotorHealth, Observation, NUM_JOINTS};
-use crate::session::{FaultSection, TaskKind};
 
 /// Physics substep, seconds (8 substeps per 30 fps control tick).
 pub const SUBSTEP: f64 = 1.0 / 240.0;
@@ -97,7 +98,7 @@ impl World {
     pub fn new(
         kind: TaskKind,
         cameras: Vec<Renderer>,
-        faults: &FaultSection,
+        faults: &FaultConfig,
         time_limit: f64,
         seed: u64,
     ) -> Result<World, IkError> {

@@ -10,7 +10,7 @@ use crate::robot::sim::demonstrator::Move;
 use crate::robot::sim::kinematics::Vec3;
 use crate::robot::sim::render::canvas::{Canvas, Label, Rgb};
 use crate::robot::sim::render::view::{to_f32, View};
-use crate::session::TaskKind;
+use crate::robot::sim::TaskKind;
 
 /// Stage names, in order.
 pub const STAGES: &[&str] = &["reach", "grasp", "lift", "place", REST_STAGE];

@@ -23,7 +23,49 @@ use super::demonstrator::Move;
 use super::kinematics::{Pose, Vec3};
 use super::render::canvas::{Canvas, Rgb};
 use super::render::view::View;
-use crate::session::TaskKind;
+use serde::{Deserialize, Serialize};
+
+/// Simulated tasks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Hash)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskKind {
+    Feeding,
+    Wiping,
+    Fetching,
+}
+
+impl TaskKind {
+    pub const ALL: [TaskKind; 3] = [TaskKind::Feeding, TaskKind::Wiping, TaskKind::Fetching];
+    pub fn name(&self) -> &'static str {
+        match self {
+            TaskKind::Feeding => "feeding",
+            TaskKind::Wiping => "wiping",
+            TaskKind::Fetching => "fetching",
+        }
+    }
+    /// The dataset task string recorded for this task.
+    pub fn instruction(&self) -> &'static str {
+        match self {
+            TaskKind::Feeding => "Scoop food from the bowl and bring it to the mouth, twice.",
+            TaskKind::Wiping => "Wipe the spill with the sponge until it is clean.",
+            TaskKind::Fetching => "Pick up the pill bottle and place it upright in the tray.",
+        }
+    }
+}
+
+impl std::str::FromStr for TaskKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "feeding" => Ok(TaskKind::Feeding),
+            "wiping" => Ok(TaskKind::Wiping),
+            "fetching" => Ok(TaskKind::Fetching),
+            other => Err(format!(
+                "unknown task `{other}`; allowed: feeding, wiping, fetching"
+            )),
+        }
+    }
+}
 
 /// Where the tool is this substep (true, unquantised state of the follower).
 #[derive(Debug, Clone, Copy)]

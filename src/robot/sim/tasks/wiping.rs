@@ -10,7 +10,7 @@ use super::{mix, Stages, Task, ToolState, REST_STAGE};
 use crate::robot::sim::demonstrator::Move;
 use crate::robot::sim::render::canvas::{Canvas, Label, Rgb};
 use crate::robot::sim::render::view::{to_f32, View};
-use crate::session::TaskKind;
+use crate::robot::sim::TaskKind;
 
 /// Stage names, in order.
 pub const STAGES: &[&str] = &["contact", "half_clean", "clean", REST_STAGE];

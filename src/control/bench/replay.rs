@@ -10,7 +10,7 @@ use crate::camera::Frame;
 use crate::robot::Joints;
 use crate::session::Session;
 
-use super::{build_bench, SimError};
+use super::sim::{build_sim_bench, SimError};
 
 /// What the replay saw at one requested frame.
 #[derive(Debug, Clone)]
@@ -48,7 +48,7 @@ pub fn replay_episode(
     if let Some(sim) = s.sim.as_mut() {
         sim.realtime = false;
     }
-    let mut bench = build_bench(&s)?;
+    let mut bench = build_sim_bench(&s)?;
     let bench_err = |e: crate::robot::RobotError| ReplayError::Bench(e.to_string());
     let oracle = bench
         .oracle
@@ -88,10 +88,10 @@ pub fn replay_episode(
 }
 
 /// Names of a task's sub-task stages, in order (the values of `observation.stage` index it).
-pub fn stage_names(kind: crate::session::TaskKind) -> Vec<String> {
+pub fn stage_names(kind: crate::robot::sim::TaskKind) -> Vec<String> {
     use rand::SeedableRng;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    super::tasks::build(kind, &mut rng)
+    crate::robot::sim::tasks::build(kind, &mut rng)
         .stages()
         .names()
         .iter()
@@ -130,7 +130,7 @@ mod tests {
     #[test]
     fn replay_is_deterministic_and_masks_match_the_frames() {
         let s = session();
-        let rest = crate::robot::sim::rest_pose(crate::session::TaskKind::Feeding);
+        let rest = crate::robot::sim::rest_pose(crate::robot::sim::TaskKind::Feeding);
         let actions: Vec<Joints> = (0..20)
             .map(|i| {
                 let mut a = rest;
@@ -160,7 +160,7 @@ mod tests {
             assert_eq!(mask.len(), (f.width * f.height) as usize);
             assert!(mask.iter().any(|m| *m), "{name}: no object pixels");
         }
-        assert!(stage_names(crate::session::TaskKind::Feeding).len() >= 2);
+        assert!(stage_names(crate::robot::sim::TaskKind::Feeding).len() >= 2);
         // A different seed is a different scene.
         let c = replay_episode(&s, 8, 30, &actions, &[0]).unwrap();
         assert!(pixel_agreement(&a[0].frames[0].1, &c[0].frames[0].1, 0) < 1.0);

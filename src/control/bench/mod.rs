@@ -1,18 +1,25 @@
-//! Turns a session profile into the [`Bench`] it drives: the simulated bench for
+//! Turns a session profile into the [`Bench`] it drives (the control layer does this, so the
+//! robot layer never reads a session): the simulated bench for
 //! `backend = "sim"`, otherwise the serial-bus follower from `[robot]`, the leader from
 //! `[leader]` (when present), V4L2 cameras from `[[cameras]]` and the wall clock. Every failure
 //! names the session file, the key at fault and what to do about it.
 
+pub mod expert;
+pub mod replay;
+pub mod sim;
+
+use sim::SimError;
+
 use std::path::Path;
 use std::time::Instant;
 
-use super::bench::{Bench, WallClock};
-use super::serial_arm::{ArmSpec, SerialArm};
-use super::sim::{self, SimError};
-use super::{koch, so_arm, Follower, Leader};
 use crate::camera::v4l::{V4lCamera, V4lConfig};
 use crate::camera::Camera;
-use crate::session::{ArmSection, BackendKind, Session};
+use crate::robot::bench::{Bench, WallClock};
+use crate::robot::config::{ArmConfig, BackendKind};
+use crate::robot::serial_arm::{ArmSpec, SerialArm};
+use crate::robot::{koch, so_arm, Follower, Leader};
+use crate::session::Session;
 
 /// A session cannot be turned into a bench.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -53,7 +60,7 @@ impl From<SimError> for BenchError {
 pub fn build_bench(session: &Session) -> Result<Bench, BenchError> {
     let backend = session.session.backend;
     let (follower_spec, leader_spec) = match backend {
-        BackendKind::Sim => return Ok(sim::build_bench(session)?),
+        BackendKind::Sim => return Ok(sim::build_sim_bench(session)?),
         // LeRobot ≥ 0.4.4 drives SO arms in degrees; leader and follower must share units.
         BackendKind::So100 => (
             so_arm::follower(so_arm::SoVariant::So100, true),
@@ -100,7 +107,7 @@ pub fn build_bench(session: &Session) -> Result<Bench, BenchError> {
 fn serial_arm(
     session: &Session,
     section: &str,
-    arm: &ArmSection,
+    arm: &ArmConfig,
     spec: ArmSpec,
 ) -> Result<SerialArm, BenchError> {
     check_port(session, &format!("{section}.port"), &arm.port)?;

@@ -4,9 +4,10 @@
 
 use std::time::Instant;
 
-use super::{build_bench, SimError};
+use super::sim::{build_sim_bench, SimError};
 use crate::robot::bench::{Bench, TaskStatus};
-use crate::session::{Session, TaskKind};
+use crate::robot::sim::TaskKind;
+use crate::session::Session;
 
 /// What one expert episode did.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -41,7 +42,7 @@ pub fn run_expert_episode<E>(
         sim.seed = seed;
         sim.realtime = false;
     }
-    let mut bench = build_bench(&s)?;
+    let mut bench = build_sim_bench(&s)?;
     let fps = s.session.fps as f64;
     let start = Instant::now();
     let _ = bench.follower.connect();
