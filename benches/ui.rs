@@ -7,13 +7,18 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use pact::ui::fixture::demo_snapshot;
+// The console snapshots the screen tests use (test support, not part of the library).
+#[path = "../tests/common/ui_fixture.rs"]
+#[allow(dead_code)]
+mod ui_fixture;
+
 use pact::ui::widgets::camera_view;
 use pact::ui::{App, Keymap, ScreenId, Theme};
 use ratatui::backend::TestBackend;
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
 use ratatui::Terminal;
+use ui_fixture::demo_snapshot;
 
 fn draw_bench(c: &mut Criterion, name: &str, w: u16, h: u16, screen: ScreenId) {
     let theme = Theme::default();

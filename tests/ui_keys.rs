@@ -3,14 +3,16 @@
 //! reset, Space → E-STOP from every screen and popup whenever anything can move, and the
 //! trial note, which takes text (Space included) only while the arm is parked.
 
+mod common;
+
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use common::ui_fixture::{demo_snapshot, estopped_snapshot};
 use pact::control::snapshot::{ArmedMode, Command, PendingTrial, SafetyState, TrialOutcome};
 use pact::control::Snapshot;
 use pact::ui::app::Popup;
 use pact::ui::app::ARM_ANSWER_SNAPSHOTS;
-use pact::ui::fixture::{demo_snapshot, estopped_snapshot};
 use pact::ui::{Action, App, Key, Keymap, ScreenId};
 
 fn app(snapshot: Snapshot) -> App {

@@ -11,12 +11,12 @@ mod common;
 
 use std::sync::Arc;
 
+use common::ui_fixture::demo_snapshot;
 use common::{bench, session, shared};
 use pact::control::modes::replay::{MemoryEpisodes, ReplayEpisode};
 use pact::control::snapshot::{ArmedMode, Command, ReplayProgress, SafetyState, Snapshot};
 use pact::control::{ControlLoop, ControlOptions};
 use pact::robot::JOINT_NAMES;
-use pact::ui::fixture::demo_snapshot;
 use pact::ui::{App, Key, Keymap, Role, ScreenId, Theme};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;

@@ -5,12 +5,14 @@
 //! the footer's essential keys at 80 columns, and every help description in full.
 //! Accept changes with `INSTA_UPDATE=always cargo test --test ui_snapshots`, then review.
 
+mod common;
+
 use std::sync::Arc;
 
-use pact::control::snapshot::{PendingTrial, RecordPhase, SafetyState, TrialOutcome};
-use pact::ui::fixture::{
+use common::ui_fixture::{
     busy_day_snapshot, calibrating_snapshot, demo_snapshot, estopped_snapshot,
 };
+use pact::control::snapshot::{PendingTrial, RecordPhase, SafetyState, TrialOutcome};
 use pact::ui::{App, Keymap, ScreenId, Theme};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;

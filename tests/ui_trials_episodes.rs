@@ -6,14 +6,16 @@
 //! under the cursor only while disarmed.
 //! Accept snapshot changes with `INSTA_UPDATE=always cargo test --test ui_trials_episodes`.
 
+mod common;
+
 use std::sync::Arc;
 
+use common::ui_fixture::{demo_snapshot, estopped_snapshot};
 use pact::control::snapshot::{
     ArmedMode, Command, PendingTrial, ResultCell, SafetyState, TrialOutcome,
 };
 use pact::control::Snapshot;
 use pact::dataset::EpisodeSummary;
-use pact::ui::fixture::{demo_snapshot, estopped_snapshot};
 use pact::ui::{App, Key, Keymap, ScreenId, Theme};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;

@@ -6,7 +6,6 @@
 
 pub mod action;
 pub mod app;
-pub mod fixture;
 pub mod keymap;
 mod reducer;
 pub mod run;

@@ -2,13 +2,15 @@
 //! call is logged with its time, faults are switched on through shared state, and the clock
 //! is manual. [`emulated`]: calibrations, emulated servo chains and SO-101 drivers on them.
 //! [`sim_demos`]: sim demonstrations recorded through the control loop and a tiny policy trained on them.
-//! [`pty`]: the real console on a pseudo-terminal.
+//! [`pty`]: the real console on a pseudo-terminal. [`ui_fixture`]: deterministic console
+//! snapshots for the screen tests and the UI benchmark.
 #![allow(dead_code)]
 
 pub mod cli;
 pub mod emulated;
 pub mod pty;
 pub mod sim_demos;
+pub mod ui_fixture;
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};

@@ -1,4 +1,4 @@
-//! A deterministic [`Snapshot`] of a simulated feeding session (fixed seed): joint angles,
+//! A deterministic [`Snapshot`] of a simulated feeding run (fixed seed): joint angles,
 //! patterned camera frames, traces with chunk seams, models and results. Used by the snapshot
 //! tests, the key-sequence tests and the render benchmark, so they never need a bench.
 
@@ -9,13 +9,13 @@ use std::sync::Arc;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg32;
 
-use crate::camera::Frame;
-use crate::control::snapshot::{
+use pact::camera::Frame;
+use pact::control::snapshot::{
     ArmedMode, EpisodeView, JointsView, Level, LogEvent, LoopStats, ModelEntry, PhaseSaliencyPoint,
     PhaseSaliencyView, PhaseView, PolicyView, RecordPhase, ResultCell, SafetyState, Snapshot,
     TraceSample,
 };
-use crate::robot::{JointLimit, Joints, MotorHealth, NUM_JOINTS};
+use pact::robot::{JointLimit, Joints, MotorHealth, NUM_JOINTS};
 
 /// SO-101-like joint limits (degrees; gripper 0–100).
 pub const FIXTURE_LIMITS: [JointLimit; NUM_JOINTS] = [
@@ -294,13 +294,11 @@ pub fn demo_snapshot(seed: u64) -> Snapshot {
         recorded_episodes: [(1200, false), (1187, true), (1200, false)]
             .iter()
             .enumerate()
-            .map(
-                |(index, &(frames, failed))| crate::dataset::EpisodeSummary {
-                    index,
-                    frames,
-                    failed,
-                },
-            )
+            .map(|(index, &(frames, failed))| pact::dataset::EpisodeSummary {
+                index,
+                frames,
+                failed,
+            })
             .collect(),
         replay: None,
         models: Arc::new(models),
@@ -338,7 +336,7 @@ pub fn estopped_snapshot(seed: u64) -> Snapshot {
 /// whose older entries wrap onto two or three rows, a flood of inference overruns folded by
 /// the log into one "×12" entry, then a trial end and the e-stop as the newest events.
 pub fn busy_day_snapshot(seed: u64) -> Snapshot {
-    use crate::control::events::EventLog;
+    use pact::control::events::EventLog;
     let mut s = estopped_snapshot(seed);
     s.t = 124.0;
     let mut log = EventLog::new();
@@ -391,8 +389,8 @@ pub fn busy_day_snapshot(seed: u64) -> Snapshot {
 /// The fixture on a real SO-101 bench (both arms calibratable), disarmed, with the follower's
 /// calibration at the direction check when `mid_procedure`, or idle otherwise.
 pub fn calibrating_snapshot(seed: u64, mid_procedure: bool) -> Snapshot {
-    use crate::control::snapshot::{CalibrationArm, CalibrationView};
-    use crate::robot::calibration::procedure::{DirectionCheck, ProcedureView, Step};
+    use pact::control::snapshot::{CalibrationArm, CalibrationView};
+    use pact::robot::calibration::procedure::{DirectionCheck, ProcedureView, Step};
     let mut s = demo_snapshot(seed);
     s.backend = "so101".to_string();
     s.safety = SafetyState::Disarmed;
