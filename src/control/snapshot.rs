@@ -100,7 +100,7 @@ pub struct TraceSample {
     pub seam: bool,
 }
 
-/// Session counters.
+/// Episode counters of this console run (trial tallies since it started).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct EpisodeView {
     /// Current episode index (0-based) and the planned total.
@@ -314,7 +314,7 @@ pub struct Snapshot {
     /// Checkpoints found in the session's search paths; index of the loaded one.
     pub models: Arc<Vec<ModelEntry>>,
     pub selected_model: Option<usize>,
-    /// This session's scored trials as accuracy-table cells.
+    /// The trials log's scored trials as accuracy-table cells.
     pub results: Arc<Vec<ResultCell>>,
     /// The Calibrate screen's procedure.
     pub calibration: CalibrationView,

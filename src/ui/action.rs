@@ -154,7 +154,7 @@ impl Action {
             Action::ShowReplay => "Replay a recorded episode on the follower.",
             Action::ShowModels => "Checkpoints found: load one, toggle temporal ensembling.",
             Action::ShowRun => "Run the loaded policy autonomously and score trials.",
-            Action::ShowResults => "Accuracy table of this session's scored trials.",
+            Action::ShowResults => "Accuracy table of the trials scored in the trials log.",
             Action::ShowCalibrate => "Raw servo ticks per joint and calibration steps.",
             Action::ShowHelp => "All keys, from the keymap.",
             Action::NextScreen => "Cycle to the next screen.",

@@ -130,7 +130,7 @@ impl RecordMode {
         (self.plan.reset_time_s * self.plan.fps as f64).round() as usize
     }
 
-    /// Episodes saved in this session.
+    /// Episodes saved since this recording started.
     pub fn saved(&self) -> usize {
         self.saved
     }

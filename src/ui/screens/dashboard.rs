@@ -1,4 +1,4 @@
-//! The dashboard: joints, phase clock, action traces, session counters, camera previews and
+//! The dashboard: joints, phase clock, action traces, episode counters, camera previews and
 //! events, all live. Below 120×34: joints, phase, traces and counters, with the events as a
 //! panel under them when it fits and a one-line strip of the newest event when it does not.
 

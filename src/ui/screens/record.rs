@@ -1,5 +1,5 @@
 //! Recording: the episode / reset phase with its countdown (only while a recording is running:
-//! armed in record mode), the phase clock, session counters, the saved episodes (failed
+//! armed in record mode), the phase clock, episode counters, the saved episodes (failed
 //! demonstrations tagged; the cursor picks one to delete or redo), compact joints, the events
 //! and the cameras when there is room.
 

@@ -1,4 +1,4 @@
-//! Results: this session's scored trials as the paper's accuracy table (dims × {ACT, ACT+TE,
+//! Results: the trials log's scored trials as the paper's accuracy table (dims × {ACT, ACT+TE,
 //! PACT, PACT+TE} per task, success rate in %), with Wilson 95 % intervals when there is room.
 //! Interventions (e-stopped trials) and aborted trials count as trials that did not succeed
 //! and are tallied apart.

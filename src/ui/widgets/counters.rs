@@ -1,5 +1,5 @@
-//! Episode counters: episode k / N, frame, elapsed, record phase and countdown, trial tallies
-//! this session and the dataset totals.
+//! Episode counters: episode k / N, frame, elapsed, record phase and countdown, the trial
+//! tallies since the console started and the dataset totals.
 
 use ratatui::layout::Rect;
 use ratatui::text::{Line, Span};
@@ -77,7 +77,7 @@ pub fn draw_captioned(
     theme: &Theme,
 ) {
     f.render_widget(
-        Paragraph::new(lines(e, live, theme)).block(panel("Session", theme).title_bottom(caption)),
+        Paragraph::new(lines(e, live, theme)).block(panel("Episodes", theme).title_bottom(caption)),
         area,
     );
 }
