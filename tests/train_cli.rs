@@ -57,7 +57,7 @@ fn headless_training_logs_progress_and_every_step_and_records_the_image_size() {
     );
     assert!(err.contains("camera frames resized to 48x64"), "{err}");
     assert!(
-        err.contains("PACT phase denominator: 90 frames (the recording session's maximum"),
+        err.contains("PACT phase denominator: 90 frames (the maximum episode length of the session it was recorded with"),
         "{err}"
     );
     let log = std::fs::read_to_string(out.join("train_log.jsonl")).unwrap();

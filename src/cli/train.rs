@@ -65,8 +65,8 @@ pub struct Args {
     /// records the size and the runtime resizes camera frames to it with the same filter.
     #[arg(long, value_parser = parse_image_size)]
     pub image_size: Option<(u32, u32)>,
-    /// PACT's phase denominator in frames (default: the recording session's episode_time_s ×
-    /// fps, which `pact record` notes in info.json as `max_episode_frames`, else the longest
+    /// PACT's phase denominator in frames (default: the episode_time_s × fps of the session profile
+    /// it was recorded with, which `pact record` notes in info.json as `max_episode_frames`, else the longest
     /// episode). Demonstrations that end when the task is done are shorter than the maximum.
     #[arg(long)]
     pub max_episode_length: Option<usize>,
@@ -258,7 +258,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let longest = episodes.iter().map(|e| e.len()).max().unwrap_or(0);
         let (n, from) = match (args.max_episode_length, reader.info().max_episode_frames()) {
             (Some(n), _) => (n, "--max-episode-length"),
-            (None, Some(n)) => (n, "the recording session's maximum, info.json"),
+            (None, Some(n)) => (
+                n,
+                "the maximum episode length of the session it was recorded with, in info.json",
+            ),
             (None, None) => (longest, "the longest episode"),
         };
         eprintln!("PACT phase denominator: {} frames ({from})", n.max(longest));

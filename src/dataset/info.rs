@@ -184,7 +184,7 @@ impl Info {
         }
     }
 
-    /// The longest episode the recording session allowed, in frames (`episode_time_s × fps`),
+    /// The longest episode the session profile it was recorded with allowed, in frames (`episode_time_s × fps`),
     /// when pact recorded it: PACT's phase denominator. Demonstrations that end when the task
     /// is done are shorter, so the longest recorded episode is not it. LeRobot ignores the key.
     pub fn max_episode_frames(&self) -> Option<usize> {

@@ -367,7 +367,7 @@ impl DatasetWriter {
     pub fn info(&self) -> &Info {
         &self.info
     }
-    /// Note the recording session's maximum episode length in frames in `info.json` (written
+    /// Note the recording's session profile's maximum episode length in frames in `info.json` (written
     /// with the next saved episode): `pact train` takes it as PACT's phase denominator.
     pub fn note_max_episode_frames(&mut self, frames: usize) {
         self.info.note_max_episode_frames(frames);
