@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Time LeRobot's PyTorch ACT on this machine, as the peer baseline for pact's candle ACT.
 
-Measures, on CPU, in float32, with ``torch.set_num_threads(T)``:
+Measures, in float32, with ``torch.set_num_threads(T)``, on the CPU (the training part on ``--device`` too):
 
 1. ``select_action`` with temporal ensembling on (``n_action_steps=1``, ``temporal_ensemble_coeff=0.01``, so the
    model runs at every control step), including LeRobot's preprocessor (normalisation) and postprocessor
@@ -91,6 +91,12 @@ def machine_record() -> dict:
     }
 
 
+def sync(device: str) -> None:
+    """Wait for the GPU's queued work, so a timer reads the step's real end."""
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
 def make_policy(dim: int, h: int, w: int, args, *, te: bool) -> tuple[ACTPolicy, object, object, ACTConfig]:
     """A random-weight LeRobot ACT (+ processors) for state 6, action 6 and two HxW cameras."""
     input_features = {"observation.state": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))}
@@ -108,7 +114,7 @@ def make_policy(dim: int, h: int, w: int, args, *, te: bool) -> tuple[ACTPolicy,
         n_action_steps=1 if te else args.chunk,
         temporal_ensemble_coeff=0.01 if te else None,
         pretrained_backbone_weights=None,
-        device="cpu",
+        device=args.device,
         push_to_hub=False,
     )
     stats = {
@@ -120,7 +126,7 @@ def make_policy(dim: int, h: int, w: int, args, *, te: bool) -> tuple[ACTPolicy,
             "mean": torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1),
             "std": torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1),
         }
-    policy = ACTPolicy(cfg)
+    policy = ACTPolicy(cfg).to(args.device)
     pre, post = make_act_pre_post_processors(cfg, dataset_stats=stats)
     return policy, pre, post, cfg
 
@@ -241,12 +247,14 @@ def bench_train(dim: int, h: int, w: int, threads: int, steps: int, batch: int, 
         raw["action_is_pad"][:, -cfg.chunk_size // 5 :] = True  # some padding, as at episode ends
         for cam in CAMERAS:
             raw[f"observation.images.{cam}"] = torch.rand(batch, 3, h, w, generator=gen)
+        sync(args.device)
         t0 = time.perf_counter()
         loss, _ = policy.forward(pre(raw))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), 10.0)
         optimizer.step()
+        sync(args.device)
         dt = time.perf_counter() - t0
         if step >= args.warmup:
             times.append(dt)
@@ -263,6 +271,7 @@ def bench_train(dim: int, h: int, w: int, threads: int, steps: int, batch: int, 
         "chunk_size": cfg.chunk_size,
         "batch": batch,
         "threads": threads,
+        "device": args.device,
         "steps": steps,
         "warmup": args.warmup,
         "median_step_ms": round(step_s * 1e3, 1),
@@ -284,6 +293,7 @@ def main() -> None:
     parser.add_argument("--sim-size", default="96x128", help="sim camera HxW")
     parser.add_argument("--default-size", default="480x640", help="default-config camera HxW")
     parser.add_argument("--heads", type=int, default=8, help="attention heads at every dim")
+    parser.add_argument("--device", default="cpu", help="torch device of the training measurement (cpu, cuda)")
     parser.add_argument("--ff-ratio", type=float, default=6.25, help="dim_feedforward / dim_model")
     parser.add_argument("--enc-layers", type=int, default=4, help="encoder layers")
     parser.add_argument("--chunk", type=int, default=100, help="chunk size")
