@@ -15,37 +15,17 @@
 mod common;
 
 use std::io::{Read, Write};
-use std::os::fd::AsRawFd;
-use std::os::unix::process::CommandExt;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::sync::Mutex;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::emulated::{calibrated_emulator, save_calibration, SO_CAL};
-use common::pty::{drain, open_terminal, screen_text};
+use common::pty::Console;
 use pact::robot::emulator::EmulatorHandle;
 use pact::robot::protocol::Protocol;
 
 const COLS: u16 = 120;
 const ROWS: u16 = 40;
-
-fn shown(screen: &Mutex<Vec<u8>>) -> String {
-    screen_text(&screen.lock().unwrap(), COLS as usize, ROWS as usize)
-}
-
-fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool, screen: &Mutex<Vec<u8>>) {
-    let deadline = Instant::now() + timeout;
-    while !ok() {
-        if Instant::now() > deadline {
-            panic!(
-                "timed out waiting for {what}; the console shows:\n{}",
-                shown(screen)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
 
 fn session_text(follower: &EmulatorHandle, leader: &EmulatorHandle, dir: &Path) -> String {
     format!(
@@ -63,17 +43,6 @@ fn session_text(follower: &EmulatorHandle, leader: &EmulatorHandle, dir: &Path) 
     )
 }
 
-struct Reap(Option<Child>);
-
-impl Drop for Reap {
-    fn drop(&mut self) {
-        if let Some(c) = self.0.as_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
 #[test]
 fn sigterm_of_the_console_during_an_armed_run_cuts_torque_on_every_servo() {
     let dir = tempfile::tempdir().unwrap();
@@ -87,46 +56,20 @@ fn sigterm_of_the_console_during_an_armed_run_cuts_torque_on_every_servo() {
     let session = dir.path().join("so101-emulated.toml");
     std::fs::write(&session, session_text(&follower, &leader, dir.path())).unwrap();
 
-    let (master, slave) = open_terminal(COLS, ROWS);
-    let slave_fd = slave.as_raw_fd();
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_pact"));
-    cmd.arg("--session")
-        .arg(&session)
-        .current_dir(dir.path())
-        .env("TERM", "xterm-256color")
-        .stdin(Stdio::from(slave.try_clone().unwrap()))
-        .stdout(Stdio::from(slave.try_clone().unwrap()))
-        .stderr(Stdio::piped());
-    // SAFETY: only async-signal-safe calls between fork and exec: a new session whose
-    // controlling terminal is the pty, as a terminal emulator sets up its shell.
-    unsafe {
-        cmd.pre_exec(move || {
-            if libc::setsid() < 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            if libc::ioctl(slave_fd, libc::TIOCSCTTY, 0) < 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    let child = cmd.spawn().expect("the pact binary starts");
-    drop(slave);
-    let mut child = Reap(Some(child));
-    let pid = child.0.as_ref().unwrap().id() as libc::pid_t;
-    let mut keys = std::fs::File::from(master.try_clone().unwrap());
-    let screen = drain(std::fs::File::from(master));
+    cmd.arg("--session").arg(&session).current_dir(dir.path());
+    let mut console = Console::spawn(cmd, COLS, ROWS);
+    let pid = console.child.as_ref().unwrap().id() as libc::pid_t;
 
     // The console is up and disarmed; then Teleop screen, arm.
-    wait_for(
+    console.wait_for(
         "the console to draw DISARMED",
         Duration::from_secs(30),
-        || shown(&screen).contains("DISARMED"),
-        &screen,
+        |c| c.shown().contains("DISARMED"),
     );
     // The operator brings the leader to the follower's pose (the follower has settled inside
     // its calibrated range), so pre-flight lets teleop arm.
-    keys.write_all(b"2").unwrap();
+    console.keys.write_all(b"2").unwrap();
     for _ in 0..20 {
         for id in 1..=6u8 {
             let pose = follower.servo(id).expect("servo").actual();
@@ -134,18 +77,17 @@ fn sigterm_of_the_console_during_an_armed_run_cuts_torque_on_every_servo() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    keys.write_all(b"a").unwrap();
-    wait_for(
+    console.keys.write_all(b"a").unwrap();
+    console.wait_for(
         "every follower servo to have torque on and receive goals",
         Duration::from_secs(20),
-        || {
+        |_| {
             let recs = follower.torque_records();
             recs.len() == 6
                 && recs.values().all(|r| {
                     matches!(r.last_torque_write, Some((1, t)) if r.last_goal_write.is_some_and(|g| g > t))
                 })
         },
-        &screen,
     );
     // Let the run go on for a few ticks of goals.
     std::thread::sleep(Duration::from_millis(300));
@@ -160,7 +102,7 @@ fn sigterm_of_the_console_during_an_armed_run_cuts_torque_on_every_servo() {
     assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
     let started = Instant::now();
     let status = loop {
-        if let Some(s) = child.0.as_mut().unwrap().try_wait().unwrap() {
+        if let Some(s) = console.child.as_mut().unwrap().try_wait().unwrap() {
             break s;
         }
         assert!(
@@ -170,8 +112,8 @@ fn sigterm_of_the_console_during_an_armed_run_cuts_torque_on_every_servo() {
         std::thread::sleep(Duration::from_millis(10));
     };
     let mut stderr = String::new();
-    child
-        .0
+    console
+        .child
         .take()
         .unwrap()
         .stderr
@@ -212,8 +154,7 @@ fn sigterm_of_the_console_during_an_armed_run_cuts_torque_on_every_servo() {
         "stderr: {stderr}"
     );
     // The terminal was restored: the alternate screen was left and the cursor shown again.
-    let raw = screen.lock().unwrap().clone();
-    let s = String::from_utf8_lossy(&raw);
+    let s = console.raw();
     let left = s.rfind("\x1b[?1049l").expect("left the alternate screen");
     assert!(left > s.rfind("\x1b[?1049h").unwrap());
 }

@@ -17,15 +17,7 @@ pub(super) fn linear_rows(
     rows: Option<Range<usize>>,
     relu: bool,
 ) -> Result<Tensor> {
-    let (r, k) = w.dims2()?;
-    let rows = rows.unwrap_or(0..r);
-    if x.dims().last() != Some(&k) || b.dims() != [r] || rows.end > r || rows.is_empty() {
-        return Err(Error::Msg(format!(
-            "linear: input {:?}, weight ({r}, {k}), bias {:?}, rows {rows:?}",
-            x.dims(),
-            b.dims()
-        )));
-    }
+    let (rows, k) = super::train_linear::linear_rows_of("linear", x, w, b, rows)?;
     let n = rows.len();
     let wb = w.narrow(0, rows.start, n)?;
     let bb = b.narrow(0, rows.start, n)?;

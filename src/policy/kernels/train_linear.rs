@@ -22,6 +22,28 @@ use super::gemm::parallelism;
 use super::gemm::{gemm_strided, gemm_strided_into_uninit};
 use super::grads_aside;
 
+/// The block `rows` of a linear layer's `w` (R, in) and `b` (R) for an input (…, in): `None`
+/// is all R rows; an error names `what` and every shape when they do not fit. Returns the rows
+/// and `in`.
+pub(super) fn linear_rows_of(
+    what: &str,
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    rows: Option<Range<usize>>,
+) -> Result<(Range<usize>, usize)> {
+    let (r, k) = w.dims2()?;
+    let rows = rows.unwrap_or(0..r);
+    if x.dims().last() != Some(&k) || b.dims() != [r] || rows.end > r || rows.is_empty() {
+        return Err(Error::Msg(format!(
+            "{what}: input {:?}, weight ({r}, {k}), bias {:?}, rows {rows:?}",
+            x.dims(),
+            b.dims()
+        )));
+    }
+    Ok((rows, k))
+}
+
 /// `relu?(x · W[rows]ᵀ + b[rows])` on the last dimension of `x` (…, in), for `w` (R, in), `b`
 /// (R); `rows` ⊂ 0..R (`None`: all R). → (…, rows.len()).
 pub fn train_linear(
@@ -31,15 +53,7 @@ pub fn train_linear(
     rows: Option<Range<usize>>,
     relu: bool,
 ) -> Result<Tensor> {
-    let (r, k) = w.dims2()?;
-    let rows = rows.unwrap_or(0..r);
-    if x.dims().last() != Some(&k) || b.dims() != [r] || rows.end > r || rows.is_empty() {
-        return Err(Error::Msg(format!(
-            "train-linear: input {:?}, weight ({r}, {k}), bias {:?}, rows {rows:?}",
-            x.dims(),
-            b.dims()
-        )));
-    }
+    let (rows, _) = linear_rows_of("train-linear", x, w, b, rows)?;
     let op = TrainLinear { rows, relu };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
