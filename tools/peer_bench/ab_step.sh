@@ -9,7 +9,7 @@ t=${T:-1} cores=${CORES:-1} steps=${STEPS:-60}
 for _ in $(seq 1 "$n"); do
   for p in "$a" "$b" "$b" "$a"; do
     printf "%-16s " "$(basename "$p")"
-    RAYON_NUM_THREADS=$t taskset -c "$cores" "$p" policy bench --checkpoint "$ck" --steps "$steps" \
+    RAYON_NUM_THREADS=$t taskset -c "$cores" "$p" policy latency --checkpoint "$ck" --steps "$steps" \
       --threads "$t" --json | tail -1 |
       python3 -c "import json,sys; d=json.load(sys.stdin); print(round(d['median_ms'],2), round(d['min_ms'],2))"
   done

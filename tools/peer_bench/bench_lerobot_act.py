@@ -22,7 +22,7 @@ Transformer size per dim (the paper gives only the embedding size): ``n_heads = 
 layers, latent 32, chunk 100; all overridable. Weights are random (no download); timings do not depend on them.
 
 ``--save-checkpoints DIR`` writes the same models as LeRobot checkpoints (``DIR/sim_d<dim>``, ``DIR/default_d512``)
-so that pact's ``policy bench --checkpoint`` can time exactly the same architectures.
+so that pact's ``policy latency --checkpoint`` can time exactly the same architectures.
 
 Output: JSON lines on stdout (one ``machine`` line first, then one line per measurement), progress on stderr.
 

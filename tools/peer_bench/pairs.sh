@@ -17,11 +17,11 @@ export RAYON_NUM_THREADS=$t OMP_NUM_THREADS=$t
 line() { echo "{\"side\":\"$1\",\"rep\":$rep,\"load\":\"$(cut -d' ' -f1 /proc/loadavg)\",\"r\":$2}" >>"$out"; }
 for rep in $(seq 1 "$reps"); do
   for d in 32 64 128 256 512; do
-    [ -n "$base" ] && line pact-base "$(taskset -c "$core" "$base" policy bench --checkpoint "$ck/sim_d$d" --steps 50 --threads "$t" --json | tail -1)"
-    line pact "$(taskset -c "$core" "$pact" policy bench --checkpoint "$ck/sim_d$d" --steps 50 --threads "$t" --json | tail -1)"
+    [ -n "$base" ] && line pact-base "$(taskset -c "$core" "$base" policy latency --checkpoint "$ck/sim_d$d" --steps 50 --threads "$t" --json | tail -1)"
+    line pact "$(taskset -c "$core" "$pact" policy latency --checkpoint "$ck/sim_d$d" --steps 50 --threads "$t" --json | tail -1)"
     line lerobot "$(taskset -c "$core" "$py" "$here/bench_lerobot_act.py" --threads "$t" --dims "$d" --steps 50 --skip default train 2>/dev/null | grep select_action | tail -1)"
   done
-  [ -n "$base" ] && line pact-base "$(taskset -c "$core" "$base" policy bench --checkpoint "$ck/default_d512" --steps 7 --threads "$t" --json | tail -1)"
-  line pact "$(taskset -c "$core" "$pact" policy bench --checkpoint "$ck/default_d512" --steps 7 --threads "$t" --json | tail -1)"
+  [ -n "$base" ] && line pact-base "$(taskset -c "$core" "$base" policy latency --checkpoint "$ck/default_d512" --steps 7 --threads "$t" --json | tail -1)"
+  line pact "$(taskset -c "$core" "$pact" policy latency --checkpoint "$ck/default_d512" --steps 7 --threads "$t" --json | tail -1)"
   line lerobot "$(taskset -c "$core" "$py" "$here/bench_lerobot_act.py" --threads "$t" --default-steps 7 --skip sim train 2>/dev/null | grep select_action | tail -1)"
 done

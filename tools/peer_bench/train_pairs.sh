@@ -5,7 +5,7 @@
 #
 #   PYTHON=venv/bin/python tools/peer_bench/train_pairs.sh BENCH_BINARY [ROUNDS] [DIMS...]
 #
-# BENCH_BINARY is the policy bench executable (`cargo bench --bench policy --no-run` prints its
+# BENCH_BINARY is the policy benchmark executable (`cargo bench --bench policy --no-run` prints its
 # path). Output: criterion's `time:` line for pact (seconds per step of 8 samples) and LeRobot's
 # JSON line (median_step_ms, samples_per_s).
 set -euo pipefail
