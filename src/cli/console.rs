@@ -89,19 +89,12 @@ pub fn load_keymap(session: &Session) -> anyhow::Result<Keymap> {
     }
 }
 
-/// Where the console's scored trials go: beside the session's recordings,
-/// `<[dataset] root>.trials.jsonl` (`data/sim-feeding.trials.jsonl`), as `pact eval` keeps its
-/// trials beside its rollouts; beside the session file when it records nothing.
+/// Where the console's scored trials go: the session's rule
+/// ([`pact::control::trials::session_trials_path`]), and beside the default session file for
+/// the built-in bench, which has neither recordings nor a file.
 pub fn trials_path(session: &Session) -> PathBuf {
-    match &session.dataset {
-        Some(d) => {
-            let mut name = d.root.file_name().unwrap_or_default().to_os_string();
-            name.push(".trials.jsonl");
-            d.root.with_file_name(name)
-        }
-        None if session.source.is_file() => pact::control::trials::trials_path_for(&session.source),
-        None => pact::control::trials::trials_path_for(Path::new(DEFAULT_SESSION)),
-    }
+    pact::control::trials::session_trials_path(session)
+        .unwrap_or_else(|| pact::control::trials::trials_path_for(Path::new(DEFAULT_SESSION)))
 }
 
 /// What the session wrote, for the terminal after the console closes.

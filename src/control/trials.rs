@@ -66,6 +66,22 @@ pub fn trials_path_for(session_file: &Path) -> PathBuf {
     session_file.with_extension("trials.jsonl")
 }
 
+/// Where a session's scored trials go: beside its recordings, `<[dataset] root>.trials.jsonl`
+/// (`data/sim-feeding.trials.jsonl`), as `pact eval` keeps its trials beside its rollouts;
+/// beside the session file when it records nothing; `None` for a built-in session with
+/// neither.
+pub fn session_trials_path(session: &crate::session::Session) -> Option<PathBuf> {
+    match &session.dataset {
+        Some(d) => {
+            let mut name = d.root.file_name().unwrap_or_default().to_os_string();
+            name.push(".trials.jsonl");
+            Some(d.root.with_file_name(name))
+        }
+        None if !session.source.as_os_str().is_empty() => Some(trials_path_for(&session.source)),
+        None => None,
+    }
+}
+
 /// An append-only JSON-lines log of trial scores.
 #[derive(Debug, Clone)]
 pub struct TrialLog {
@@ -177,6 +193,25 @@ pub fn unix_now() -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sessions_trials_go_beside_its_recordings_else_beside_its_file() {
+        let base = "[session]\nname = \"t\"\nbackend = \"sim\"\n[sim]\ntask = \"feeding\"\n";
+        let with_dataset = format!("{base}[dataset]\nroot = \"data/sim-feeding\"\n");
+        let s =
+            crate::session::Session::parse(&with_dataset, Path::new("sessions/x.toml")).unwrap();
+        assert_eq!(
+            session_trials_path(&s),
+            Some(PathBuf::from("data/sim-feeding.trials.jsonl"))
+        );
+        let s = crate::session::Session::parse(base, Path::new("sessions/x.toml")).unwrap();
+        assert_eq!(
+            session_trials_path(&s),
+            Some(PathBuf::from("sessions/x.trials.jsonl"))
+        );
+        let s = crate::session::Session::parse(base, Path::new("")).unwrap();
+        assert_eq!(session_trials_path(&s), None);
+    }
 
     fn rec(id: &str, outcome: TrialOutcome, by: &str) -> TrialRecord {
         TrialRecord {

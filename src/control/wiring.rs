@@ -151,7 +151,7 @@ pub fn model_entries(roots: &[PathBuf]) -> Vec<ModelEntry> {
 }
 
 /// Loop wiring for a session: the policy loader, the model list from `[policy] search`, the
-/// trials file next to the session, and — when `[dataset]` is set — the dataset as both the
+/// trials log beside the recordings ([`trials::session_trials_path`]), and — when `[dataset]` is set — the dataset as both the
 /// recording sink and the replay source. A dataset that cannot be opened is an error.
 pub fn session_options(session: &Session) -> Result<ControlOptions, WiringError> {
     let device = session.policy.device.unwrap_or_default();
@@ -164,9 +164,7 @@ pub fn session_options(session: &Session) -> Result<ControlOptions, WiringError>
     };
     let roots = session.policy.search.clone();
     opts.models = Some(Box::new(move || model_entries(&roots)));
-    if !session.source.as_os_str().is_empty() {
-        opts.trials_path = Some(trials::trials_path_for(&session.source));
-    }
+    opts.trials_path = trials::session_trials_path(session);
     if let Some(ds) = &session.dataset {
         opts.sink = Some(Box::new(open_sink(session, None, session.sim.is_some())?));
         if ds.root.join("meta").join("info.json").is_file() {

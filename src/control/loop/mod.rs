@@ -91,7 +91,7 @@ pub struct ControlOptions {
     pub policy_name: Option<String>,
     pub loader: Option<PolicyLoader>,
     pub models: Option<ModelLister>,
-    /// Trial log; default `<session>.trials.jsonl` next to the session file.
+    /// Trial log; default [`trials::session_trials_path`] (beside the recordings).
     pub trials_path: Option<PathBuf>,
     /// Record every policy trial into `sink` as one episode (saved when the trial ends,
     /// dropped when it is cut short) — headless evaluation keeps its rollouts this way.
@@ -208,10 +208,7 @@ impl ControlLoop {
         let trial_log = opts
             .trials_path
             .clone()
-            .or_else(|| {
-                (!session.source.as_os_str().is_empty())
-                    .then(|| trials::trials_path_for(&session.source))
-            })
+            .or_else(|| trials::session_trials_path(&session))
             .map(TrialLog::new);
         let mut events = EventLog::new();
         let trials = TrialBook::open(trial_log, &mut events);
