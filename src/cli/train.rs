@@ -235,6 +235,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some((h, w)) = args.image_size {
         eprintln!("camera frames resized to {h}x{w}");
     }
+    let noted_max = reader.info().max_episode_frames();
     let opts = TrainOptions {
         pact: args.arch == "pact",
         dim: args.dim,
@@ -248,25 +249,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         n_encoder_layers: args.encoder_layers.max(1),
         n_vae_encoder_layers: args.encoder_layers.max(1),
         dataset: args.root.display().to_string(),
-        max_episode_length: args
-            .max_episode_length
-            .or(reader.info().max_episode_frames()),
+        max_episode_length: args.max_episode_length.or(noted_max),
         device: args.device,
         ..TrainOptions::default()
     };
-    if opts.pact {
-        let longest = episodes.iter().map(|e| e.len()).max().unwrap_or(0);
-        let (n, from) = match (args.max_episode_length, reader.info().max_episode_frames()) {
-            (Some(n), _) => (n, "--max-episode-length"),
-            (None, Some(n)) => (
-                n,
-                "the maximum episode length of the session it was recorded with, in info.json",
-            ),
-            (None, None) => (longest, "the longest episode"),
-        };
-        eprintln!("PACT phase denominator: {} frames ({from})", n.max(longest));
-    }
     let mut tr = Trainer::new(&episodes, opts).context("building the model")?;
+    if tr.cfg.pact {
+        // The trainer's config holds the denominator it chose (never below the longest
+        // episode); say which input it came from.
+        let n = tr.cfg.max_episode_length.unwrap_or(0);
+        let from = match (args.max_episode_length, noted_max) {
+            (Some(m), _) if m == n => "--max-episode-length",
+            (None, Some(m)) if m == n => {
+                "the maximum episode length of the session it was recorded with, in info.json"
+            }
+            _ => "the longest episode",
+        };
+        eprintln!("PACT phase denominator: {n} frames ({from})");
+    }
     if let Some(p) = &args.backbone_init {
         let k = pact::policy::train::trainer::init_backbone_from(&tr.varmap, p)?;
         eprintln!("backbone: {k} tensors from {}", p.display());

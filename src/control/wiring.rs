@@ -119,13 +119,8 @@ pub fn open_sink(
     let video = ds.is_some_and(|d| d.video);
     let mut w =
         DatasetWriter::open_or_create(&root, &repo_id, dataset_spec(session, video, with_stage))?;
-    w.note_max_episode_frames(max_episode_frames(session));
+    w.note_max_episode_frames(session.max_episode_frames());
     Ok(w)
-}
-
-/// The longest episode the session allows, in frames: `episode_time_s × fps`.
-pub fn max_episode_frames(session: &Session) -> usize {
-    (session.session.episode_time_s * session.session.fps as f64).round() as usize
 }
 
 /// Checkpoints under `roots`, as the models screen lists them.

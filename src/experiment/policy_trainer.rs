@@ -51,10 +51,11 @@ impl PolicyTrainer {
             dataset: dataset.display().to_string(),
             // Demonstrations end when the task is done; the phase stays frame / the
             // session's maximum episode length.
-            max_episode_length: job.task.parse::<TaskKind>().ok().map(|k| {
-                let s = builtin_session(k).session;
-                (s.episode_time_s * s.fps as f64).round() as usize
-            }),
+            max_episode_length: job
+                .task
+                .parse::<TaskKind>()
+                .ok()
+                .map(|k| builtin_session(k).max_episode_frames()),
             device: self.device,
             ..TrainOptions::default()
         }
